@@ -1,0 +1,1 @@
+"""Thin command line over the library: each command calls library functions."""

@@ -1,0 +1,60 @@
+"""visslam: EKF stereo visual-inertial SLAM toolkit.
+
+``visslam`` entry point: parses arguments, dispatches, turns errors into one line.
+
+Each command lives in its own module under ``visslam.cli`` exposing
+``register(subparsers)``; the module's handler returns an exit status.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Callable, Sequence
+
+from visslam import __version__
+from visslam.errors import VisslamError
+
+EXIT_USAGE = 2  # bad input: a file, key, field or option
+
+
+def _commands() -> list[Callable[[argparse._SubParsersAction], None]]:
+    from visslam.cli import info
+
+    registrars = [info.register]
+    # Optional commands register themselves when their modules exist.
+    for name in ("run", "doctor", "eval", "montecarlo", "bench"):
+        try:
+            module = __import__(f"visslam.cli.{name}", fromlist=["register"])
+        except ModuleNotFoundError as exc:
+            if exc.name != f"visslam.cli.{name}":
+                raise
+            continue
+        registrars.append(module.register)
+    return registrars
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="visslam", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--version", action="version", version=f"visslam {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for register in _commands():
+        register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except VisslamError as exc:
+        print(f"visslam {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"visslam {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Pure maths: SO(3)/SE(3) Lie groups and the rectified stereo camera model."""

@@ -1,0 +1,21 @@
+"""One exception tree for the whole toolkit; the CLI turns any of these into one line."""
+
+from __future__ import annotations
+
+
+class VisslamError(Exception):
+    """Root of every error this toolkit raises on purpose (bad input, bad config)."""
+
+
+class DatasetError(VisslamError, ValueError):
+    """A dataset file is unreadable or violates the course format (names file and key)."""
+
+    def __init__(self, path: object, key: str | None, message: str) -> None:
+        self.path = str(path)
+        self.key = key
+        where = f"{self.path}: key '{key}'" if key else self.path
+        super().__init__(f"{where}: {message}")
+
+
+class ConfigError(VisslamError, ValueError):
+    """A configuration (CLI option, TOML file) is invalid (names file and field)."""

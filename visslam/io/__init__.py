@@ -1,0 +1,1 @@
+"""File formats: the course's npz datasets (formats A and B) and their summaries."""

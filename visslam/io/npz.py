@@ -1,0 +1,370 @@
+"""Read and write the course's npz files (formats A and B) with validation.
+
+Reading streams the big ``features`` array out of the zip in row blocks and keeps only
+the observed entries, so a 13000-landmark file never needs its 1.3 GB dense copy.
+Writing goes to a temporary file in the target folder and is renamed into place, so a
+crash never leaves a half-written file and never clobbers the old one.
+
+Extra keys of generated files (all loadable with ``allow_pickle=False``):
+
+==============================  =========  ===========================================
+key                             shape      meaning
+==============================  =========  ===========================================
+``gt_world_T_imu``              (4, 4, N)  true IMU poses
+``gt_landmarks``                (3, M)     true landmark positions (world)
+``gt_linear_velocity``          (3, N)     true body linear velocity (m/s)
+``gt_angular_velocity``         (3, N)     true body angular velocity (rad/s)
+``gt_outlier``                  (M, N)     bool, observation replaced by a mismatch
+``gt_bias_linear_velocity``     (3, N)     optional, bias added to linear_velocity
+``gt_bias_angular_velocity``    (3, N)     optional, bias added to angular_velocity
+``noise_sigma_linear_velocity`` (3,)       white noise sigma per sample (m/s)
+``noise_sigma_angular_velocity`` (3,)      white noise sigma per sample (rad/s)
+``noise_sigma_pixel``           (4,)       pixel noise sigma of uL, vL, uR, vR (px)
+``noise_outlier_fraction``      ()         fraction of observations that are outliers
+``scenario_toml``               ()         str, the scenario text that made the file
+``seed``                        ()         int64, the seed it was made with
+==============================  =========  ===========================================
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import IO, Iterator
+
+import numpy as np
+from numpy.typing import NDArray
+
+from visslam.core import se3
+from visslam.core.stereo import StereoCamera
+from visslam.errors import DatasetError
+from visslam.io.dataset import Dataset, DatasetFormat, GroundTruth, NoiseParams, Observations, frozen_array
+
+# Names of each format's keys; everything else in the files is identical.
+FORMAT_KEYS: dict[str, dict[str, str]] = {
+    "B": {"extrinsic": "imu_T_cam", "angular": "angular_velocity"},
+    "A": {"extrinsic": "cam_T_imu", "angular": "rotational_velocity"},
+}
+_BLOCK_BYTES = 8 << 20  # features are streamed in blocks of about this size
+
+
+def detect_format(keys: list[str] | set[str]) -> DatasetFormat | None:
+    """"B" when ``imu_T_cam`` is present, "A" when ``cam_T_imu`` is, else None."""
+    if "imu_T_cam" in keys:
+        return "B"
+    if "cam_T_imu" in keys:
+        return "A"
+    return None
+
+
+class _Reader:
+    """Typed, validated access to the members of one open npz file."""
+
+    def __init__(self, path: Path, zf: zipfile.ZipFile) -> None:
+        self.path = path
+        self.zf = zf
+        self.keys = {n[:-4] for n in zf.namelist() if n.endswith(".npy")}
+
+    def error(self, key: str | None, message: str) -> DatasetError:
+        return DatasetError(self.path, key, message)
+
+    def _open(self, key: str) -> IO[bytes]:
+        if key not in self.keys:
+            raise self.error(key, "missing")
+        return self.zf.open(key + ".npy")
+
+    def header(self, fh: IO[bytes], key: str) -> tuple[tuple[int, ...], bool, np.dtype]:
+        try:
+            version = np.lib.format.read_magic(fh)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+            elif version == (2, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+            else:
+                raise ValueError(f"unsupported npy version {version}")
+        except ValueError as exc:
+            raise self.error(key, f"not a valid .npy member ({exc})") from None
+        if dtype.hasobject:
+            raise self.error(key, "holds Python objects and would need allow_pickle=True; refused")
+        return shape, fortran, dtype
+
+    def array(self, key: str, shape: tuple[int, ...], kind: str = "f") -> NDArray:
+        """Read ``key``, checking its shape (``-1`` = any) and dtype kind, finite if float."""
+        with self._open(key) as fh:
+            self.header(fh, key)
+        try:
+            with self._open(key) as fh:
+                a = np.lib.format.read_array(fh, allow_pickle=False)
+        except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
+            raise self.error(key, f"cannot be read ({exc})") from None
+        self.check_shape(key, a.shape, shape)
+        if kind == "f" and a.dtype != np.float64:
+            raise self.error(key, f"dtype {a.dtype}, expected float64")
+        if kind == "b" and a.dtype != np.bool_:
+            raise self.error(key, f"dtype {a.dtype}, expected bool")
+        if kind == "i" and a.dtype.kind not in "iu":
+            raise self.error(key, f"dtype {a.dtype}, expected an integer")
+        if kind == "U" and a.dtype.kind != "U":
+            raise self.error(key, f"dtype {a.dtype}, expected a unicode string")
+        if kind == "f" and not np.all(np.isfinite(a)):
+            raise self.error(key, "has non-finite values (NaN or Inf)")
+        return a
+
+    def check_shape(self, key: str, got: tuple[int, ...], want: tuple[int, ...]) -> None:
+        if len(got) != len(want) or any(w != -1 and g != w for g, w in zip(got, want)):
+            pretty = "(" + ", ".join("*" if w == -1 else str(w) for w in want) + ")"
+            raise self.error(key, f"shape {tuple(got)}, expected {pretty}")
+
+    def features(self, n_frames: int) -> Observations:
+        """Stream ``features`` (4, M, N) into sparse observations."""
+        key = "features"
+        with self._open(key) as fh:
+            shape, fortran, dtype = self.header(fh, key)
+            if len(shape) != 3 or shape[0] != 4 or shape[2] != n_frames:
+                self.check_shape(key, shape, (4, -1, n_frames))
+            if dtype != np.float64:
+                raise self.error(key, f"dtype {dtype}, expected float64")
+            _, M, N = shape
+            if fortran:
+                a = np.lib.format.read_array(fh, allow_pickle=False)
+                blocks: Iterator[tuple[int, int, NDArray]] = (
+                    (c, 0, a[c]) for c in range(4))
+            else:
+                blocks = self._row_blocks(fh, dtype, M, N)
+            return self._sparsify(blocks, M, N)
+
+    def _row_blocks(self, fh: IO[bytes], dtype: np.dtype, M: int, N: int) -> Iterator[tuple[int, int, NDArray]]:
+        rows = max(1, _BLOCK_BYTES // max(1, N * 8))
+        for c in range(4):
+            for j0 in range(0, M, rows):
+                n = min(rows, M - j0)
+                buf = fh.read(n * N * 8)
+                if len(buf) != n * N * 8:
+                    raise self.error("features", "truncated data")
+                yield c, j0, np.frombuffer(buf, dtype=dtype).reshape(n, N)
+
+    def _sparsify(self, blocks: Iterator[tuple[int, int, NDArray]], M: int, N: int) -> Observations:
+        idx: list[NDArray] = []  # flat j * N + k of observed entries, from channel 0
+        vals: list[list[NDArray]] = [[], [], [], []]
+        masks0: dict[int, NDArray] = {}
+        for c, j0, block in blocks:
+            if not np.all(np.isfinite(block)):
+                raise self.error("features", "has non-finite values (NaN or Inf)")
+            observed = block != -1.0
+            if c == 0:
+                masks0[j0] = observed
+                jj, kk = np.nonzero(observed)
+                idx.append((jj + j0) * N + kk)
+            elif not np.array_equal(observed, masks0[j0]):
+                j, k = np.argwhere(observed != masks0[j0])[0]
+                raise self.error("features", f"landmark {j + j0}, frame {k}: -1 in some of the "
+                                 "four rows but not all (unobserved entries must be -1 in all four)")
+            vals[c].append(block[observed])
+        flat = np.concatenate(idx) if idx else np.zeros(0, np.int64)
+        z = np.stack([np.concatenate(v) if v else np.zeros(0) for v in vals], axis=1)
+        return Observations.from_arrays(flat % N, flat // N, z, N, M)
+
+
+def load_dataset(path: str | os.PathLike[str]) -> Dataset:
+    """Read and validate a course npz file of format A or B (plus ground truth if present).
+
+    Raises
+    ------
+    DatasetError
+        naming the file and key: missing file or key, not an npz, wrong shape or dtype,
+        non-finite values, non-increasing timestamps, invalid ``K``, ``b <= 0``,
+        non-rigid extrinsic, or a member that would need pickle.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise DatasetError(p, None, "no such file")
+    if not zipfile.is_zipfile(p):
+        raise DatasetError(p, None, "not an npz archive (not a zip file)")
+    try:
+        with zipfile.ZipFile(p) as zf:
+            return _load(_Reader(p, zf))
+    except zipfile.BadZipFile as exc:
+        raise DatasetError(p, None, f"corrupt npz archive ({exc})") from None
+
+
+def _load(r: _Reader) -> Dataset:
+    fmt = detect_format(r.keys)
+    if fmt is None:
+        raise r.error("imu_T_cam", "missing (and no 'cam_T_imu' either: neither format B nor A)")
+    names = FORMAT_KEYS[fmt]
+    t = r.array("time_stamps", (1, -1))[0]
+    N = t.shape[0]
+    if N < 1:
+        raise r.error("time_stamps", "is empty")
+    if N > 1 and not np.all(np.diff(t) > 0):
+        k = int(np.argmax(np.diff(t) <= 0))
+        raise r.error("time_stamps", f"not strictly increasing (at column {k + 1})")
+    v = r.array("linear_velocity", (3, N))
+    w = r.array(names["angular"], (3, N))
+    K = r.array("K", (3, 3))
+    _check_intrinsics(r, K)
+    b = r.array("b", ())
+    if not float(b) > 0:
+        raise r.error("b", f"baseline must be > 0 m, got {float(b)}")
+    ext = r.array(names["extrinsic"], (4, 4))
+    if not se3.is_rigid(ext):
+        raise r.error(names["extrinsic"], "not a rigid transform (rotation must be orthonormal "
+                      "with det +1, last row [0, 0, 0, 1])")
+    imu_T_cam = ext if fmt == "B" else se3.inverse(ext)
+    obs = r.features(N)
+    return Dataset(
+        timestamps_s=frozen_array(t),
+        linear_velocity_imu=frozen_array(v.T),
+        angular_velocity_imu=frozen_array(w.T),
+        camera=StereoCamera(K=frozen_array(K), baseline_m=float(b), imu_T_cam=frozen_array(imu_T_cam)),
+        observations=obs,
+        format=fmt,
+        path=str(r.path),
+        ground_truth=_load_ground_truth(r, obs),
+        noise=_load_noise(r),
+        scenario_toml=str(r.array("scenario_toml", (), "U")) if "scenario_toml" in r.keys else None,
+        seed=int(r.array("seed", (), "i")) if "seed" in r.keys else None,
+    )
+
+
+def _check_intrinsics(r: _Reader, K: NDArray) -> None:
+    if not (np.array_equal(K[2], [0.0, 0.0, 1.0]) and K[1, 0] == 0.0):
+        raise r.error("K", "not an intrinsic matrix (must be upper triangular with last row [0, 0, 1])")
+    if not (K[0, 0] > 0 and K[1, 1] > 0):
+        raise r.error("K", f"focal lengths must be > 0, got fx={K[0, 0]}, fy={K[1, 1]}")
+    if K[0, 1] != 0.0:
+        raise r.error("K", f"skew {K[0, 1]} is not supported by the stereo model (must be 0)")
+
+
+def _load_ground_truth(r: _Reader, obs: Observations) -> GroundTruth | None:
+    if "gt_world_T_imu" not in r.keys:
+        return None
+    N, M = obs.n_frames, obs.n_landmarks
+    T = np.moveaxis(r.array("gt_world_T_imu", (4, 4, N)), -1, 0)
+    bad = [k for k in range(N) if not se3.is_rigid(T[k])]
+    if bad:
+        raise r.error("gt_world_T_imu", f"frame {bad[0]} is not a rigid transform")
+    outlier = r.array("gt_outlier", (M, N), "b")[obs.landmark, obs.frame]
+
+    def optional(key: str) -> NDArray | None:
+        return frozen_array(r.array(key, (3, N)).T) if key in r.keys else None
+
+    return GroundTruth(
+        world_T_imu=frozen_array(T),
+        m_world=frozen_array(r.array("gt_landmarks", (3, M)).T),
+        linear_velocity_imu=frozen_array(r.array("gt_linear_velocity", (3, N)).T),
+        angular_velocity_imu=frozen_array(r.array("gt_angular_velocity", (3, N)).T),
+        outlier=frozen_array(outlier, np.bool_),
+        bias_linear_velocity=optional("gt_bias_linear_velocity"),
+        bias_angular_velocity=optional("gt_bias_angular_velocity"),
+    )
+
+
+def _load_noise(r: _Reader) -> NoiseParams | None:
+    if "noise_sigma_pixel" not in r.keys:
+        return None
+    sig = {k: r.array(k, s) for k, s in [("noise_sigma_linear_velocity", (3,)),
+                                         ("noise_sigma_angular_velocity", (3,)),
+                                         ("noise_sigma_pixel", (4,))]}
+    for k, s in sig.items():
+        if np.any(s < 0):
+            raise r.error(k, "noise sigma must be >= 0")
+    frac = float(r.array("noise_outlier_fraction", ())) if "noise_outlier_fraction" in r.keys else 0.0
+    return NoiseParams(
+        sigma_linear_velocity=frozen_array(sig["noise_sigma_linear_velocity"]),
+        sigma_angular_velocity=frozen_array(sig["noise_sigma_angular_velocity"]),
+        sigma_pixel=frozen_array(sig["noise_sigma_pixel"]),
+        outlier_fraction=frac,
+    )
+
+
+# ---------------------------------------------------------------- writing
+
+def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: DatasetFormat = "B",
+                 compresslevel: int = 1) -> Path:
+    """Write ``dataset`` as a course npz of ``format`` ("B" default, or "A") atomically.
+
+    The file holds exactly the real files' keys, shapes and dtypes, plus the documented
+    ground-truth and noise keys when the dataset has them. Returns the path written.
+    """
+    if format not in FORMAT_KEYS:
+        raise ValueError(f"format must be 'A' or 'B', got {format!r}")
+    p = Path(path)
+    names = FORMAT_KEYS[format]
+    cam = dataset.camera
+    N = dataset.n_frames
+    arrays: dict[str, NDArray] = {
+        "time_stamps": dataset.timestamps_s[None, :],
+        "linear_velocity": dataset.linear_velocity_imu.T,
+        names["angular"]: dataset.angular_velocity_imu.T,
+        "K": cam.K,
+        "b": np.array(cam.baseline_m, dtype=np.float64),
+        names["extrinsic"]: cam.imu_T_cam if format == "B" else se3.inverse(cam.imu_T_cam),
+    }
+    gt = dataset.ground_truth
+    obs = dataset.observations
+    if gt is not None:
+        outlier = np.zeros((obs.n_landmarks, N), dtype=np.bool_)
+        outlier[obs.landmark, obs.frame] = gt.outlier
+        arrays.update({
+            "gt_world_T_imu": np.moveaxis(gt.world_T_imu, 0, -1),
+            "gt_landmarks": gt.m_world.T,
+            "gt_linear_velocity": gt.linear_velocity_imu.T,
+            "gt_angular_velocity": gt.angular_velocity_imu.T,
+            "gt_outlier": outlier,
+        })
+        if gt.bias_linear_velocity is not None:
+            arrays["gt_bias_linear_velocity"] = gt.bias_linear_velocity.T
+        if gt.bias_angular_velocity is not None:
+            arrays["gt_bias_angular_velocity"] = gt.bias_angular_velocity.T
+    if dataset.noise is not None:
+        n = dataset.noise
+        arrays.update({
+            "noise_sigma_linear_velocity": n.sigma_linear_velocity,
+            "noise_sigma_angular_velocity": n.sigma_angular_velocity,
+            "noise_sigma_pixel": n.sigma_pixel,
+            "noise_outlier_fraction": np.array(n.outlier_fraction, dtype=np.float64),
+        })
+    if dataset.scenario_toml is not None:
+        arrays["scenario_toml"] = np.array(dataset.scenario_toml, dtype=np.str_)
+    if dataset.seed is not None:
+        arrays["seed"] = np.array(dataset.seed, dtype=np.int64)
+
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "wb") as raw:
+            with zipfile.ZipFile(raw, "w", zipfile.ZIP_DEFLATED, compresslevel=compresslevel) as zf:
+                for key, a in arrays.items():
+                    with zf.open(key + ".npy", "w", force_zip64=True) as fh:
+                        np.lib.format.write_array(fh, np.ascontiguousarray(a), allow_pickle=False)
+                with zf.open("features.npy", "w", force_zip64=True) as fh:
+                    _write_features(fh, obs)
+            raw.flush()
+            os.fsync(raw.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return p
+
+
+def _write_features(fh: IO[bytes], obs: Observations) -> None:
+    """Stream the dense (4, M, N) array in landmark-row blocks, never holding all of it."""
+    M, N = obs.n_landmarks, obs.n_frames
+    np.lib.format.write_array_header_1_0(
+        fh, {"descr": np.lib.format.dtype_to_descr(np.dtype(np.float64)),
+             "fortran_order": False, "shape": (4, M, N)})
+    order = np.argsort(obs.landmark, kind="stable")
+    lm, fr, z = obs.landmark[order], obs.frame[order], obs.z_px[order]
+    rows = max(1, _BLOCK_BYTES // max(1, N * 8))
+    for c in range(4):
+        for j0 in range(0, M, rows):
+            n = min(rows, M - j0)
+            s, e = np.searchsorted(lm, [j0, j0 + n])
+            block = np.full((n, N), -1.0)
+            block[lm[s:e] - j0, fr[s:e]] = z[s:e, c]
+            fh.write(block.tobytes())
