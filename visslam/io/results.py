@@ -1,0 +1,122 @@
+"""Results files of a filter run: ``results.npz`` (every FilterResult field) and TUM text.
+
+``results.npz`` keys are the :class:`~visslam.filter.result.FilterResult` field names with
+the course's layouts for stacked poses (``world_T_imu`` (4, 4, N), ``pose_covariance``
+(6, 6, N), ``m_world`` (3, M), ``landmark_covariance`` (3, 3, M)); ``info`` is stored as
+two string arrays ``info_keys``/``info_values``. Everything loads with ``allow_pickle=False``.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import zipfile
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from visslam.errors import DatasetError
+from visslam.filter.result import FilterResult
+
+# Fields stored with the stacking axis last, as in the course's (4, 4, N) pose arrays.
+_STACK_LAST = {"world_T_imu", "pose_covariance", "m_world", "landmark_covariance"}
+
+
+def _atomic_write(path: Path, write) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def save_result(result: FilterResult, path: str | os.PathLike[str]) -> Path:
+    """Write ``result`` to an npz file atomically; returns the path."""
+    arrays: dict[str, NDArray] = {}
+    for f in fields(result):
+        value = getattr(result, f.name)
+        if f.name == "info":
+            arrays["info_keys"] = np.array(list(value.keys()), dtype=np.str_)
+            arrays["info_values"] = np.array([str(v) for v in value.values()], dtype=np.str_)
+        elif f.name == "mode":
+            arrays["mode"] = np.array(value, dtype=np.str_)
+        else:
+            a = np.asarray(value)
+            arrays[f.name] = np.moveaxis(a, 0, -1) if f.name in _STACK_LAST else a
+    return _atomic_write(Path(path), lambda fh: np.savez_compressed(fh, **arrays))
+
+
+def load_result(path: str | os.PathLike[str]) -> FilterResult:
+    """Read a results npz written by :func:`save_result`.
+
+    Raises
+    ------
+    DatasetError
+        naming the file and the missing or malformed key.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise DatasetError(p, None, "no such file")
+    if not zipfile.is_zipfile(p):
+        raise DatasetError(p, None, "not an npz archive")
+    kwargs: dict[str, object] = {}
+    with np.load(p, allow_pickle=False) as z:
+        for f in fields(FilterResult):
+            if f.name == "info":
+                keys = [str(k) for k in z["info_keys"]] if "info_keys" in z.files else []
+                vals = [str(v) for v in z["info_values"]] if "info_values" in z.files else []
+                kwargs["info"] = dict(zip(keys, vals))
+                continue
+            if f.name not in z.files:
+                raise DatasetError(p, f.name, "missing (not a visslam results file?)")
+            try:
+                a = z[f.name]
+            except ValueError as exc:
+                raise DatasetError(p, f.name, f"cannot be read ({exc})") from None
+            if f.name == "mode":
+                kwargs["mode"] = str(a)
+            elif f.name == "wall_time_s":
+                kwargs["wall_time_s"] = float(a)
+            else:
+                kwargs[f.name] = np.moveaxis(a, -1, 0) if f.name in _STACK_LAST else a
+    return FilterResult(**kwargs)  # type: ignore[arg-type]
+
+
+def save_tum(path: str | os.PathLike[str], timestamps_s: NDArray, world_T_imu: NDArray) -> Path:
+    """Write a TUM trajectory (``t tx ty tz qx qy qz qw`` per line, readable by evo).
+
+    Parameters
+    ----------
+    timestamps_s : (N,)
+    world_T_imu : (N, 4, 4)
+    """
+    q_xyzw = Rotation.from_matrix(world_T_imu[:, :3, :3]).as_quat()  # scalar-last, as TUM
+    rows = np.column_stack([timestamps_s, world_T_imu[:, :3, 3], q_xyzw])
+    text = "\n".join(" ".join(f"{x:.9f}" for x in row) for row in rows) + "\n"
+    return _atomic_write(Path(path), lambda fh: fh.write(text.encode()))
+
+
+def load_tum(path: str | os.PathLike[str]) -> tuple[NDArray, NDArray]:
+    """Read a TUM file -> timestamps (N,) and world_T_imu (N, 4, 4)."""
+    p = Path(path)
+    try:
+        data = np.loadtxt(p, comments="#", ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise DatasetError(p, None, f"not a TUM trajectory ({exc})") from None
+    if data.shape[1] != 8:
+        raise DatasetError(p, None, f"TUM lines need 8 numbers, got {data.shape[1]}")
+    T = np.tile(np.eye(4), (data.shape[0], 1, 1))
+    T[:, :3, :3] = Rotation.from_quat(data[:, 4:8]).as_matrix()
+    T[:, :3, 3] = data[:, 1:4]
+    return data[:, 0], T
