@@ -339,7 +339,8 @@ def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: Dataset
             with zipfile.ZipFile(raw, "w", zipfile.ZIP_DEFLATED, compresslevel=compresslevel) as zf:
                 for key, a in arrays.items():
                     with zf.open(key + ".npy", "w", force_zip64=True) as fh:
-                        np.lib.format.write_array(fh, np.ascontiguousarray(a), allow_pickle=False)
+                        # np.ascontiguousarray would turn 0-d arrays such as b into shape (1,)
+                        np.lib.format.write_array(fh, np.array(a, order="C"), allow_pickle=False)
                 with zf.open("features.npy", "w", force_zip64=True) as fh:
                     _write_features(fh, obs)
             raw.flush()

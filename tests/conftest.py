@@ -1,0 +1,24 @@
+"""Shared test fixtures: where the real course files are (skip when absent)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, settings
+
+REPO = Path(__file__).resolve().parents[1]
+REAL_DATA = REPO.parent / "shared" / "data" / "real"
+
+settings.register_profile(
+    "project", max_examples=60, deadline=None, derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+settings.load_profile("project")
+
+
+@pytest.fixture(scope="session")
+def real_data_dir() -> Path:
+    if not (REAL_DATA / "03.npz").is_file():
+        pytest.skip(f"real course data not found in {REAL_DATA}")
+    return REAL_DATA
