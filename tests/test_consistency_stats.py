@@ -1,0 +1,140 @@
+"""NEES/ANEES statistics on synthetic Gaussian errors: the verdicts must come out right."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.stats import chi2
+
+from visslam.core import se3
+from visslam.eval import consistency as C
+
+
+def _random_spd(rng: np.random.Generator, n: int) -> np.ndarray:
+    A = rng.normal(size=(n, n))
+    return A @ A.T + 0.1 * np.eye(n)
+
+
+def _pose_runs(rng, runs, frames, true_scale, claimed_scale):
+    """Poses whose right-perturbation error is drawn from true_scale * P, claimed as claimed_scale * P."""
+    P = _random_spd(rng, 6) * 1e-3
+    L = np.linalg.cholesky(true_scale * P)
+    gt = se3.exp(rng.normal(size=(runs, frames, 6)))
+    xi = rng.normal(size=(runs, frames, 6)) @ L.T
+    est = gt @ se3.inverse(se3.exp(xi))  # log(est^-1 gt) = xi
+    cov = np.broadcast_to(claimed_scale * P, (runs, frames, 6, 6))
+    return est, gt, cov
+
+
+def test_pose_error_is_right_perturbation():
+    rng = np.random.default_rng(0)
+    mu = se3.exp(rng.normal(size=(5, 6)))
+    xi = rng.normal(0, 0.1, (5, 6))
+    np.testing.assert_allclose(C.pose_error(mu, mu @ se3.exp(xi)), xi, atol=1e-10)
+
+
+def test_nees_matches_direct_formula_and_blocks():
+    rng = np.random.default_rng(1)
+    P = np.array([_random_spd(rng, 6) for _ in range(7)])
+    e = rng.normal(size=(7, 6))
+    direct = [x @ np.linalg.inv(S) @ x for x, S in zip(e, P)]
+    np.testing.assert_allclose(C.nees(e, P), direct, rtol=1e-10)
+    mu = se3.exp(rng.normal(size=(7, 6)))
+    gt = mu @ se3.exp(e * 0.01)
+    xi = C.pose_error(mu, gt)
+    rot = [x[3:] @ np.linalg.inv(S[3:, 3:]) @ x[3:] for x, S in zip(xi, P)]
+    np.testing.assert_allclose(C.pose_nees(mu, gt, P, "rotation"), rot, rtol=1e-9)
+
+
+def test_nees_is_nan_for_singular_or_nonfinite_covariance():
+    P = np.zeros((3, 6, 6))
+    P[1] = np.eye(6)
+    P[2] = np.eye(6)
+    e = np.ones((3, 6))
+    e[2, 0] = np.nan
+    out = C.nees(e, P)
+    assert np.isnan(out[0]) and out[1] == pytest.approx(6.0) and np.isnan(out[2])
+
+
+def test_interval_formula():
+    lo, hi = C.chi2_interval(6, 50, 0.01)
+    assert lo == pytest.approx(chi2.ppf(0.005, 300) / 50)
+    assert hi == pytest.approx(chi2.ppf(0.995, 300) / 50)
+    assert lo < 6 < hi
+
+
+@settings(max_examples=12, deadline=None, derandomize=True)  # fixed seeds: statistical
+@given(st.integers(0, 2**31), st.sampled_from(["pose", "position", "rotation"]))
+def test_matched_errors_are_consistent(seed, block):
+    rng = np.random.default_rng(seed)
+    est, gt, cov = _pose_runs(rng, 50, 20, 1.0, 1.0)
+    dof = 6 if block == "pose" else 3
+    a = np.array([C.pose_nees(e, g, p, block) for e, g, p in zip(est, gt, cov)])
+    check = C.checkpoint_test(a, dof, block, alpha=0.001, checkpoints=np.arange(0, 20, 4))
+    assert check.verdict == "consistent", check
+
+
+@pytest.mark.parametrize("true_scale,claimed_scale,expected", [
+    (1.0, 0.1, "optimistic"),   # covariance claimed 10x too small
+    (1.0, 10.0, "pessimistic"),  # 10x too large
+    (1.5, 1.0, "optimistic"),   # mild overconfidence is still caught with 50 runs
+])
+def test_mis_claimed_covariance_is_caught(true_scale, claimed_scale, expected):
+    rng = np.random.default_rng(7)
+    est, gt, cov = _pose_runs(rng, 50, 20, true_scale, claimed_scale)
+    a = np.array([C.pose_nees(e, g, p) for e, g, p in zip(est, gt, cov)])
+    assert C.checkpoint_test(a, 6, "pose").verdict == expected
+
+
+def test_bonferroni_widens_interval():
+    a = np.random.default_rng(3).chisquare(6, size=(20, 100))
+    one = C.checkpoint_test(a, 6, "pose", checkpoints=np.array([50]))
+    ten = C.checkpoint_test(a, 6, "pose", checkpoints=np.arange(5, 100, 10))
+    assert ten.lo < one.lo and ten.hi > one.hi
+    assert ten.lo == pytest.approx(C.chi2_interval(6, 20, 0.001)[0])
+
+
+def test_checkpoints_skip_untestable_frames():
+    a = np.random.default_rng(4).chisquare(3, size=(10, 30))
+    a[:, 0] = np.nan  # e.g. frame 0 with zero covariance
+    c = C.checkpoint_test(a, 3, "position", checkpoints=np.array([0, 10, 20]))
+    np.testing.assert_array_equal(c.checkpoints, [10, 20])
+    assert C.checkpoint_test(np.full((3, 5), np.nan), 3, "x").verdict == "n/a"
+
+
+@settings(max_examples=12, deadline=None, derandomize=True)  # fixed seeds: statistical
+@given(st.integers(0, 2**31))
+def test_landmark_pooled_verdicts(seed):
+    rng = np.random.default_rng(seed)
+    M = 400
+    P = np.array([_random_spd(rng, 3) for _ in range(M)])
+    e = np.einsum("mij,mj->mi", np.linalg.cholesky(P), rng.normal(size=(M, 3)))
+    true = rng.normal(size=(M, 3)) * 20
+    est = true - e
+    init = np.ones(M, bool)
+    init[:10] = False
+    ok = C.pooled_test(C.landmark_nees(est, true, P, init), 3, "landmark", 0.001)
+    assert ok.verdict == "consistent" and ok.n == M - 10
+    assert C.pooled_test(C.landmark_nees(est, true, 0.1 * P), 3, "landmark").verdict == "optimistic"
+    assert C.pooled_test(C.landmark_nees(est, true, 10 * P), 3, "landmark").verdict == "pessimistic"
+
+
+def test_gated_nis_is_not_called_pessimistic():
+    rng = np.random.default_rng(5)
+    g = 0.95  # a strong gate makes the truncation visible
+    x = rng.chisquare(4, 200_000)
+    x = x[x < chi2.ppf(g, 4)]
+    assert C.pooled_test(x, 4, "nis").verdict == "pessimistic"  # ignoring the gate is wrong
+    assert C.pooled_test(x, 4, "nis", gate_probability=g).verdict == "consistent"
+    assert C.pooled_test(3 * x, 4, "nis", gate_probability=g).verdict == "optimistic"
+
+
+def test_anees_over_time_counts_runs():
+    a = np.random.default_rng(6).chisquare(6, size=(8, 5))
+    a[0, 2] = np.nan
+    mean, lo, hi, n = C.anees_over_time(a, 6)
+    assert n[2] == 7 and n[0] == 8
+    assert mean[2] == pytest.approx(np.nanmean(a[:, 2]))
+    assert (lo[2], hi[2]) == pytest.approx(C.chi2_interval(6, 7))

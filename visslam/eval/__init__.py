@@ -1,0 +1,1 @@
+"""Evaluation against ground truth: error metrics, consistency statistics, Monte Carlo."""
