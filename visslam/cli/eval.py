@@ -1,0 +1,69 @@
+"""``visslam eval RESULTS_DIR --truth DATA.npz``: errors, consistency verdicts and plots of one run."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from visslam.errors import ConfigError, DatasetError
+
+
+def _segments(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated metres, got '{text}'") from None
+    if not values or min(values) <= 0:
+        raise argparse.ArgumentTypeError(f"segment lengths must be > 0 m, got '{text}'")
+    return values
+
+
+def _alpha(text: str) -> float:
+    try:
+        a = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+    if not 0.0 < a < 1.0:
+        raise argparse.ArgumentTypeError(f"alpha must be in (0, 1), got {a}")
+    return a
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("eval", help="evaluate a run against ground truth (ATE, RPE, NEES/NIS verdicts, plots)",
+                       description=__doc__)
+    p.add_argument("results_dir", type=Path, metavar="RESULTS_DIR", help="directory with results.npz")
+    p.add_argument("--truth", type=Path, required=True, metavar="DATA.npz", help="dataset with ground truth")
+    p.add_argument("--plots", type=Path, default=None, metavar="DIR", help="where to write PNGs (default RESULTS_DIR)")
+    p.add_argument("--no-plots", action="store_true", help="print the table only")
+    p.add_argument("--align", choices=("none", "se3", "posyaw"), default="se3",
+                   help="alignment for the second ATE row (the first is always unaligned)")
+    p.add_argument("--segments", type=_segments, default=(10.0, 20.0, 30.0, 40.0, 50.0), metavar="M,M,...",
+                   help="RPE segment lengths in metres (default 10,20,30,40,50)")
+    p.add_argument("--alpha", type=_alpha, default=0.01, help="significance of the chi-square tests (default 0.01)")
+    p.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from visslam.eval.run_eval import evaluate_run, format_evaluation
+    from visslam.io.npz import load_dataset
+    from visslam.io.results import load_result
+
+    if not args.results_dir.is_dir():
+        raise ConfigError(f"{args.results_dir}: not a directory (expected the --out DIR of visslam run)")
+    result = load_result(args.results_dir / "results.npz")
+    dataset = load_dataset(args.truth)
+    if dataset.ground_truth is None:
+        raise DatasetError(args.truth, None, "has no ground truth (gt_* keys); eval needs a generated file")
+    ev = evaluate_run(result, dataset.ground_truth, alpha=args.alpha, alignment=args.align,
+                      segments_m=args.segments)
+    print(f"{args.results_dir / 'results.npz'}: mode {result.mode}, {result.n_frames} frames, "
+          f"{int(result.landmark_initialized.sum())} landmarks mapped; truth {args.truth}")
+    print(format_evaluation(ev), flush=True)
+    if not args.no_plots:
+        from visslam.plot.run_report import write_run_plots
+
+        out = args.plots if args.plots is not None else args.results_dir
+        for path in write_run_plots(result, dataset.ground_truth, ev, out, args.alpha):
+            print(f"wrote {path}", file=sys.stderr)
+    return 0

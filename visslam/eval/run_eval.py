@@ -1,0 +1,109 @@
+"""Evaluation of one filter run against ground truth: the numbers of ``visslam eval``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from visslam.errors import ConfigError
+from visslam.eval import consistency as C
+from visslam.eval import metrics
+from visslam.filter.result import FilterResult
+from visslam.io.dataset import GroundTruth
+
+POSE_DOF = {"pose": 6, "position": 3, "rotation": 3}
+DEFAULT_SEGMENTS_M = (10.0, 20.0, 30.0, 40.0, 50.0)
+DEFAULT_GATE = 0.999  # the filter's default, used when a results file does not say
+
+
+def gate_probability(result: FilterResult) -> float | None:
+    """The gate probability the run used (from ``info``), or the filter default."""
+    value = result.info.get("gate_probability")
+    try:
+        g = float(value) if value is not None else DEFAULT_GATE
+    except ValueError:
+        g = DEFAULT_GATE
+    return g if g < 1.0 else None
+
+
+def pose_nees_blocks(result: FilterResult, truth: GroundTruth) -> dict[str, NDArray[np.float64]]:
+    """Per-frame NEES (N,) of the full pose and its position and rotation blocks; empty when
+    the run held its poses fixed (zero covariance, e.g. mapping)."""
+    P = result.pose_covariance
+    if not np.any(P):
+        return {}
+    return {b: C.pose_nees(result.world_T_imu, truth.world_T_imu, P, b) for b in POSE_DOF}
+
+
+def check_match(result: FilterResult, truth: GroundTruth) -> None:
+    """Raise ConfigError when the result and the ground truth are of different datasets."""
+    if truth.world_T_imu.shape[0] != result.n_frames:
+        raise ConfigError(f"results have {result.n_frames} frames but the truth has {truth.world_T_imu.shape[0]}")
+    if truth.m_world.shape[0] != result.m_world.shape[0]:
+        raise ConfigError(f"results have {result.m_world.shape[0]} landmarks but the truth has {truth.m_world.shape[0]}")
+
+
+@dataclass(frozen=True)
+class RunEvaluation:
+    """Everything ``visslam eval`` reports for one run."""
+
+    ate: metrics.TrajectoryError
+    ate_aligned: metrics.TrajectoryError
+    rpe: list[metrics.RelativeError]
+    map: metrics.MapError
+    pose_nees: dict[str, NDArray[np.float64]]
+    landmark_nees: NDArray[np.float64]
+    checks: list[C.ConsistencyCheck]
+
+
+def evaluate_run(result: FilterResult, truth: GroundTruth, *, alpha: float = 0.01,
+                 alignment: metrics.Alignment = "se3",
+                 segments_m: tuple[float, ...] = DEFAULT_SEGMENTS_M,
+                 frame_deltas: tuple[int, ...] = (1, 10),
+                 checkpoints: NDArray | None = None) -> RunEvaluation:
+    """ATE (unaligned and with ``alignment``), RPE, map error and the single-run consistency
+    checks: pose NEES at checkpoints against the chi2(n) interval (N = 1, Bonferroni),
+    pooled landmark NEES and pooled (gate-aware) NIS."""
+    check_match(result, truth)
+    est, gt = result.world_T_imu, truth.world_T_imu
+    nees = pose_nees_blocks(result, truth)
+    lm = C.landmark_nees(result.m_world, truth.m_world, result.landmark_covariance, result.landmark_initialized)
+    checks = [C.checkpoint_test(v[None, :], POSE_DOF[b], b, alpha, checkpoints) for b, v in nees.items()]
+    checks.append(C.pooled_test(lm, 3, "landmark", alpha))
+    checks.append(C.pooled_test(result.nis, 4, "nis", alpha, gate_probability(result)))
+    return RunEvaluation(
+        ate=metrics.ate(est, gt, "none"),
+        ate_aligned=metrics.ate(est, gt, alignment),
+        rpe=metrics.rpe(est, gt, segments_m=segments_m, frame_deltas=frame_deltas),
+        map=metrics.map_error(result.m_world, truth.m_world, result.landmark_initialized),
+        pose_nees=nees,
+        landmark_nees=lm,
+        checks=checks,
+    )
+
+
+def format_errors(ate: list[metrics.TrajectoryError], rpe: list[metrics.RelativeError],
+                  map_err: metrics.MapError | None) -> str:
+    """Fixed-width tables of ATE, RPE and map error."""
+    lines = ["ATE            position RMSE [m]   rotation RMSE [deg]"]
+    for a in ate:
+        lines.append(f"  align {a.alignment:<7} {a.position_rmse_m:>17.4f} {a.rotation_rmse_deg:>21.4f}")
+    lines.append("RPE            pairs   trans RMSE [m]   rot RMSE [deg]   trans [%]   rot [deg/m]")
+    for r in rpe:
+        lines.append(f"  {r.label:<11} {r.n_pairs:>6} {r.translation_rmse_m:>16.4f} {r.rotation_rmse_deg:>16.4f}"
+                     f" {r.translation_percent:>11.3f} {r.rotation_deg_per_m:>13.5f}")
+    if map_err is not None:
+        lines.append(f"map            {map_err.n_mapped} landmarks: RMSE {map_err.rmse_m:.4f} m, median "
+                     f"{map_err.median_m:.4f} m, 90% {map_err.p90_m:.4f} m, max {map_err.max_m:.4f} m")
+    return "\n".join(lines)
+
+
+def format_evaluation(ev: RunEvaluation) -> str:
+    """The one-screen report of ``visslam eval``."""
+    cons = C.format_checks(ev.checks)
+    note = ("pose rows: single-run NEES at checkpoints vs chi2(n) (Bonferroni), worst checkpoint shown;"
+            " landmark/nis rows: average of all samples (nis truncated at the gate)")
+    return "\n".join([format_errors([ev.ate, ev.ate_aligned], ev.rpe, ev.map), "", "consistency (alpha = "
+                      f"{ev.checks[0].alpha:g})" if ev.checks else "consistency", cons, note])

@@ -1,0 +1,33 @@
+"""The PNG set of ``visslam eval``: pose errors, NEES, NIS histogram, landmark ellipses."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from visslam.eval.run_eval import POSE_DOF, RunEvaluation, gate_probability
+from visslam.filter.result import FilterResult
+from visslam.io.dataset import GroundTruth
+from visslam.plot.consistency import nees_figure, nis_figure
+from visslam.plot.landmark_errors import landmark_error_figure
+from visslam.plot.pose_errors import pose_error_figure
+from visslam.plot.save import save_png
+
+
+def write_run_plots(result: FilterResult, truth: GroundTruth, ev: RunEvaluation, out_dir: Path,
+                    alpha: float = 0.01) -> list[Path]:
+    """Write the figures of one evaluated run into ``out_dir``; returns the paths written."""
+    out_dir = Path(out_dir)
+    written: list[Path] = []
+    title = f"{result.mode} ({result.n_frames} frames)"
+    if ev.pose_nees:
+        written.append(save_png(pose_error_figure(result.timestamps_s, result.world_T_imu, truth.world_T_imu,
+                                                  result.pose_covariance, title), out_dir / "pose_errors.png"))
+        fig = nees_figure(result.timestamps_s, {b: (v, POSE_DOF[b]) for b, v in ev.pose_nees.items()}, alpha, title)
+        written.append(save_png(fig, out_dir / "nees.png"))
+    if result.nis.size:
+        written.append(save_png(nis_figure(result.nis, 4, gate_probability(result), title), out_dir / "nis.png"))
+    if result.landmark_initialized.any():
+        fig = landmark_error_figure(result.m_world, result.landmark_covariance, result.landmark_initialized,
+                                    result.world_T_imu, truth.m_world, truth.world_T_imu, title)
+        written.append(save_png(fig, out_dir / "landmark_errors.png"))
+    return written
