@@ -1,0 +1,143 @@
+"""Scenario + seed -> :class:`visslam.io.dataset.Dataset` with ground truth.
+
+Randomness comes from ``np.random.SeedSequence(seed).spawn(7)``: one independent
+Generator per concern (see :data:`STREAMS`). With ``map_seed`` the map and trajectory
+streams come from ``map_seed`` instead, so the world stays fixed while every noise and
+track stream follows ``seed`` (Monte Carlo over noise only).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from simgen import noise, trajectory
+from simgen.scenario import CameraConfig, Scenario
+from simgen.tracks import form_tracks
+from simgen.twists import true_twists
+from simgen.visibility import visible_pairs
+from simgen.world import World, build_world
+from visslam.core.stereo import StereoCamera
+from visslam.io.dataset import Dataset, GroundTruth, NoiseParams, Observations, frozen_array
+
+# Order matters: it fixes which child of the SeedSequence feeds which concern.
+STREAMS = ("map", "trajectory", "motion", "pixel", "tracks", "outliers", "bias")
+WORLD_STREAMS = ("map", "trajectory")
+
+
+def streams(seed: int, map_seed: int | None = None) -> dict[str, np.random.Generator]:
+    """Independent Generators per concern; world streams from ``map_seed`` when given."""
+    own = dict(zip(STREAMS, (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(len(STREAMS)))))
+    if map_seed is not None:
+        world = dict(zip(STREAMS, np.random.SeedSequence(map_seed).spawn(len(STREAMS))))
+        own.update({k: np.random.default_rng(world[k]) for k in WORLD_STREAMS})
+    return own
+
+
+def stereo_camera(cfg: CameraConfig) -> StereoCamera:
+    """The rig of a scenario; the default rotation looks along IMU +x (KITTI-like)."""
+    K = np.array([[cfg.fx, 0.0, cfg.cx], [0.0, cfg.fy, cfg.cy], [0.0, 0.0, 1.0]])
+    R = np.array(cfg.imu_R_cam) if cfg.imu_R_cam else np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    imu_T_cam = np.eye(4)
+    imu_T_cam[:3, :3] = R
+    imu_T_cam[:3, 3] = cfg.imu_t_cam_m
+    return StereoCamera(K=frozen_array(K), baseline_m=float(cfg.baseline_m), imu_T_cam=frozen_array(imu_T_cam))
+
+
+def ground_truth_motion(scenario: Scenario, rng: np.random.Generator) -> tuple[NDArray, NDArray]:
+    """Time stamps (N,) and poses (N, 4, 4) from the trajectory stream."""
+    t_s = trajectory.timestamps(scenario.trajectory, rng)
+    return t_s, trajectory.poses(scenario.trajectory, t_s, rng)
+
+
+def generate(
+    scenario: Scenario,
+    seed: int | None = None,
+    *,
+    map_seed: int | None = None,
+    progress: Callable[[float], None] | None = None,
+    world_out: list[World] | None = None,
+) -> Dataset:
+    """Generate the dataset of ``scenario``.
+
+    Parameters
+    ----------
+    scenario : a validated scenario
+    seed : seed of all streams; None = ``scenario.seed``
+    map_seed : if given, map and trajectory streams come from it (the world stays fixed)
+    progress : called with the fraction done in [0, 1]
+    world_out : if given, the generated :class:`World` is appended (for previews)
+
+    Returns
+    -------
+    Dataset whose ground truth, noise parameters, scenario text and seed are filled in.
+    """
+    seed = scenario.seed if seed is None else int(seed)
+    report = progress or (lambda f: None)
+    rng = streams(seed, map_seed)
+    cam_cfg = scenario.camera
+    camera = stereo_camera(cam_cfg)
+
+    t_s, world_T_imu = ground_truth_motion(scenario, rng["trajectory"])
+    report(0.05)
+    world = build_world(scenario, world_T_imu, rng["map"])
+    if world_out is not None:
+        world_out.append(world)
+    report(0.15)
+    N = t_s.shape[0]
+    frame, landmark, z_true = visible_pairs(
+        camera, world_T_imu, world.m_world,
+        width=cam_cfg.width_px, height=cam_cfg.height_px, min_depth=cam_cfg.min_depth_m,
+        max_range=cam_cfg.max_range_m, min_disparity=cam_cfg.min_disparity_px,
+        mesh=world.mesh if scenario.landmarks.occlusion else None,
+    )
+    report(0.75)
+    keep, column = form_tracks(frame, landmark, N, world.m_world.shape[0], scenario.tracks, rng["tracks"])
+    frame, landmark, z_true = frame[keep], landmark[keep], z_true[keep]
+    n_cols = int(column.max()) + 1 if column.size else 0
+    col_landmark = np.zeros(n_cols, dtype=np.int64)
+    col_landmark[column] = landmark
+    # the dataset's order: by frame, then column (the same order Observations uses)
+    order = np.lexsort((column, frame))
+    frame, column, z_true = frame[order], column[order], z_true[order]
+    sigma_px = np.array(cam_cfg.noise_sigma_px)
+    z = noise.pixel_noise(z_true, sigma_px, rng["pixel"])
+    z, is_outlier = noise.outliers(z, cam_cfg, rng["outliers"])
+    report(0.85)
+
+    u_true = true_twists(world_T_imu, t_s)
+    tau = np.append(np.diff(t_s), 0.0)
+    bias = noise.imu_bias(scenario.imu, tau, rng["bias"])
+    u_meas = noise.imu_measurements(u_true, bias, scenario.imu, rng["motion"])
+
+    observations = Observations.from_arrays(frame, column, z, N, n_cols)
+    gt = GroundTruth(
+        world_T_imu=frozen_array(world_T_imu),
+        m_world=frozen_array(world.m_world[col_landmark].reshape(n_cols, 3)),
+        linear_velocity_imu=frozen_array(u_true[:, :3]),
+        angular_velocity_imu=frozen_array(u_true[:, 3:]),
+        outlier=frozen_array(is_outlier, np.bool_),
+        bias_linear_velocity=None if bias is None else frozen_array(bias[:, :3]),
+        bias_angular_velocity=None if bias is None else frozen_array(bias[:, 3:]),
+    )
+    params = NoiseParams(
+        sigma_linear_velocity=frozen_array(scenario.imu.noise_sigma_v),
+        sigma_angular_velocity=frozen_array(scenario.imu.noise_sigma_w),
+        sigma_pixel=frozen_array(sigma_px),
+        outlier_fraction=float(cam_cfg.outlier_fraction),
+    )
+    report(1.0)
+    return Dataset(
+        timestamps_s=frozen_array(t_s),
+        linear_velocity_imu=frozen_array(u_meas[:, :3]),
+        angular_velocity_imu=frozen_array(u_meas[:, 3:]),
+        camera=camera,
+        observations=observations,
+        format=scenario.output.format,  # type: ignore[arg-type]
+        ground_truth=gt,
+        noise=params,
+        scenario_toml=scenario.text,
+        seed=seed,
+    )

@@ -1,0 +1,12 @@
+"""Entry point ``visslam.generators: simgen`` so visslam can generate data without importing simgen."""
+
+from __future__ import annotations
+
+from simgen.generate import generate as _generate
+from simgen.scenario import load_scenario
+from visslam.io.dataset import Dataset
+
+
+def generate(scenario_path: str, *, seed: int, map_seed: int | None = None) -> Dataset:
+    """Load the scenario file and generate its dataset with ``seed`` (and ``map_seed``)."""
+    return _generate(load_scenario(scenario_path), seed, map_seed=map_seed)

@@ -1,0 +1,71 @@
+"""Turn per-frame visibility into feature tracks the way a real front end would.
+
+A track (one landmark column of the course file) is one contiguous run of frames. It
+ends when the landmark leaves view, after ``max_length_frames``, by random drop-out, or
+when the per-frame cap pushes it out; a later re-detection of the same physical landmark
+starts a new column. Columns are numbered in order of their first frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from simgen.scenario import TracksConfig
+
+
+def form_tracks(frame: NDArray[np.int64], landmark: NDArray[np.int64], n_frames: int, n_landmarks: int,
+                cfg: TracksConfig, rng: np.random.Generator) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Select observations and give each its column.
+
+    Parameters
+    ----------
+    frame, landmark : (P,) visible pairs sorted by frame then landmark
+    n_frames, n_landmarks : N and the number of physical landmarks L
+    cfg : track limits
+    rng : the tracks random stream
+
+    Returns
+    -------
+    keep : (Q,) indices into the visible pairs that become observations (increasing)
+    column : (Q,) column of each kept observation; columns start in frame order
+    """
+    start = np.searchsorted(frame, np.arange(n_frames + 1))
+    col_of = np.full(n_landmarks, -1, dtype=np.int64)  # running column of each landmark, -1 = none
+    length = np.zeros(n_landmarks, dtype=np.int64)
+    active = np.zeros(0, dtype=np.int64)  # landmarks with a running track after the last frame
+    keep_parts, col_parts = [], []
+    next_col = 0
+    for k in range(n_frames):
+        idx = np.arange(start[k], start[k + 1])
+        lms = landmark[idx]
+        running = col_of[lms] >= 0
+        cont = running.copy()
+        if cfg.max_length_frames > 0:
+            cont &= length[lms] < cfg.max_length_frames
+        if cfg.dropout_probability > 0:
+            cont &= rng.random(lms.shape[0]) >= cfg.dropout_probability
+        cont_i = np.flatnonzero(cont)
+        new_i = np.flatnonzero(~running)  # a track that just ended cannot restart in this frame
+        if cfg.max_per_frame > 0:
+            if cont_i.size > cfg.max_per_frame:
+                cont_i = np.sort(rng.choice(cont_i, cfg.max_per_frame, replace=False))
+            free = cfg.max_per_frame - cont_i.size
+            if new_i.size > free:
+                new_i = np.sort(rng.choice(new_i, free, replace=False))
+        new_cols = np.arange(next_col, next_col + new_i.size)
+        next_col += new_i.size
+        cont_l, new_l = lms[cont_i], lms[new_i]
+        cont_cols = col_of[cont_l]
+        col_of[active] = -1  # every other running track ends here
+        col_of[cont_l] = cont_cols
+        col_of[new_l] = new_cols
+        keep_parts.append(idx[np.concatenate([cont_i, new_i])])
+        col_parts.append(np.concatenate([cont_cols, new_cols]))
+        length[cont_l] += 1
+        length[new_l] = 1
+        active = np.concatenate([cont_l, new_l])
+    keep = np.concatenate(keep_parts) if keep_parts else np.zeros(0, np.int64)
+    column = np.concatenate(col_parts) if col_parts else np.zeros(0, np.int64)
+    order = np.argsort(keep, kind="stable")
+    return keep[order], column[order]

@@ -1,0 +1,183 @@
+"""The static world: landmark positions and the scene mesh that can hide them.
+
+Landmarks are the union of (a) random points in a corridor along the path, (b) points
+sampled on the scene mesh surface (built-in urban canyon and/or a user mesh file) and
+(c) fixed points from the scenario. Only the map random stream is used here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from numpy.typing import NDArray
+
+from simgen.errors import ScenarioError
+from simgen.scenario import LandmarksConfig, Scenario
+
+
+@dataclass(frozen=True)
+class World:
+    """Landmarks and occluders.
+
+    Attributes
+    ----------
+    m_world : (L, 3) physical landmark positions
+    mesh : the scene mesh (occluder and surface of sampled points), or None
+    footprints : (B, 4, 2) corners of the urban-canyon buildings seen from above (for previews)
+    """
+
+    m_world: NDArray[np.float64]
+    mesh: trimesh.Trimesh | None
+    footprints: NDArray[np.float64]
+
+
+def path_polyline(world_T_imu: NDArray, extend_m: float) -> NDArray[np.float64]:
+    """(K, 3) IMU positions without repeats (stops), extended straight by ``extend_m`` at both ends."""
+    p = world_T_imu[:, :3, 3]
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(p, axis=0), axis=1) > 1e-3])
+    p = p[keep]
+    if p.shape[0] == 1:  # a vehicle that never moves: extend along its heading
+        fwd = world_T_imu[0, :3, 0]
+        p = np.vstack([p, p + fwd])
+    if extend_m > 0:
+        d0 = _unit(p[0] - p[1])
+        d1 = _unit(p[-1] - p[-2])
+        p = np.vstack([p[0] + extend_m * d0, p, p[-1] + extend_m * d1])
+    return p
+
+
+def _unit(v: NDArray) -> NDArray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+
+
+def _frames_along(path: NDArray, s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """Point (n, 3), unit tangent (n, 3) and horizontal left normal (n, 3) at arc lengths ``s``."""
+    seg = path[1:] - path[:-1]
+    seg_len = np.linalg.norm(seg, axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg_len)])
+    i = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(seg) - 1)
+    frac = ((s - arc[i]) / np.maximum(seg_len[i], 1e-12))[:, None]
+    point = path[i] + frac * seg[i]
+    tangent = _unit(seg[i])
+    left = _unit(np.stack([-tangent[:, 1], tangent[:, 0], np.zeros(len(s))], axis=1))
+    return point, tangent, left
+
+
+def path_length(path: NDArray) -> float:
+    return float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+
+
+def corridor_points(path: NDArray, cfg: LandmarksConfig, rng: np.random.Generator) -> NDArray[np.float64]:
+    """(L, 3) points at uniform arc length, random side, lateral distance and height."""
+    L = path_length(path)
+    n = int(rng.poisson(cfg.corridor_density_per_m * L)) if cfg.corridor_density_per_m > 0 else 0
+    s = rng.uniform(0.0, L, n)
+    side = rng.choice([-1.0, 1.0], n)
+    lateral = rng.uniform(*cfg.lateral_m, n) * side
+    height = rng.uniform(*cfg.height_m, n)
+    point, _, left = _frames_along(path, s)
+    return point + lateral[:, None] * left + height[:, None] * np.array([0.0, 0.0, 1.0])
+
+
+def urban_canyon(path: NDArray, cfg: LandmarksConfig, rng: np.random.Generator) -> tuple[trimesh.Trimesh, NDArray]:
+    """Box buildings of random size along both sides of the path plus a road-strip ground.
+
+    Buildings whose footprint comes closer than half the setback to any path point are
+    dropped, so the road stays free on the inside of turns and at crossings.
+
+    Returns
+    -------
+    mesh : the buildings and ground in one mesh
+    footprints : (B, 4, 2) building corners seen from above
+    """
+    L = path_length(path)
+    boxes, footprints = [], []
+    path_xy = path[:, :2]
+    for side in (1.0, -1.0):
+        s = rng.uniform(0.0, cfg.building_gap_m[1])
+        while s < L:
+            length = rng.uniform(*cfg.building_length_m)
+            depth = rng.uniform(*cfg.building_depth_m)
+            height = rng.uniform(*cfg.building_height_m)
+            centre_s = s + length / 2
+            s += length + rng.uniform(*cfg.building_gap_m)
+            if centre_s > L:
+                break
+            point, tangent, left = _frames_along(path, np.array([centre_s]))
+            t_xy = _unit(tangent[0, :2])
+            n_xy = left[0, :2]
+            c_xy = point[0, :2] + side * (cfg.setback_m + depth / 2) * n_xy
+            # path points in the box frame: keep the box only if the road stays clear of it
+            rel = path_xy - c_xy
+            a, b = np.abs(rel @ t_xy), np.abs(rel @ n_xy)
+            if np.any((a < length / 2 + cfg.setback_m / 2) & (b < depth / 2 + cfg.setback_m / 2)):
+                continue
+            T = np.eye(4)
+            T[:2, 0], T[:2, 1] = t_xy, n_xy
+            T[:3, 3] = [c_xy[0], c_xy[1], cfg.ground_z_m + height / 2]
+            boxes.append(trimesh.creation.box(extents=(length, depth, height), transform=T))
+            corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * [length / 2, depth / 2]
+            footprints.append(c_xy + corners[:, :1] * t_xy + corners[:, 1:] * n_xy)
+    meshes = boxes + [road_strip(path, cfg.setback_m, cfg.ground_z_m)]
+    return trimesh.util.concatenate(meshes), np.array(footprints).reshape(-1, 4, 2)
+
+
+def road_strip(path: NDArray, half_width: float, z: float) -> trimesh.Trimesh:
+    """A flat ground ribbon of half width ``half_width`` following the path at height ``z``."""
+    _, tangent, left = _frames_along(path, np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]))
+    centre = path.copy()
+    centre[:, 2] = z
+    verts = np.concatenate([centre + half_width * left, centre - half_width * left])
+    K = path.shape[0]
+    i = np.arange(K - 1)
+    faces = np.concatenate([np.stack([i, i + K, i + 1], axis=1), np.stack([i + 1, i + K, i + K + 1], axis=1)])
+    return trimesh.Trimesh(vertices=verts, faces=faces, process=False)
+
+
+def user_mesh(path: Path, cfg: LandmarksConfig, source: str) -> trimesh.Trimesh:
+    """Load a mesh file (obj, ply, stl, glb; scenes are flattened), scaled and translated."""
+    try:
+        loaded = trimesh.load(str(path), force="mesh")
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        raise ScenarioError(source, "landmarks.mesh_file", f"cannot load mesh {path} ({exc})") from None
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise ScenarioError(source, "landmarks.mesh_file", f"{path} holds no triangles")
+    mesh = loaded.copy()
+    mesh.apply_scale(cfg.mesh_scale)
+    mesh.apply_translation(cfg.mesh_translation_m)
+    return mesh
+
+
+def surface_points(mesh: trimesh.Trimesh, density_per_m2: float, rng: np.random.Generator) -> NDArray[np.float64]:
+    """(L, 3) points uniform over the area of the faces that do not face down."""
+    up = mesh.face_normals[:, 2] > -0.5
+    area = mesh.area_faces * up
+    total = float(area.sum())
+    n = int(rng.poisson(density_per_m2 * total)) if density_per_m2 > 0 and total > 0 else 0
+    if n == 0:
+        return np.zeros((0, 3))
+    points, _ = trimesh.sample.sample_surface(mesh, n, face_weight=area, seed=rng)
+    return np.asarray(points, dtype=np.float64)
+
+
+def build_world(scenario: Scenario, world_T_imu: NDArray, rng: np.random.Generator) -> World:
+    """Landmarks and scene mesh of ``scenario`` around the trajectory (N, 4, 4)."""
+    cfg = scenario.landmarks
+    path = path_polyline(world_T_imu, cfg.extend_m)
+    parts = [corridor_points(path, cfg, rng)]
+    meshes, footprints = [], np.zeros((0, 4, 2))
+    if cfg.urban_canyon:
+        canyon, footprints = urban_canyon(path, cfg, rng)
+        meshes.append(canyon)
+    mesh_path = scenario.mesh_path()
+    if mesh_path is not None:
+        meshes.append(user_mesh(mesh_path, cfg, scenario.source))
+    mesh = trimesh.util.concatenate(meshes) if meshes else None
+    if mesh is not None:
+        parts.append(surface_points(mesh, cfg.surface_density_per_m2, rng))
+    if cfg.points_m:
+        parts.append(np.array(cfg.points_m, dtype=np.float64))
+    return World(m_world=np.concatenate(parts, axis=0), mesh=mesh, footprints=footprints)
