@@ -1,0 +1,1 @@
+"""Checks of a dataset from the data alone (the ``visslam doctor`` command)."""

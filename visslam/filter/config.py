@@ -1,0 +1,101 @@
+"""Options of a filter run (everything except the data), loadable from TOML and CLI flags."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+from scipy.stats import chi2
+
+from visslam.errors import ConfigError
+from visslam.filter.noise import NoiseConfig, noise_overrides_from_toml, read_toml
+
+PoseSource = Literal["deadreckoning", "truth"]
+ExtrinsicFix = Literal["none", "flip", "auto"]
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Filter options.
+
+    Attributes
+    ----------
+    noise : NoiseConfig, the W and V the filter assumes
+    gate_probability : probability of the per-landmark chi-square gate (4 dof) on the NIS;
+        an observation whose NIS exceeds its quantile is rejected as an outlier
+    min_disparity_px : observations with disparity ``uL - uR`` at or below this are skipped
+        (neither triangulated nor used as updates: their depth is unobservable)
+    min_depth_m : an update is skipped when the landmark's predicted depth is below this
+        (point behind or at the camera, where the projection Jacobian is meaningless)
+    fix_extrinsic : "none", "flip" (``imu_T_cam = diag(1,-1,-1,1) imu_T_cam``) or "auto"
+        (apply the doctor's verdict); applied by :func:`visslam.filter.run.run_filter`
+    poses : pose source in mapping mode: dead reckoning or the file's ground truth
+    initial_pose_sigma : std of the initial pose error (m and rad) in predict and SLAM; the
+        first pose defines the world frame, so the default is a tiny value that only keeps
+        the covariance positive definite
+    """
+
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    gate_probability: float = 0.999
+    min_disparity_px: float = 1.0
+    min_depth_m: float = 0.1
+    fix_extrinsic: ExtrinsicFix = "none"
+    poses: PoseSource = "deadreckoning"
+    initial_pose_sigma: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.gate_probability <= 1.0:
+            raise ConfigError(f"gate_probability must be in (0, 1], got {self.gate_probability}")
+        if not self.min_disparity_px >= 0.0:
+            raise ConfigError(f"min_disparity_px must be >= 0, got {self.min_disparity_px}")
+        if not self.min_depth_m > 0.0:
+            raise ConfigError(f"min_depth_m must be > 0, got {self.min_depth_m}")
+        if self.fix_extrinsic not in ("none", "flip", "auto"):
+            raise ConfigError(f"fix_extrinsic must be none, flip or auto, got {self.fix_extrinsic!r}")
+        if self.poses not in ("deadreckoning", "truth"):
+            raise ConfigError(f"poses must be deadreckoning or truth, got {self.poses!r}")
+        if not self.initial_pose_sigma >= 0.0:
+            raise ConfigError(f"initial_pose_sigma must be >= 0, got {self.initial_pose_sigma}")
+
+    @property
+    def gate_threshold(self) -> float:
+        """NIS threshold: the chi-square (4 dof) quantile at ``gate_probability`` (inf at 1)."""
+        return float(chi2.ppf(self.gate_probability, 4)) if self.gate_probability < 1.0 else float("inf")
+
+    def with_options(self, options: Mapping[str, Any], source: str) -> "FilterConfig":
+        """A copy with top-level options replaced, naming ``source`` on unknown fields."""
+        if not options:
+            return self
+        known = {f.name for f in fields(self)} - {"noise"}
+        unknown = set(options) - known
+        if unknown:
+            raise ConfigError(f"{source}: unknown filter option(s) {sorted(unknown)}; expected {sorted(known)}")
+        try:
+            return replace(self, **options)
+        except TypeError as exc:
+            raise ConfigError(f"{source}: {exc}") from None
+
+
+def load_config(path: str | Path, base: FilterConfig) -> FilterConfig:
+    """Apply a TOML config file to ``base``: a ``[noise]`` table and a ``[filter]`` table.
+
+    Example::
+
+        [noise]
+        sigma_linear_velocity = 0.2        # or [0.2, 0.1, 0.1]
+        sigma_angular_velocity = 0.01
+        sigma_pixel = 1.0                  # or 4 values for uL, vL, uR, vR
+        [filter]
+        gate_probability = 0.999
+        min_disparity_px = 1.0
+    """
+    doc = read_toml(path)
+    unknown = set(doc) - {"noise", "filter"}
+    if unknown:
+        raise ConfigError(f"{path}: unknown table(s) {sorted(unknown)}; expected [noise] and [filter]")
+    noise = base.noise.with_overrides(noise_overrides_from_toml(doc, path), source=f"toml")
+    options = doc.get("filter", {})
+    if not isinstance(options, Mapping):
+        raise ConfigError(f"{path}: [filter] must be a table")
+    return replace(base, noise=noise).with_options(dict(options), source=str(path))

@@ -1,0 +1,102 @@
+"""A dense joint EKF over the pose and ALL landmarks (6 + 3M), never marginalizing.
+
+For tests only: it is the textbook filter the marginalizing one must reproduce (poses equal
+to round-off). Written plainly, with full matrices, so it shares no bookkeeping with
+:mod:`visslam.filter.slam`; it applies the same rules (same skip, gate, initialization and
+update order per frame). Cost grows with M^3 per frame: small datasets only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from visslam.core import se3
+from visslam.core.stereo import camera_points, observation_jacobians, triangulate_world
+from visslam.filter.config import FilterConfig
+from visslam.io.dataset import Dataset
+
+
+def run_dense_reference(
+    dataset: Dataset, config: FilterConfig, world_T_imu0: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Run the dense SLAM EKF.
+
+    Returns
+    -------
+    world_T_imu : (N, 4, 4) pose means, pose_covariance : (N, 6, 6),
+    m_world : (M, 3) final landmark means (NaN where never initialized),
+    P : (6 + 3M, 6 + 3M) final joint covariance
+    """
+    ds, cam = dataset, dataset.camera
+    N, M = ds.n_frames, ds.n_landmarks
+    n = 6 + 3 * M
+    V = config.noise.pixel_noise()
+    gate = config.gate_threshold
+    mu = np.array(world_T_imu0, dtype=float)
+    m = np.full((M, 3), np.nan)
+    init = np.zeros(M, bool)
+    P = np.zeros((n, n))
+    P[:6, :6] = config.initial_pose_sigma**2 * np.eye(6)
+    poses, covs = np.empty((N, 4, 4)), np.empty((N, 6, 6))
+    twists, tau = ds.twists_imu, ds.tau_s
+    for k in range(N):
+        if k > 0:
+            u, t = twists[k - 1], float(tau[k - 1])
+            mu = mu @ se3.exp(t * u)
+            F = np.eye(n)
+            F[:6, :6] = se3.transition(u, t)
+            Q = np.zeros((n, n))
+            Q[:6, :6] = config.noise.process_noise(t)
+            P = F @ P @ F.T + Q  # P = F P F' + Q
+        lm, z = ds.observations.at_frame(k)
+        usable = np.all(np.isfinite(z), axis=1) & (z[:, 0] - z[:, 2] > config.min_disparity_px)
+
+        # update with landmarks already in the state
+        cand = [i for i in range(lm.size) if usable[i] and init[lm[i]]]
+        cand = [i for i in cand if camera_points(cam, mu, m[lm[i]])[2] > config.min_depth_m]
+        accepted = []
+        rows_H, rows_r = [], []
+        for i in cand:
+            j = lm[i]
+            zh, Hp, Hl = observation_jacobians(cam, mu, m[j][None])
+            H = np.zeros((4, n))
+            H[:, :6] = Hp[0]
+            H[:, 6 + 3 * j:9 + 3 * j] = Hl[0]
+            r = z[i] - zh[0]
+            S_i = H @ P @ H.T + V
+            if r @ np.linalg.solve(S_i, r) <= gate:
+                accepted.append(i)
+                rows_H.append(H)
+                rows_r.append(r)
+        if accepted:
+            H = np.vstack(rows_H)
+            r = np.concatenate(rows_r)
+            R = np.kron(np.eye(len(accepted)), V)
+            S = H @ P @ H.T + R  # S = H P H' + R
+            K = P @ H.T @ np.linalg.inv(S)  # K = P H' S^-1
+            A = np.eye(n) - K @ H
+            P = A @ P @ A.T + K @ R @ K.T  # Joseph form
+            P = 0.5 * (P + P.T)
+            dx = K @ r
+            mu = mu @ se3.exp(dx[:6])
+            m[init] = m[init] + dx[6:].reshape(M, 3)[init]
+
+        # initialize new landmarks, augmenting P with the cross-covariance with the pose
+        for i in range(lm.size):
+            j = lm[i]
+            if not usable[i] or init[j]:
+                continue
+            mw, Gp, Gz, valid = triangulate_world(cam, mu, z[i][None], config.min_disparity_px)
+            if not valid[0] or not np.all(np.isfinite(mw)):
+                continue
+            G = np.zeros((3, n))
+            G[:, :6] = Gp[0]
+            c = slice(6 + 3 * j, 9 + 3 * j)
+            P[c, :] = G @ P
+            P[:, c] = P[c, :].T
+            P[c, c] = Gp[0] @ P[:6, :6] @ Gp[0].T + Gz[0] @ V @ Gz[0].T
+            m[j] = mw[0]
+            init[j] = True
+        poses[k], covs[k] = mu, P[:6, :6]
+    return poses, covs, m, P

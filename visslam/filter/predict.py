@@ -1,0 +1,89 @@
+"""EKF prediction on SE(3) from IMU twists: ``mu <- mu exp(tau u^)``, ``P <- F P F' + W``.
+
+Right-perturbation error ``T_true = mu exp(xi^)`` with ``F = exp(-tau ad(u))`` from
+:func:`visslam.core.se3.transition` (closed form, no matrix exponential).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from visslam.core import se3
+
+
+def predict_mean(mu: NDArray[np.float64], u: NDArray[np.float64], tau: float) -> NDArray[np.float64]:
+    """Pose mean after one step: ``mu exp(tau u^)``; mu (4, 4), u (6,) ``[v; w]``."""
+    return mu @ se3.exp(tau * np.asarray(u))
+
+
+def predict_joint_covariance(
+    P: NDArray[np.float64], u: NDArray[np.float64], tau: float, W: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Covariance of a joint state ``[pose (6); landmarks (3L)]`` after one step.
+
+    Landmarks are static, so only the pose rows and columns change:
+    ``P_pp <- F P_pp F' + W`` and ``P_pl <- F P_pl``.
+
+    Parameters
+    ----------
+    P : (6 + 3L, 6 + 3L)
+    u : (6,) twist, tau : step (s), W : (6, 6) process noise
+
+    Returns
+    -------
+    (6 + 3L, 6 + 3L) new array
+    """
+    F = se3.transition(u, tau)
+    out = P.copy()
+    FP = F @ P[:6]  # (6, n): F P_pp and F P_pl
+    out[:6] = FP
+    out[:, :6] = FP.T
+    out[:6, :6] = FP[:, :6] @ F.T + W  # P_pp = F P_pp F' + W
+    out[:6, :6] = 0.5 * (out[:6, :6] + out[:6, :6].T)
+    return out
+
+
+def dead_reckoning(
+    world_T_imu0: NDArray[np.float64], twists: NDArray[np.float64], tau_s: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Integrate twists from ``world_T_imu0``: ``T[k+1] = T[k] exp(tau_k u_k^)``.
+
+    Parameters
+    ----------
+    world_T_imu0 : (4, 4) first pose
+    twists : (N, 6) measured twists ``[v; w]``
+    tau_s : (N,) step of each twist column (the last is unused)
+
+    Returns
+    -------
+    (N, 4, 4) poses
+    """
+    n = twists.shape[0]
+    steps = se3.exp(tau_s[:, None] * twists)  # batched closed-form exponentials
+    T = np.empty((n, 4, 4))
+    T[0] = world_T_imu0
+    for k in range(1, n):  # a cumulative product; 4x4 matmuls are cheap
+        T[k] = T[k - 1] @ steps[k - 1]
+    return T
+
+
+def predict_covariances(
+    P0: NDArray[np.float64], twists: NDArray[np.float64], tau_s: NDArray[np.float64], W: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Pose covariances of dead reckoning, (N, 6, 6).
+
+    Parameters
+    ----------
+    P0 : (6, 6) initial covariance
+    twists : (N, 6), tau_s : (N,)
+    W : (N, 6, 6) process noise of each step
+    """
+    n = twists.shape[0]
+    F = se3.transition(twists, tau_s)  # (N, 6, 6)
+    P = np.empty((n, 6, 6))
+    P[0] = P0
+    for k in range(1, n):
+        Pk = F[k - 1] @ P[k - 1] @ F[k - 1].T + W[k - 1]  # P = F P F' + W
+        P[k] = 0.5 * (Pk + Pk.T)
+    return P

@@ -1,0 +1,149 @@
+"""Run a filter mode over a whole dataset and collect a :class:`FilterResult`."""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from dataclasses import replace
+from typing import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from visslam.core.stereo import StereoCamera
+from visslam.errors import ConfigError, DatasetError
+from visslam.filter.config import FilterConfig
+from visslam.filter.mapping import MappingFilter
+from visslam.filter.predict import dead_reckoning, predict_covariances
+from visslam.filter.result import MODES, FilterResult
+from visslam.filter.slam import SlamFilter
+from visslam.io.dataset import Dataset
+
+try:  # optional: per-frame matrices are a few hundred rows, where BLAS threads cost more than they gain
+    from threadpoolctl import threadpool_limits
+except ImportError:  # pragma: no cover
+    threadpool_limits = None
+
+Progress = Callable[[int, int], None]  # called with (frames done, total)
+
+# Rotation by pi about the IMU x axis: maps a y-right/z-down body frame to y-left/z-up.
+FLIP = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+def flip_extrinsic(dataset: Dataset) -> Dataset:
+    """The dataset with ``imu_T_cam = diag(1, -1, -1, 1) @ imu_T_cam`` (the mirrored-extrinsic fix)."""
+    cam = dataset.camera
+    return replace(dataset, camera=StereoCamera(cam.K, cam.baseline_m, FLIP @ cam.imu_T_cam))
+
+
+def resolve_extrinsic(dataset: Dataset, fix: str) -> tuple[Dataset, str]:
+    """Apply ``fix`` ("none", "flip", "auto") and return the dataset and a description.
+
+    "auto" runs the extrinsic doctor and flips only when it reports a mirrored extrinsic.
+    """
+    if fix == "none":
+        return dataset, "none"
+    if fix == "flip":
+        return flip_extrinsic(dataset), "flip"
+    if fix == "auto":
+        from visslam.diagnostics.extrinsic import diagnose
+
+        report = diagnose(dataset)
+        if report.verdict == "mirrored":
+            return flip_extrinsic(dataset), f"auto: flipped (doctor: mirrored, slope {report.slope:+.2f})"
+        return dataset, f"auto: unchanged (doctor: {report.verdict}, slope {report.slope:+.2f})"
+    raise ConfigError(f"fix_extrinsic must be none, flip or auto, got {fix!r}")
+
+
+def initial_pose(dataset: Dataset) -> NDArray[np.float64]:
+    """The first pose defines the world frame: ground truth's first pose when present, else identity."""
+    if dataset.ground_truth is not None:
+        return np.array(dataset.ground_truth.world_T_imu[0], dtype=float)
+    return np.eye(4)
+
+
+def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Progress | None = None) -> FilterResult:
+    """Run ``mode`` ("predict", "mapping" or "slam") over every frame and feature.
+
+    Parameters
+    ----------
+    dataset : Dataset
+    mode : one of :data:`visslam.filter.result.MODES`
+    config : FilterConfig (noise, gate, extrinsic fix, mapping pose source)
+    progress : optional callback ``progress(done, total)``
+
+    Returns
+    -------
+    FilterResult
+    """
+    if mode not in MODES:
+        raise ConfigError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    if mode == "mapping" and config.poses == "truth" and dataset.ground_truth is None:
+        raise DatasetError(dataset.path or "<dataset>", "gt_world_T_imu", "mapping with --poses truth needs ground truth")
+    t_start = time.perf_counter()
+    dataset, fix_info = resolve_extrinsic(dataset, config.fix_extrinsic)
+    N, M = dataset.n_frames, dataset.n_landmarks
+    twists, tau = dataset.twists_imu, dataset.tau_s
+    mu0 = initial_pose(dataset)
+    frame_time = np.zeros(N)
+    info = {"noise": config.noise.describe(), "fix_extrinsic": fix_info,
+            "gate_probability": f"{config.gate_probability:g}", "min_disparity_px": f"{config.min_disparity_px:g}"}
+
+    if mode == "predict" or (mode == "mapping" and config.poses == "deadreckoning"):
+        poses = dead_reckoning(mu0, twists, tau)
+    if mode == "predict":
+        W = np.stack([config.noise.process_noise(t) for t in tau])
+        cov = predict_covariances(config.initial_pose_sigma**2 * np.eye(6), twists, tau, W)
+        frame_time[:] = (time.perf_counter() - t_start) / N
+        if progress:
+            progress(N, N)
+        nan3 = np.full((M, 3), np.nan)
+        return FilterResult(
+            mode=mode, timestamps_s=dataset.timestamps_s.copy(), world_T_imu=poses, pose_covariance=cov,
+            m_world=nan3, landmark_covariance=np.full((M, 3, 3), np.nan), landmark_initialized=np.zeros(M, bool),
+            n_updates=np.zeros(N, np.int64), n_rejected=np.zeros(N, np.int64), n_skipped=np.zeros(N, np.int64),
+            n_initialized=np.zeros(N, np.int64), nis=np.zeros(0), nis_frame=np.zeros(0, np.int64),
+            nis_landmark=np.zeros(0, np.int64), frame_time_s=frame_time,
+            wall_time_s=time.perf_counter() - t_start, info=info)
+
+    if mode == "mapping":
+        if config.poses == "truth":
+            poses = np.array(dataset.ground_truth.world_T_imu, dtype=float)
+        info["poses"] = config.poses
+        flt: MappingFilter | SlamFilter = MappingFilter(dataset, config, poses)
+        pose_cov = np.zeros((N, 6, 6))
+    else:
+        flt = SlamFilter(dataset, config, mu0)
+        poses = np.empty((N, 4, 4))
+        pose_cov = np.empty((N, 6, 6))
+    every = max(1, N // 100)
+    with single_threaded_blas():
+        _loop(flt, mode, poses, pose_cov, frame_time, progress, every)
+    flt.finish()
+    nis, nis_frame, nis_landmark = flt.counts.nis_arrays()
+    c = flt.counts
+    return FilterResult(
+        mode=mode, timestamps_s=dataset.timestamps_s.copy(), world_T_imu=poses, pose_covariance=pose_cov,
+        m_world=flt.m_world, landmark_covariance=flt.landmark_covariance, landmark_initialized=flt.initialized.copy(),
+        n_updates=c.n_updates, n_rejected=c.n_rejected, n_skipped=c.n_skipped, n_initialized=c.n_initialized,
+        nis=nis, nis_frame=nis_frame, nis_landmark=nis_landmark, frame_time_s=frame_time,
+        wall_time_s=time.perf_counter() - t_start, info=info)
+
+
+def single_threaded_blas() -> contextlib.AbstractContextManager:
+    """Limit BLAS to one thread when threadpoolctl is available (faster for these sizes)."""
+    return threadpool_limits(1) if threadpool_limits is not None else contextlib.nullcontext()
+
+
+def _loop(flt: MappingFilter | SlamFilter, mode: str, poses: NDArray, pose_cov: NDArray,
+          frame_time: NDArray, progress: Progress | None, every: int) -> None:
+    N = frame_time.shape[0]
+    for k in range(N):
+        t0 = time.perf_counter()
+        flt.step(k)
+        if mode == "slam":
+            poses[k] = flt.state.world_T_imu
+            pose_cov[k] = flt.state.P[:6, :6]
+        frame_time[k] = time.perf_counter() - t0
+        if progress and (k % every == 0 or k == N - 1):
+            progress(k + 1, N)

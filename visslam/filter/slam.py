@@ -1,0 +1,135 @@
+"""The joint VI-SLAM EKF over the pose and the active landmarks, stepped frame by frame.
+
+Per frame k: predict with twist k-1; marginalize landmarks whose track ended (the data
+says when: a column's last observed frame); update with the observations of landmarks in
+the state (one batched, gated update); then initialize the newly seen landmarks from the
+updated pose. The observation that initializes a landmark is not used as an update.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from visslam.filter.config import FilterConfig
+from visslam.filter.initialize import augment, triangulate_new
+from visslam.filter.predict import predict_joint_covariance, predict_mean
+from visslam.filter.state import JointState
+from visslam.filter.update import in_front, joint_update, usable
+from visslam.io.dataset import Dataset
+
+
+def last_observed_frame(dataset: Dataset) -> NDArray[np.int64]:
+    """(M,) last frame each landmark column is observed in (-1 if never)."""
+    last = np.full(dataset.n_landmarks, -1, dtype=np.int64)
+    obs = dataset.observations
+    last[obs.landmark] = obs.frame  # rows are sorted by frame: the last write wins
+    return last
+
+
+class FrameCounts:
+    """Per-frame counters and NIS records of a run, preallocated."""
+
+    def __init__(self, n_frames: int) -> None:
+        self.n_updates = np.zeros(n_frames, np.int64)
+        self.n_rejected = np.zeros(n_frames, np.int64)
+        self.n_skipped = np.zeros(n_frames, np.int64)
+        self.n_initialized = np.zeros(n_frames, np.int64)
+        self._nis: list[NDArray] = []
+        self._nis_frame: list[NDArray] = []
+        self._nis_landmark: list[NDArray] = []
+
+    def record_nis(self, k: int, landmarks: NDArray[np.int64], nis: NDArray[np.float64]) -> None:
+        self._nis.append(nis)
+        self._nis_frame.append(np.full(nis.shape[0], k, np.int64))
+        self._nis_landmark.append(np.asarray(landmarks, np.int64))
+
+    def nis_arrays(self) -> tuple[NDArray, NDArray, NDArray]:
+        if not self._nis:
+            return np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64)
+        return np.concatenate(self._nis), np.concatenate(self._nis_frame), np.concatenate(self._nis_landmark)
+
+
+class SlamFilter:
+    """Marginalizing joint EKF; call :meth:`step` for k = 0..N-1 in order.
+
+    Attributes
+    ----------
+    state : JointState after the last step
+    m_world : (M, 3) map so far (marginalized landmarks final; NaN where not initialized)
+    landmark_covariance : (M, 3, 3) marginal covariances at marginalization
+    initialized : (M,) bool
+    counts : FrameCounts
+    """
+
+    def __init__(self, dataset: Dataset, config: FilterConfig, world_T_imu0: NDArray[np.float64]) -> None:
+        self.ds, self.cfg = dataset, config
+        M = dataset.n_landmarks
+        self.state = JointState.initial(world_T_imu0, config.initial_pose_sigma**2 * np.eye(6))
+        self.m_world = np.full((M, 3), np.nan)
+        self.landmark_covariance = np.full((M, 3, 3), np.nan)
+        self.initialized = np.zeros(M, bool)
+        self.counts = FrameCounts(dataset.n_frames)
+        self._last = last_observed_frame(dataset)
+        self._slot = np.full(M, -1, np.int64)  # landmark column -> position in the state
+        self._twists, self._tau = dataset.twists_imu, dataset.tau_s
+        self._v = config.noise.pixel_variance
+        self._gate = config.gate_threshold
+
+    def _set_state(self, state: JointState) -> None:
+        self._slot[self.state.ids] = -1
+        self._slot[state.ids] = np.arange(state.n_active)
+        self.state = state
+
+    def _store(self, mask: NDArray[np.bool_]) -> None:
+        """Copy the active landmarks where ``mask`` into the map (their final estimate)."""
+        s = self.state
+        ids = s.ids[mask]
+        self.m_world[ids] = s.m_world[mask]
+        self.landmark_covariance[ids] = s.landmark_covariances()[mask]
+
+    def step(self, k: int) -> None:
+        """Process frame k (prediction from frame k-1 first when k > 0)."""
+        cfg, s = self.cfg, self.state
+        if k > 0:
+            u, tau = self._twists[k - 1], float(self._tau[k - 1])
+            s = JointState(predict_mean(s.world_T_imu, u, tau), s.ids, s.m_world,
+                           predict_joint_covariance(s.P, u, tau, cfg.noise.process_noise(tau)))
+            self.state = s
+        ended = self._last[s.ids] < k
+        if np.any(ended):
+            self._store(ended)
+            self._set_state(s.keep(~ended))
+            s = self.state
+
+        lm, z = self.ds.observations.at_frame(k)
+        ok = usable(z, cfg.min_disparity_px)
+        slot = self._slot[lm]
+        upd = np.flatnonzero(ok & (slot >= 0))
+        front = in_front(self.ds.camera, s.world_T_imu, s.m_world[slot[upd]], cfg.min_depth_m)
+        upd = upd[front]
+        self.counts.n_skipped[k] = int(np.count_nonzero(~ok) + np.count_nonzero(~front))
+
+        if upd.size:
+            mu, m, P, out = joint_update(self.ds.camera, s.world_T_imu, s.m_world, s.P, slot[upd], z[upd],
+                                         self._v, self._gate)
+            s = JointState(mu, s.ids, m, P)
+            self.state = s
+            self.counts.n_updates[k] = int(np.count_nonzero(out.accepted))
+            self.counts.n_rejected[k] = upd.size - self.counts.n_updates[k]
+            self.counts.record_nis(k, lm[upd][out.accepted], out.nis[out.accepted])
+
+        new = np.flatnonzero(ok & (slot < 0) & ~self.initialized[lm])
+        if new.size:
+            m_new, G_pose, G_z, valid = triangulate_new(self.ds.camera, s.world_T_imu, z[new], cfg.min_disparity_px)
+            self.counts.n_skipped[k] += int(np.count_nonzero(~valid))
+            new, m_new, G_pose, G_z = new[valid], m_new[valid], G_pose[valid], G_z[valid]
+            P = augment(s.P, G_pose, G_z, self._v)
+            self._set_state(s.append(lm[new], m_new, P))
+            self.initialized[lm[new]] = True
+            self.counts.n_initialized[k] = new.size
+
+    def finish(self) -> None:
+        """Store the landmarks still active at the end into the map."""
+        if self.state.n_active:
+            self._store(np.ones(self.state.n_active, bool))

@@ -1,0 +1,58 @@
+"""The joint SLAM state: pose + active landmarks, with marginalization of ended tracks.
+
+Marginalizing a Gaussian is dropping its rows and columns, and a landmark that is never
+observed again cannot influence the pose, so the poses are exactly those of a filter that
+keeps every landmark forever; only the active set costs anything per frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True)
+class JointState:
+    """Mean and covariance of ``[pose; m_1; ...; m_A]``.
+
+    Attributes
+    ----------
+    world_T_imu : (4, 4) pose mean ``mu`` (error ``T = mu exp(xi^)``)
+    ids : (A,) int64 landmark columns of the active landmarks, in state order
+    m_world : (A, 3) their means
+    P : (6 + 3A, 6 + 3A) joint covariance, pose block first
+    """
+
+    world_T_imu: NDArray[np.float64]
+    ids: NDArray[np.int64]
+    m_world: NDArray[np.float64]
+    P: NDArray[np.float64]
+
+    @classmethod
+    def initial(cls, world_T_imu: NDArray[np.float64], P_pose: NDArray[np.float64]) -> "JointState":
+        return cls(np.array(world_T_imu, dtype=float), np.zeros(0, np.int64), np.zeros((0, 3)), np.array(P_pose, float))
+
+    @property
+    def n_active(self) -> int:
+        return int(self.ids.shape[0])
+
+    def landmark_covariances(self) -> NDArray[np.float64]:
+        """(A, 3, 3) marginal covariances of the active landmarks."""
+        idx = np.arange(self.n_active)
+        return self.P[6:, 6:].reshape(self.n_active, 3, self.n_active, 3)[idx, :, idx, :]
+
+    def keep(self, mask: NDArray[np.bool_]) -> "JointState":
+        """Marginalize out the active landmarks where ``mask`` is False (drop rows and columns)."""
+        if np.all(mask):
+            return self
+        slots = np.flatnonzero(mask)
+        idx = np.concatenate([np.arange(6), (6 + 3 * slots[:, None] + np.arange(3)).ravel()])
+        return JointState(self.world_T_imu, self.ids[slots], self.m_world[slots], self.P[np.ix_(idx, idx)])
+
+    def append(self, ids: NDArray[np.int64], m_world: NDArray[np.float64], P: NDArray[np.float64]) -> "JointState":
+        """Add new landmarks at the end; ``P`` is the already augmented covariance."""
+        return JointState(
+            self.world_T_imu, np.concatenate([self.ids, ids]), np.concatenate([self.m_world, m_world]), P
+        )

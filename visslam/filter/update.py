@@ -1,0 +1,181 @@
+"""Stereo EKF updates: batched innovations, per-landmark chi-square gate, Joseph form.
+
+Two variants share the gate: the joint update of pose + active landmarks (SLAM) and the
+independent 3x3 landmark updates with the pose held fixed (mapping). The Joseph form
+``P = (I - K H) P (I - K H)' + K V K'`` is used because it stays symmetric positive
+semi-definite under round-off and for any gain, which the short form ``(I - K H) P`` does not.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import NDArray
+
+from visslam.core import se3
+from visslam.core.stereo import StereoCamera, camera_points, observation_jacobians
+
+
+def usable(z: NDArray[np.float64], min_disparity_px: float) -> NDArray[np.bool_]:
+    """(L,) observations that are finite with disparity ``uL - uR > min_disparity_px``."""
+    return np.all(np.isfinite(z), axis=1) & (z[:, 0] - z[:, 2] > min_disparity_px)
+
+
+def in_front(camera: StereoCamera, mu: NDArray, m_world: NDArray, min_depth_m: float) -> NDArray[np.bool_]:
+    """(L,) landmarks whose predicted depth in the left camera exceeds ``min_depth_m``."""
+    q = camera_points(camera, mu, m_world)
+    return np.isfinite(q[:, 2]) & (q[:, 2] > min_depth_m)
+
+
+def gate(r: NDArray[np.float64], S_blocks: NDArray[np.float64], threshold: float) -> tuple[NDArray, NDArray]:
+    """Per-landmark Mahalanobis gate.
+
+    Parameters
+    ----------
+    r : (L, 4) innovations
+    S_blocks : (L, 4, 4) each landmark's innovation covariance (marginal block)
+    threshold : NIS bound (chi-square 4 dof quantile)
+
+    Returns
+    -------
+    nis : (L,) ``r' S^-1 r`` (inf where not computable)
+    accept : (L,) bool
+    """
+    nis = np.full(r.shape[0], np.inf)
+    if r.shape[0]:
+        try:
+            sol = np.linalg.solve(S_blocks, r[..., None])[..., 0]
+            nis = np.einsum("li,li->l", r, sol)
+        except np.linalg.LinAlgError:  # a singular block: gate each block on its own
+            for i in range(r.shape[0]):
+                try:
+                    nis[i] = r[i] @ np.linalg.solve(S_blocks[i], r[i])
+                except np.linalg.LinAlgError:
+                    pass
+    nis = np.where(np.isfinite(nis) & (nis >= 0), nis, np.inf)
+    return nis, nis <= threshold
+
+
+@dataclass(frozen=True)
+class UpdateOutcome:
+    """Bookkeeping of one frame's update.
+
+    Attributes
+    ----------
+    accepted : (L,) bool, observation used as an update
+    nis : (L,) NIS before the gate
+    """
+
+    accepted: NDArray[np.bool_]
+    nis: NDArray[np.float64]
+
+
+def joint_update(
+    camera: StereoCamera,
+    mu: NDArray[np.float64],
+    m_world: NDArray[np.float64],
+    P: NDArray[np.float64],
+    slots: NDArray[np.int64],
+    z: NDArray[np.float64],
+    pixel_variance: NDArray[np.float64],
+    gate_threshold: float,
+) -> tuple[NDArray, NDArray, NDArray, UpdateOutcome]:
+    """One batched EKF update of the joint state ``[pose; landmarks]`` with L observations.
+
+    ``H`` is block sparse (each row block touches the pose and one landmark), so ``P H'`` and
+    ``H P H'`` are formed block-wise; only the gain and the Joseph form are dense.
+
+    Parameters
+    ----------
+    camera : StereoCamera
+    mu : (4, 4) pose mean
+    m_world : (A, 3) active landmark means
+    P : (6 + 3A, 6 + 3A) joint covariance
+    slots : (L,) distinct indices into the active landmarks, one per observation
+    z : (L, 4) observations
+    pixel_variance : (4,) diagonal of V
+    gate_threshold : NIS bound of the per-landmark gate
+
+    Returns
+    -------
+    mu : (4, 4), m_world : (A, 3), P : (6 + 3A, 6 + 3A) new arrays, and an UpdateOutcome
+    """
+    n, L = P.shape[0], slots.shape[0]
+    z_hat, H_pose, H_lm = observation_jacobians(camera, mu, m_world[slots])
+    r = z - z_hat  # (L, 4) innovations
+    cols = 6 + 3 * slots[:, None] + np.arange(3)  # (L, 3) state columns of each landmark
+
+    # C = P H' (n, 4L), block-wise: pose columns plus each landmark's own 3 columns
+    C = P[:, :6] @ H_pose.reshape(4 * L, 6).T
+    C += np.matmul(np.swapaxes(P[:, cols], 0, 1), np.swapaxes(H_lm, 1, 2)).transpose(1, 0, 2).reshape(n, 4 * L)
+    # S = H P H' + V (4L, 4L)
+    S = H_pose.reshape(4 * L, 6) @ C[:6]
+    S += np.matmul(H_lm, C[cols.ravel()].reshape(L, 3, 4 * L)).reshape(4 * L, 4 * L)
+    S[np.diag_indices(4 * L)] += np.tile(pixel_variance, L)
+
+    blocks = S.reshape(L, 4, L, 4)[np.arange(L), :, np.arange(L), :]  # (L, 4, 4)
+    nis, accept = gate(r, blocks, gate_threshold)
+    a = np.flatnonzero(accept)
+    if a.size == 0:
+        return mu, m_world, P, UpdateOutcome(accept, nis)
+    rows = (4 * a[:, None] + np.arange(4)).ravel()
+    S_a, C_a = S[np.ix_(rows, rows)], C[:, rows]
+    try:
+        factor = scipy.linalg.cho_factor(S_a, check_finite=False)
+    except (np.linalg.LinAlgError, ValueError):  # numerically indefinite S: skip the update
+        return mu, m_world, P, UpdateOutcome(np.zeros(L, bool), nis)
+    K = scipy.linalg.cho_solve(factor, C_a.T, check_finite=False).T  # K = P H' S^-1 (n, 4La)
+    dx = K @ r[a].ravel()
+
+    La = a.size
+    KH = np.zeros((n, n))
+    KH[:, :6] = K @ H_pose[a].reshape(4 * La, 6)
+    KH[:, cols[a].ravel()] = np.matmul(K.reshape(n, La, 4).transpose(1, 0, 2), H_lm[a]).transpose(1, 0, 2).reshape(n, 3 * La)
+    A = np.eye(n) - KH
+    P_new = A @ P @ A.T + (K * np.tile(pixel_variance, La)) @ K.T  # P = (I-KH) P (I-KH)' + K V K' (Joseph)
+    P_new = 0.5 * (P_new + P_new.T)
+
+    if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(P_new))):  # never let NaN/Inf in
+        return mu, m_world, P, UpdateOutcome(np.zeros(L, bool), nis)
+    mu_new = mu @ se3.exp(dx[:6])  # mu = mu exp((K r)^)
+    m_new = m_world + dx[6:].reshape(-1, 3)  # landmarks are additive
+    return mu_new, m_new, P_new, UpdateOutcome(accept, nis)
+
+
+def landmark_update(
+    camera: StereoCamera,
+    mu: NDArray[np.float64],
+    m_world: NDArray[np.float64],
+    Sigma: NDArray[np.float64],
+    z: NDArray[np.float64],
+    pixel_variance: NDArray[np.float64],
+    gate_threshold: float,
+) -> tuple[NDArray, NDArray, UpdateOutcome]:
+    """Independent EKF updates of L landmarks seen from a known pose (mapping), batched.
+
+    Parameters
+    ----------
+    mu : (4, 4) pose (held fixed)
+    m_world : (L, 3) landmark means, Sigma : (L, 3, 3) their covariances
+    z : (L, 4) observations, pixel_variance : (4,), gate_threshold : NIS bound
+
+    Returns
+    -------
+    m_world : (L, 3), Sigma : (L, 3, 3) new arrays (unchanged where rejected), UpdateOutcome
+    """
+    z_hat, _, H = observation_jacobians(camera, mu, m_world)
+    r = z - z_hat
+    HS = H @ Sigma  # (L, 4, 3)
+    S = HS @ np.swapaxes(H, 1, 2) + np.diag(pixel_variance)  # S = H Sigma H' + V
+    nis, accept = gate(r, S, gate_threshold)
+    K = np.swapaxes(np.linalg.solve(S, HS), 1, 2)  # K = Sigma H' S^-1 (L, 3, 4)
+    A = np.eye(3) - K @ H
+    Sigma_new = A @ Sigma @ np.swapaxes(A, 1, 2) + (K * pixel_variance) @ np.swapaxes(K, 1, 2)  # Joseph form
+    Sigma_new = 0.5 * (Sigma_new + np.swapaxes(Sigma_new, 1, 2))
+    m_new = m_world + np.einsum("lij,lj->li", K, r)
+    ok = accept & np.all(np.isfinite(m_new), axis=1) & np.all(np.isfinite(Sigma_new), axis=(1, 2))
+    m_out = np.where(ok[:, None], m_new, m_world)
+    Sigma_out = np.where(ok[:, None, None], Sigma_new, Sigma)
+    return m_out, Sigma_out, UpdateOutcome(ok, nis)
