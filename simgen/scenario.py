@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import sys
 import tomllib
+import dataclasses
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -296,3 +297,26 @@ def fields_markdown() -> str:
 
 if __name__ == "__main__":  # python -m simgen.scenario > field tables
     sys.stdout.write(fields_markdown())
+
+
+def override(scenario: Scenario, **changes: object) -> Scenario:
+    """A copy of ``scenario`` with fields replaced and re-validated.
+
+    Keys are ``"section__field"`` (e.g. ``camera__noise_sigma_px=0.0``) or ``seed``; values
+    use TOML types (lists for vectors). Raises :class:`ScenarioError` like a file would.
+    """
+    new = scenario
+    for key, value in changes.items():
+        if key == "seed":
+            new = dataclasses.replace(new, seed=convert(new.source, "seed", fields(TopLevel)[0].metadata["spec"], value))
+            continue
+        section, _, name = key.partition("__")
+        if section not in SECTIONS:
+            raise ScenarioError(new.source, key, f"unknown section (allowed: {', '.join(SECTIONS)})")
+        cls_fields = {f.name: f for f in fields(SECTIONS[section])}
+        if name not in cls_fields:
+            raise ScenarioError(new.source, f"{section}.{name}", f"unknown field (allowed: {', '.join(cls_fields)})")
+        v = convert(new.source, f"{section}.{name}", cls_fields[name].metadata["spec"], value)
+        new = dataclasses.replace(new, **{section: dataclasses.replace(getattr(new, section), **{name: v})})
+    _check_cross_fields(new)
+    return new

@@ -1,0 +1,119 @@
+"""``simgen`` command line: ``generate`` a dataset file, ``preview`` a top view, ``bench`` timing.
+
+Any :class:`visslam.errors.VisslamError` (a bad scenario, a bad file) becomes one line on
+stderr and exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Callable, Sequence
+
+from visslam.errors import VisslamError
+
+
+def progress_bar(label: str, stream=None, width: int = 30) -> Callable[[float], None]:
+    """A progress callback drawing ``label [#####.....]  50%`` on stderr."""
+    out = stream or sys.stderr
+
+    def draw(fraction: float) -> None:
+        f = min(max(fraction, 0.0), 1.0)
+        n = int(round(f * width))
+        out.write(f"\r{label} [{'#' * n}{'.' * (width - n)}] {100 * f:3.0f}%")
+        if f >= 1.0:
+            out.write("\n")
+        out.flush()
+
+    return draw
+
+
+def _generate(args: argparse.Namespace) -> int:
+    from simgen.generate import generate
+    from simgen.scenario import load_scenario
+    from visslam.io.npz import save_dataset
+
+    scenario = load_scenario(args.scenario)
+    fmt = (args.format or scenario.output.format).upper()
+    dataset = generate(scenario, args.seed, progress=None if args.quiet else progress_bar("generate"))
+    path = save_dataset(dataset, args.output, format=fmt)
+    o = dataset.observations
+    print(f"{path}: format {fmt}, {dataset.n_frames} frames, {dataset.n_landmarks} landmark columns, "
+          f"{len(o)} observations ({len(o) / max(dataset.n_frames, 1):.1f} per frame), seed {dataset.seed}")
+    return 0
+
+
+def _preview(args: argparse.Namespace) -> int:
+    from simgen.preview import preview
+    from simgen.scenario import load_scenario
+
+    path = preview(load_scenario(args.scenario), args.output, seed=args.seed)
+    print(path)
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    import resource
+    import statistics
+
+    from simgen.generate import generate
+    from simgen.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    times = []
+    for i in range(args.repeat):
+        t0 = time.perf_counter()
+        d = generate(scenario, args.seed)
+        times.append(time.perf_counter() - t0)
+        print(f"run {i + 1}: {times[-1]:.2f} s ({d.n_frames} frames, {d.n_landmarks} columns, "
+              f"{len(d.observations)} observations)")
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"median {statistics.median(times):.2f} s over {args.repeat} runs, peak RSS {peak_mb:.0f} MB")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="simgen", description="synthetic stereo + IMU datasets from scenario files")
+    sub = p.add_subparsers(dest="command", required=True)
+    g = sub.add_parser("generate", help="write the dataset of a scenario as a course npz file")
+    g.add_argument("scenario", help="scenario TOML file")
+    g.add_argument("-o", "--output", required=True, help="output .npz (written atomically)")
+    g.add_argument("--seed", type=int, default=None, help="seed (default: the scenario's)")
+    g.add_argument("--format", type=str.upper, choices=["A", "B"], default=None,
+                   help="course format (default: the scenario's [output] format)")
+    g.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    g.set_defaults(handler=_generate)
+    v = sub.add_parser("preview", help="draw a top view (trajectory, landmarks, buildings, observations)")
+    v.add_argument("scenario", help="scenario TOML file")
+    v.add_argument("-o", "--output", required=True, help="output image (.png)")
+    v.add_argument("--seed", type=int, default=None, help="seed (default: the scenario's)")
+    v.set_defaults(handler=_preview)
+    b = sub.add_parser("bench", help="time generation of a scenario (median wall time, peak memory)")
+    b.add_argument("scenario", help="scenario TOML file")
+    b.add_argument("--repeat", type=int, default=3, help="number of runs (default 3)")
+    b.add_argument("--seed", type=int, default=None, help="seed (default: the scenario's)")
+    b.set_defaults(handler=_bench)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if getattr(args, "seed", None) is not None and args.seed < 0:
+        print("simgen: error: --seed must be >= 0", file=sys.stderr)
+        return 2
+    try:
+        return int(args.handler(args))
+    except VisslamError as exc:
+        print(f"simgen: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"simgen: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("simgen: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,58 @@
+"""Top view of a scenario: trajectory, landmarks, buildings and where observations come from."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from simgen.scenario import Scenario
+
+
+def preview(scenario: Scenario, path: str | os.PathLike[str], seed: int | None = None) -> Path:
+    """Generate ``scenario`` and draw its top view to ``path`` (written atomically)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import PolyCollection
+
+    from simgen.generate import generate
+
+    worlds: list = []
+    d = generate(scenario, seed, world_out=worlds)
+    world = worlds[0]
+    gt = d.ground_truth
+    obs = d.observations
+    p = gt.world_T_imu[:, :3, 3]
+    fig, ax = plt.subplots(figsize=(9, 8), dpi=110)
+    if world.footprints.shape[0]:
+        ax.add_collection(PolyCollection(world.footprints, facecolor="0.85", edgecolor="0.5", lw=0.5,
+                                         label="buildings"))
+    ax.scatter(world.m_world[:, 0], world.m_world[:, 1], s=1, c="0.7", lw=0, label="landmarks")
+    m_obs = gt.m_world[obs.landmark]
+    hb = ax.hexbin(m_obs[:, 0], m_obs[:, 1], gridsize=60, bins="log", cmap="viridis", mincnt=1, alpha=0.8)
+    fig.colorbar(hb, ax=ax, label="observations (log)")
+    ax.plot(p[:, 0], p[:, 1], "r-", lw=1.2, label="trajectory")
+    ax.plot(p[0, 0], p[0, 1], "ko", ms=4, label="start")
+    counts = obs.per_frame_counts()
+    ax.set_title(f"{Path(scenario.source).name}: {d.n_frames} frames, {d.n_landmarks} columns, "
+                 f"{counts.mean():.0f} obs/frame")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_aspect("equal")
+    ax.legend(loc="upper right", fontsize=7, markerscale=2)
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=out.suffix or ".png", dir=out.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp)
+        os.replace(tmp, out)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return out
