@@ -1,0 +1,92 @@
+"""``visslam montecarlo SCENARIO.toml --runs N --mode MODE``: a Monte Carlo consistency study."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from visslam.filter.result import MODES
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got '{text}'") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {v}")
+    return v
+
+
+def _alpha(text: str) -> float:
+    v = _positive_float(text)
+    if v >= 1:
+        raise argparse.ArgumentTypeError(f"alpha must be in (0, 1), got {v}")
+    return v
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("montecarlo", help="Monte Carlo study: ATE, RPE, ANEES with chi-square verdicts",
+                       description=__doc__)
+    p.add_argument("scenario", type=Path, metavar="SCENARIO.toml")
+    p.add_argument("--runs", type=_positive_int, required=True, help="number of runs N")
+    p.add_argument("--mode", choices=MODES, required=True)
+    p.add_argument("--workers", type=_positive_int, default=None, help="local processes (default: CPU count)")
+    p.add_argument("--redraw-map", action="store_true", help="draw a new map per run (default: fixed map)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS|local",
+                   help="run on a Dask cluster (scheduler address, or 'local' for a LocalCluster)")
+    p.add_argument("--generator", default=None, help="entry point in visslam.generators (default: the installed one)")
+    p.add_argument("--config", type=Path, default=None, metavar="TOML", help="filter config ([noise], [filter])")
+    p.add_argument("--poses", choices=("deadreckoning", "truth"), default=None,
+                   help="pose source in mapping mode")
+    p.add_argument("--scale-w", type=_positive_float, default=1.0, metavar="S",
+                   help="multiply the dataset's matched process noise W (to see the harness catch it)")
+    p.add_argument("--scale-v", type=_positive_float, default=1.0, metavar="S",
+                   help="multiply the dataset's matched pixel noise V")
+    p.add_argument("--alpha", type=_alpha, default=0.01, help="family-wise significance (default 0.01)")
+    p.add_argument("--out", type=Path, default=None, metavar="FILE.npz",
+                   help="results (default montecarlo_<scenario>_<mode>.npz in the current directory)")
+    p.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write ANEES/NIS PNGs into DIR")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from visslam.eval.montecarlo import consistency_checks, format_summary, run_montecarlo, save_montecarlo
+    from visslam.filter.config import FilterConfig, load_config
+    from visslam.filter.noise import noise_overrides_from_toml, read_toml
+
+    config = FilterConfig()
+    overrides: dict = {}
+    if args.config is not None:
+        config = load_config(args.config, config)  # validates both tables, keeps [filter]
+        overrides = noise_overrides_from_toml(read_toml(args.config), args.config)  # on each run's own noise
+    if args.poses is not None:
+        config = replace(config, poses=args.poses)
+    mc = run_montecarlo(args.scenario, args.runs, args.mode, config, noise_overrides=overrides, workers=args.workers,
+                        redraw_map=args.redraw_map, dask=args.dask, generator=args.generator,
+                        w_scale=args.scale_w, v_scale=args.scale_v, progress=not args.no_progress)
+    checks = consistency_checks(mc, args.alpha)
+    out = args.out if args.out is not None else Path(f"montecarlo_{args.scenario.stem}_{args.mode}.npz")
+    save_montecarlo(mc, out, checks)
+    print(format_summary(mc, checks), flush=True)
+    print(f"wrote {out}", file=sys.stderr)
+    if args.plots is not None:
+        from visslam.plot.montecarlo import write_montecarlo_plots
+
+        for p in write_montecarlo_plots(mc, args.plots, args.alpha):
+            print(f"wrote {p}", file=sys.stderr)
+    return 0

@@ -1,0 +1,433 @@
+"""Monte Carlo consistency study: many (generate, filter, evaluate) runs of one scenario.
+
+Per-run seeds are derived from the scenario's seed with :class:`numpy.random.SeedSequence`
+(``spawn``), so a study is reproducible and independent of the number of workers. The map is
+fixed (``map_seed`` = the scenario seed) unless it is redrawn per run. The generator is found
+through the ``visslam.generators`` entry-point group (visslam never imports a generator by
+name); it is called as ``generate(scenario_path, seed=..., map_seed=...) -> Dataset``.
+
+Runs execute in local processes (``concurrent.futures``) or on a Dask cluster; each worker
+returns only small arrays (NEES series, NIS, error summaries), never datasets.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import tomllib
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field, replace
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import numpy as np
+from numpy.typing import NDArray
+
+from visslam.errors import ConfigError
+from visslam.eval import consistency as C
+from visslam.eval import metrics
+from visslam.eval.progress import Progress
+from visslam.eval.run_eval import POSE_DOF, pose_nees_blocks
+from visslam.filter.config import FilterConfig
+from visslam.filter.noise import NoiseConfig, from_dataset
+from visslam.filter.result import MODES
+
+GENERATOR_GROUP = "visslam.generators"
+POSE_BLOCKS = tuple(POSE_DOF)  # ("pose", "position", "rotation")
+DEFAULT_SEGMENTS_M = (10.0, 20.0, 50.0)
+# BLAS threads per worker process: the runs are the parallelism; threads would oversubscribe.
+_THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def find_generator(name: str | None = None) -> Callable[..., Any]:
+    """Load a dataset generator registered in the ``visslam.generators`` entry-point group.
+
+    Parameters
+    ----------
+    name : entry-point name; None picks the only one (or ``simgen`` among several)
+
+    Raises
+    ------
+    ConfigError
+        when no (or no such) generator is installed.
+    """
+    eps = {ep.name: ep for ep in entry_points(group=GENERATOR_GROUP)}
+    if not eps:
+        raise ConfigError(f"no dataset generator installed (entry-point group '{GENERATOR_GROUP}'); "
+                          "install the project (pip install -e .) so simgen registers itself")
+    if name is None:
+        name = "simgen" if "simgen" in eps or len(eps) != 1 else next(iter(eps))
+        if name not in eps:
+            raise ConfigError(f"several generators installed ({', '.join(sorted(eps))}); choose one with --generator")
+    if name not in eps:
+        raise ConfigError(f"generator '{name}' not installed (available: {', '.join(sorted(eps))})")
+    return eps[name].load()
+
+
+def scenario_seed(scenario_path: str | os.PathLike[str]) -> int:
+    """The top-level ``seed`` of a scenario TOML (0 when absent), read without the generator."""
+    p = Path(scenario_path)
+    try:
+        with p.open("rb") as fh:
+            doc = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such scenario file") from None
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"{p}: not a valid TOML file ({exc})") from None
+    seed = doc.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"{p}: field 'seed' must be an integer >= 0, got {seed!r}")
+    return seed
+
+
+def run_seeds(seed: int, runs: int) -> list[int]:
+    """``runs`` independent 63-bit seeds spawned from ``SeedSequence(seed)``."""
+    children = np.random.SeedSequence(seed).spawn(runs)
+    return [int(c.generate_state(1, np.uint64)[0] >> np.uint64(1)) for c in children]
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """One Monte Carlo run (picklable: sent to worker processes)."""
+
+    index: int
+    scenario_path: str
+    seed: int
+    map_seed: int | None
+    mode: str
+    config: FilterConfig
+    generator: str | None = None
+    noise_overrides: tuple[tuple[str, Any], ...] = ()  # applied on top of the dataset's own noise
+    w_scale: float = 1.0  # multiplies the resolved process noise covariance W (harness checks)
+    v_scale: float = 1.0  # multiplies the matched pixel noise covariance V
+    segments_m: tuple[float, ...] = DEFAULT_SEGMENTS_M
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """What a worker sends back: small arrays only.
+
+    Attributes
+    ----------
+    pose_nees : (3, N) NEES of pose, position, rotation blocks per frame (NaN when the
+        mode holds poses fixed)
+    landmark_nees : (M,) final landmark NEES, NaN where not initialized
+    nis : (Q,) NIS of accepted updates
+    rpe_translation_m, rpe_rotation_deg : (S,) RPE RMSE per segment length
+    """
+
+    index: int
+    seed: int
+    timestamps_s: NDArray[np.float64]
+    pose_nees: NDArray[np.float64]
+    landmark_nees: NDArray[np.float64]
+    nis: NDArray[np.float64]
+    ate_position_m: float
+    ate_rotation_deg: float
+    rpe_translation_m: NDArray[np.float64]
+    rpe_rotation_deg: NDArray[np.float64]
+    n_rejected: int
+    n_skipped: int
+    filter_time_s: float
+    total_time_s: float
+
+
+def resolve_noise(dataset: Any, overrides: tuple[tuple[str, Any], ...] = (), w_scale: float = 1.0,
+                  v_scale: float = 1.0) -> NoiseConfig:
+    """The noise a run's filter assumes: the dataset's own (matched) noise, then config-file
+    overrides, then ``W`` scaled by ``w_scale`` and ``V`` by ``v_scale`` (covariances, so the
+    sigmas scale by their square roots)."""
+    noise = from_dataset(dataset).with_overrides(dict(overrides), source="config")
+    if w_scale == 1.0 and v_scale == 1.0:
+        return noise
+    sw, sv = math.sqrt(w_scale), math.sqrt(v_scale)
+    return NoiseConfig(
+        sigma_linear_velocity=tuple(sw * np.asarray(noise.sigma_linear_velocity)),
+        sigma_angular_velocity=tuple(sw * np.asarray(noise.sigma_angular_velocity)),
+        sigma_pixel=tuple(sv * np.asarray(noise.sigma_pixel)),
+        source=f"{noise.source} x (W {w_scale:g}, V {v_scale:g})",
+    )
+
+
+def simulate_and_filter(task: RunTask) -> RunOutcome:
+    """Generate the run's dataset, filter it and reduce the result to :class:`RunOutcome`."""
+    from visslam.filter.run import run_filter  # the filter is heavy; import where it runs
+
+    t0 = time.perf_counter()
+    generate = find_generator(task.generator)
+    dataset = generate(task.scenario_path, seed=task.seed, map_seed=task.map_seed)
+    truth = dataset.ground_truth
+    if truth is None:
+        raise ConfigError(f"{task.scenario_path}: the generator returned no ground truth")
+    config = replace(task.config, noise=resolve_noise(dataset, task.noise_overrides, task.w_scale, task.v_scale))
+    t1 = time.perf_counter()
+    result = run_filter(dataset, task.mode, config)
+    t2 = time.perf_counter()
+    blocks = pose_nees_blocks(result, truth)
+    pose = (np.stack([blocks[b] for b in POSE_BLOCKS]) if blocks
+            else np.full((len(POSE_BLOCKS), result.n_frames), np.nan))
+    lm = C.landmark_nees(result.m_world, truth.m_world, result.landmark_covariance, result.landmark_initialized)
+    err = metrics.ate(result.world_T_imu, truth.world_T_imu)
+    rpe = metrics.rpe(result.world_T_imu, truth.world_T_imu, segments_m=task.segments_m, frame_deltas=())
+    return RunOutcome(
+        index=task.index, seed=task.seed, timestamps_s=np.asarray(result.timestamps_s, dtype=np.float64),
+        pose_nees=pose, landmark_nees=lm, nis=np.asarray(result.nis, dtype=np.float64),
+        ate_position_m=err.position_rmse_m, ate_rotation_deg=err.rotation_rmse_deg,
+        rpe_translation_m=np.array([r.translation_rmse_m for r in rpe]),
+        rpe_rotation_deg=np.array([r.rotation_rmse_deg for r in rpe]),
+        n_rejected=int(np.sum(result.n_rejected)), n_skipped=int(np.sum(result.n_skipped)),
+        filter_time_s=t2 - t1, total_time_s=time.perf_counter() - t0,
+    )
+
+
+@dataclass(frozen=True)
+class MonteCarloResult:
+    """All runs of a study, stacked in run order.
+
+    Attributes
+    ----------
+    pose_nees : (R, 3, N) pose / position / rotation NEES per frame
+    landmark_nees : (L,) final NEES of the landmarks of all runs, ``landmark_run`` (L,) the run
+        of each (the number of landmark columns M varies from run to run: tracks are random)
+    nis : (Q,) NIS of all runs, ``nis_run`` (Q,) the run of each
+    ate_position_m, ate_rotation_deg : (R,)
+    rpe_translation_m, rpe_rotation_deg : (R, S) for ``segments_m`` (S,)
+    seeds : (R,) per-run seeds; filter_time_s, total_time_s : (R,)
+    wall_time_s : wall time of the whole study
+    """
+
+    scenario: str
+    mode: str
+    scenario_seed: int
+    map_seed: int | None
+    timestamps_s: NDArray[np.float64]
+    seeds: NDArray[np.int64]
+    pose_nees: NDArray[np.float64]
+    landmark_nees: NDArray[np.float64]
+    landmark_run: NDArray[np.int64]
+    nis: NDArray[np.float64]
+    nis_run: NDArray[np.int64]
+    ate_position_m: NDArray[np.float64]
+    ate_rotation_deg: NDArray[np.float64]
+    segments_m: NDArray[np.float64]
+    rpe_translation_m: NDArray[np.float64]
+    rpe_rotation_deg: NDArray[np.float64]
+    n_rejected: NDArray[np.int64]
+    n_skipped: NDArray[np.int64]
+    filter_time_s: NDArray[np.float64]
+    total_time_s: NDArray[np.float64]
+    wall_time_s: float
+    gate_probability: float | None
+    info: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def n_runs(self) -> int:
+        return int(self.seeds.shape[0])
+
+
+def _stack(outcomes: list[RunOutcome], task0: RunTask, scenario_seed_: int, wall: float,
+           gate: float | None, info: dict[str, str]) -> MonteCarloResult:
+    outcomes = sorted(outcomes, key=lambda o: o.index)
+    n = {o.pose_nees.shape[1] for o in outcomes}
+    if len(n) != 1:
+        raise ConfigError(f"runs differ in length (frames {sorted(n)}); a Monte Carlo study needs one scenario size")
+    return MonteCarloResult(
+        scenario=task0.scenario_path, mode=task0.mode, scenario_seed=scenario_seed_, map_seed=task0.map_seed,
+        timestamps_s=outcomes[0].timestamps_s,
+        seeds=np.array([o.seed for o in outcomes], dtype=np.int64),
+        pose_nees=np.stack([o.pose_nees for o in outcomes]),
+        landmark_nees=np.concatenate([o.landmark_nees for o in outcomes]),
+        landmark_run=np.concatenate([np.full(o.landmark_nees.size, i, dtype=np.int64)
+                                     for i, o in enumerate(outcomes)]),
+        nis=np.concatenate([o.nis for o in outcomes]),
+        nis_run=np.concatenate([np.full(o.nis.size, i, dtype=np.int64) for i, o in enumerate(outcomes)]),
+        ate_position_m=np.array([o.ate_position_m for o in outcomes]),
+        ate_rotation_deg=np.array([o.ate_rotation_deg for o in outcomes]),
+        segments_m=np.asarray(task0.segments_m, dtype=np.float64),
+        rpe_translation_m=np.stack([o.rpe_translation_m for o in outcomes]),
+        rpe_rotation_deg=np.stack([o.rpe_rotation_deg for o in outcomes]),
+        n_rejected=np.array([o.n_rejected for o in outcomes], dtype=np.int64),
+        n_skipped=np.array([o.n_skipped for o in outcomes], dtype=np.int64),
+        filter_time_s=np.array([o.filter_time_s for o in outcomes]),
+        total_time_s=np.array([o.total_time_s for o in outcomes]),
+        wall_time_s=wall, gate_probability=gate, info=info,
+    )
+
+
+def _local(tasks: list[RunTask], workers: int) -> Iterator[RunOutcome]:
+    if workers == 1:  # in-process: no pickling, and test monkeypatches apply
+        for t in tasks:
+            yield simulate_and_filter(t)
+        return
+    import multiprocessing
+
+    saved = {k: os.environ.get(k) for k in _THREAD_ENV}
+    os.environ.update({k: "1" for k in _THREAD_ENV})  # inherited by the fresh interpreters
+    try:
+        # forkserver: workers start from a clean interpreter (single-threaded BLAS), not a
+        # copy of a parent that may hold threads or large arrays
+        ctx = multiprocessing.get_context("forkserver")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = [pool.submit(simulate_and_filter, t) for t in tasks]
+            for fut in as_completed(futures):
+                yield fut.result()
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _dask(tasks: list[RunTask], address: str, workers: int) -> Iterator[RunOutcome]:
+    try:
+        from dask.distributed import Client, LocalCluster
+        from dask.distributed import as_completed as dask_completed
+    except ImportError:
+        raise ConfigError("--dask needs dask.distributed, an optional extra: pip install 'visslam[dask]'") from None
+    cluster = None
+    try:
+        if address == "local":
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, env={k: "1" for k in _THREAD_ENV})
+            client = Client(cluster)
+        else:
+            client = Client(address, timeout="20s")
+    except OSError as exc:
+        raise ConfigError(f"--dask {address}: cannot connect ({exc})") from None
+    try:
+        futures = client.map(simulate_and_filter, tasks, pure=False)
+        for fut in dask_completed(futures):
+            yield fut.result()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def run_montecarlo(scenario_path: str | os.PathLike[str], runs: int, mode: str,
+                   config: FilterConfig | None = None, *, noise_overrides: dict[str, Any] | None = None,
+                   workers: int | None = None,
+                   redraw_map: bool = False, dask: str | None = None, generator: str | None = None,
+                   w_scale: float = 1.0, v_scale: float = 1.0,
+                   segments_m: tuple[float, ...] = DEFAULT_SEGMENTS_M, progress: bool = True) -> MonteCarloResult:
+    """Run ``runs`` independent (generate, filter) runs of a scenario and collect their statistics.
+
+    Parameters
+    ----------
+    scenario_path : scenario TOML understood by the generator
+    runs : number of runs R >= 1
+    mode : "predict", "mapping" or "slam"
+    config : filter options (default :class:`FilterConfig`); its ``noise`` is ignored: each run
+        uses its dataset's own noise (matched) with ``noise_overrides`` on top
+    noise_overrides : noise fields to override (as in a config file's ``[noise]`` table)
+    workers : local worker processes (default ``os.cpu_count()``; 1 runs in this process)
+    redraw_map : draw a new map per run instead of keeping ``map_seed`` = scenario seed
+    dask : None for local processes, "local" for a Dask LocalCluster, or a scheduler address
+    generator : entry-point name in ``visslam.generators`` (default: the installed one)
+    w_scale, v_scale : multiply the dataset's matched W and V (to demonstrate the harness)
+    segments_m : RPE segment lengths
+    progress : draw a progress bar on stderr
+    """
+    if mode not in MODES:
+        raise ConfigError(f"mode must be one of {', '.join(MODES)}, got '{mode}'")
+    if runs < 1:
+        raise ConfigError(f"--runs must be >= 1, got {runs}")
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    if not (w_scale > 0 and v_scale > 0):
+        raise ConfigError(f"noise scales must be > 0, got W x{w_scale}, V x{v_scale}")
+    path = str(Path(scenario_path))
+    seed0 = scenario_seed(path)
+    find_generator(generator)  # fail early, in this process, when none is installed
+    config = FilterConfig() if config is None else config
+    map_seed = None if redraw_map else seed0
+    overrides = tuple(sorted((noise_overrides or {}).items()))
+    tasks = [RunTask(i, path, s, map_seed, mode, config, generator, overrides, w_scale, v_scale, tuple(segments_m))
+             for i, s in enumerate(run_seeds(seed0, runs))]
+    bar = Progress(runs, f"montecarlo {mode}", enabled=progress)
+    t0 = time.perf_counter()
+    source = _local(tasks, min(workers, runs)) if dask is None else _dask(tasks, dask, workers)
+    outcomes = []
+    for outcome in source:
+        outcomes.append(outcome)
+        bar.advance()
+    bar.close()
+    wall = time.perf_counter() - t0
+    gate = config.gate_probability if config.gate_probability < 1.0 else None
+    info = {"workers": str(workers), "executor": "local" if dask is None else f"dask {dask}",
+            "redraw_map": str(redraw_map), "w_scale": f"{w_scale:g}", "v_scale": f"{v_scale:g}",
+            "noise_overrides": repr(dict(overrides)), "poses": config.poses}
+    return _stack(outcomes, tasks[0], seed0, wall, gate, info)
+
+
+def consistency_checks(mc: MonteCarloResult, alpha: float = 0.01,
+                       checkpoints: NDArray | None = None) -> list[C.ConsistencyCheck]:
+    """ANEES verdicts of a study: pose blocks at checkpoints over runs (Bonferroni), landmarks
+    and NIS pooled over all runs (NIS gate-aware)."""
+    checks: list[C.ConsistencyCheck] = []
+    if np.isfinite(mc.pose_nees).any():
+        for i, b in enumerate(POSE_BLOCKS):
+            checks.append(C.checkpoint_test(mc.pose_nees[:, i, :], POSE_DOF[b], b, alpha, checkpoints))
+    if np.isfinite(mc.landmark_nees).any():
+        checks.append(C.pooled_test(mc.landmark_nees, 3, "landmark", alpha))
+    if mc.nis.size:
+        checks.append(C.pooled_test(mc.nis, 4, "nis", alpha, mc.gate_probability))
+    return checks
+
+
+def format_summary(mc: MonteCarloResult, checks: list[C.ConsistencyCheck]) -> str:
+    """The stdout table of ``visslam montecarlo``."""
+    def stats(x: NDArray) -> str:
+        x = x[np.isfinite(x)]
+        if not x.size:
+            return f"{'-':>9} {'-':>9} {'-':>9}"
+        return f"{np.mean(x):>9.4f} {np.median(x):>9.4f} {np.max(x):>9.4f}"
+
+    n_frames = mc.timestamps_s.shape[0]
+    lines = [f"{mc.scenario}: {mc.n_runs} runs, mode {mc.mode}, {n_frames} frames, scenario seed "
+             f"{mc.scenario_seed}, map {'redrawn per run' if mc.map_seed is None else f'seed {mc.map_seed}'}",
+             f"wall {mc.wall_time_s:.2f} s ({mc.info.get('executor', '')}, {mc.info.get('workers', '')} workers); "
+             f"per run: filter {np.median(mc.filter_time_s):.3f} s, total {np.median(mc.total_time_s):.3f} s (median)",
+             "",
+             f"{'error over runs':<22} {'mean':>9} {'median':>9} {'max':>9}",
+             f"{'ATE position [m]':<22} {stats(mc.ate_position_m)}",
+             f"{'ATE rotation [deg]':<22} {stats(mc.ate_rotation_deg)}"]
+    for s, L in enumerate(mc.segments_m):
+        lines.append(f"{f'RPE {L:g} m trans [m]':<22} {stats(mc.rpe_translation_m[:, s])}")
+        lines.append(f"{f'RPE {L:g} m rot [deg]':<22} {stats(mc.rpe_rotation_deg[:, s])}")
+    lines += ["", f"consistency (alpha = {checks[0].alpha:g})" if checks else "consistency: nothing to test",
+              C.format_checks(checks),
+              "pose rows: ANEES over runs at checkpoints, worst shown, Bonferroni-corrected interval; "
+              "landmark/nis rows: pooled over runs" + (" (nis truncated at the gate)" if mc.gate_probability else "")]
+    return "\n".join(lines)
+
+
+def save_montecarlo(mc: MonteCarloResult, path: str | os.PathLike[str],
+                    checks: list[C.ConsistencyCheck] | None = None) -> Path:
+    """Write a study to one npz atomically (no pickles: strings as str arrays)."""
+    from visslam.io.results import _atomic_write
+
+    arrays: dict[str, Any] = {
+        "scenario": np.array(mc.scenario), "mode": np.array(mc.mode),
+        "scenario_seed": np.array(mc.scenario_seed, dtype=np.int64),
+        "map_seed": np.array(-1 if mc.map_seed is None else mc.map_seed, dtype=np.int64),
+        "gate_probability": np.array(np.nan if mc.gate_probability is None else mc.gate_probability),
+        "wall_time_s": np.array(mc.wall_time_s),
+        "info_keys": np.array(list(mc.info.keys()), dtype=np.str_),
+        "info_values": np.array(list(mc.info.values()), dtype=np.str_),
+    }
+    for name in ("timestamps_s", "seeds", "pose_nees", "landmark_nees", "landmark_run", "nis", "nis_run", "ate_position_m",
+                 "ate_rotation_deg", "segments_m", "rpe_translation_m", "rpe_rotation_deg", "n_rejected",
+                 "n_skipped", "filter_time_s", "total_time_s"):
+        arrays[name] = np.asarray(getattr(mc, name))
+    if checks:
+        arrays["check_quantity"] = np.array([c.quantity for c in checks], dtype=np.str_)
+        arrays["check_verdict"] = np.array([c.verdict for c in checks], dtype=np.str_)
+        arrays["check_anees"] = np.array([c.anees for c in checks])
+        arrays["check_interval"] = np.array([[c.lo, c.hi] for c in checks])
+        arrays["check_n"] = np.array([c.n for c in checks], dtype=np.int64)
+    return _atomic_write(Path(path), lambda fh: np.savez_compressed(fh, **arrays))
