@@ -75,6 +75,9 @@ class LandmarksConfig:
 
     corridor_density_per_m: float = spec(10.0, "float", "random points per metre of path in a corridor on "
                                          "both sides (0 = none)", unit="1/m", lo=0.0, hi=1e4)
+    density_variation: float = spec(0.0, "float", "corridor: coefficient of variation of the density "
+                                    "between 20 m stretches of path (Gamma-distributed, mean 1; 0 = uniform)",
+                                    lo=0.0, hi=5.0)
     lateral_m: tuple = spec((3.0, 30.0), "interval", "corridor: distance from the path, left or right",
                             unit="m", lo=0.0, hi=1e4)
     height_m: tuple = spec((-1.5, 10.0), "interval", "corridor: height band relative to the path (world z)",
@@ -320,3 +323,11 @@ def override(scenario: Scenario, **changes: object) -> Scenario:
         new = dataclasses.replace(new, **{section: dataclasses.replace(getattr(new, section), **{name: v})})
     _check_cross_fields(new)
     return new
+
+
+def noiseless(scenario: Scenario) -> Scenario:
+    """``scenario`` with zero pixel and IMU noise, no outliers and no bias (exact data)."""
+    zero3 = [0.0, 0.0, 0.0]
+    return override(scenario, camera__noise_sigma_px=0.0, camera__outlier_fraction=0.0,
+                    imu__noise_sigma_v=zero3, imu__noise_sigma_w=zero3, imu__bias_v=zero3, imu__bias_w=zero3,
+                    imu__bias_walk_v=zero3, imu__bias_walk_w=zero3)

@@ -17,6 +17,8 @@ from numpy.typing import NDArray
 from simgen.errors import ScenarioError
 from simgen.scenario import LandmarksConfig, Scenario
 
+_STRETCH_M = 20.0  # corridor density varies between stretches of this length
+
 
 @dataclass(frozen=True)
 class World:
@@ -71,10 +73,19 @@ def path_length(path: NDArray) -> float:
 
 
 def corridor_points(path: NDArray, cfg: LandmarksConfig, rng: np.random.Generator) -> NDArray[np.float64]:
-    """(L, 3) points at uniform arc length, random side, lateral distance and height."""
+    """(L, 3) points at uniform arc length within 20 m stretches (whose densities vary by
+    ``density_variation``), random side, lateral distance and height."""
     L = path_length(path)
-    n = int(rng.poisson(cfg.corridor_density_per_m * L)) if cfg.corridor_density_per_m > 0 else 0
-    s = rng.uniform(0.0, L, n)
+    if cfg.corridor_density_per_m <= 0 or L <= 0:
+        return np.zeros((0, 3))
+    edges = np.linspace(0.0, L, max(1, int(np.ceil(L / _STRETCH_M))) + 1)
+    factor = np.ones(len(edges) - 1)
+    if cfg.density_variation > 0:
+        shape = 1.0 / cfg.density_variation**2  # Gamma(k, 1/k): mean 1, CV 1/sqrt(k)
+        factor = rng.gamma(shape, 1.0 / shape, len(factor))
+    counts = rng.poisson(cfg.corridor_density_per_m * np.diff(edges) * factor)
+    n = int(counts.sum())
+    s = rng.uniform(np.repeat(edges[:-1], counts), np.repeat(edges[1:], counts))
     side = rng.choice([-1.0, 1.0], n)
     lateral = rng.uniform(*cfg.lateral_m, n) * side
     height = rng.uniform(*cfg.height_m, n)
