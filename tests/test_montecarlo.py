@@ -1,0 +1,98 @@
+"""Monte Carlo runner and CLI: seeds, reproducibility across executors, outputs, errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import visslam.eval.montecarlo as mcmod
+from visslam.cli.main import main
+from visslam.errors import ConfigError
+from visslam.eval.montecarlo import run_montecarlo, run_seeds, scenario_seed
+
+DATA = Path(__file__).resolve().parent / "data"
+PREDICT = DATA / "mc_predict.toml"
+
+pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
+
+
+def test_run_seeds_are_reproducible_and_distinct():
+    a, b = run_seeds(11, 50), run_seeds(11, 50)
+    assert a == b and len(set(a)) == 50 and all(0 <= s < 2**63 for s in a)
+    assert run_seeds(12, 5) != a[:5]
+    assert run_seeds(11, 5) == a[:5]  # a longer study extends a shorter one
+    assert scenario_seed(PREDICT) == 11
+
+
+def test_process_pool_gives_identical_results_to_in_process():
+    one = run_montecarlo(PREDICT, 4, "predict", workers=1, progress=False)
+    two = run_montecarlo(PREDICT, 4, "predict", workers=2, progress=False)
+    np.testing.assert_array_equal(one.seeds, two.seeds)
+    np.testing.assert_array_equal(one.pose_nees, two.pose_nees)
+    np.testing.assert_array_equal(one.ate_position_m, two.ate_position_m)
+    assert len(set(one.ate_position_m)) == 4  # runs really differ
+
+
+def test_map_seed_is_the_scenario_seed_unless_redrawn(monkeypatch):
+    real = mcmod.find_generator()
+    calls = []
+
+    def recording(name=None):
+        def generate(path, *, seed, map_seed=None):
+            calls.append((seed, map_seed))
+            return real(path, seed=seed, map_seed=map_seed)
+        return generate
+
+    monkeypatch.setattr(mcmod, "find_generator", recording)
+    fixed = run_montecarlo(PREDICT, 2, "predict", workers=1, progress=False)
+    assert calls == [(s, 11) for s in fixed.seeds]
+    calls.clear()
+    redrawn = run_montecarlo(PREDICT, 2, "predict", workers=1, progress=False, redraw_map=True)
+    assert calls == [(s, None) for s in redrawn.seeds] and redrawn.map_seed is None
+
+
+def test_dask_local_cluster_matches_local_processes():
+    pytest.importorskip("dask.distributed")
+    local = run_montecarlo(PREDICT, 3, "predict", workers=1, progress=False)
+    dask = run_montecarlo(PREDICT, 3, "predict", workers=1, progress=False, dask="local")
+    np.testing.assert_array_equal(local.pose_nees, dask.pose_nees)
+
+
+def test_missing_generator_is_a_clear_error(monkeypatch):
+    monkeypatch.setattr(mcmod, "entry_points", lambda group: [])
+    with pytest.raises(ConfigError, match="no dataset generator installed"):
+        run_montecarlo(PREDICT, 2, "predict", workers=1, progress=False)
+
+
+def test_cli_writes_npz_plots_and_table(tmp_path, capsys):
+    out = tmp_path / "mc.npz"
+    code = main(["montecarlo", str(PREDICT), "--runs", "3", "--mode", "predict", "--workers", "1",
+                 "--out", str(out), "--plots", str(tmp_path), "--no-progress"])
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "ATE position" in text and "ANEES" in text and "pose" in text
+    with np.load(out, allow_pickle=False) as z:
+        assert z["pose_nees"].shape == (3, 3, 200)
+        assert list(z["check_quantity"]) == ["pose", "position", "rotation"]
+        assert str(z["mode"]) == "predict"
+    assert (tmp_path / "mc_predict_predict_3runs_anees.png").stat().st_size > 1000
+    assert not list(tmp_path.glob(".*"))
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["montecarlo", "nowhere.toml", "--runs", "2", "--mode", "slam"], "nowhere.toml"),
+    (["montecarlo", str(PREDICT), "--runs", "2", "--mode", "predict", "--config", "nope.toml"], "nope.toml"),
+])
+def test_cli_bad_input_one_line(argv, needle, capsys):
+    assert main(argv + ["--workers", "1", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and err.count("\n") == 1
+
+
+def test_bad_scenario_seed_names_the_field(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text("seed = -3\n")
+    with pytest.raises(ConfigError, match="'seed'"):
+        scenario_seed(p)
