@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from visslam.core import se3
 from visslam.core.stereo import camera_points, observation_jacobians, triangulate_world
 from visslam.filter.config import FilterConfig
+from visslam.filter.threads import single_threaded_blas
 from visslam.io.dataset import Dataset
 
 
@@ -28,6 +29,11 @@ def run_dense_reference(
     m_world : (M, 3) final landmark means (NaN where never initialized),
     P : (6 + 3M, 6 + 3M) final joint covariance
     """
+    with single_threaded_blas():
+        return _run(dataset, config, world_T_imu0)
+
+
+def _run(dataset: Dataset, config: FilterConfig, world_T_imu0: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     ds, cam = dataset, dataset.camera
     N, M = ds.n_frames, ds.n_landmarks
     n = 6 + 3 * M

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import time
 from dataclasses import replace
 from typing import Callable
@@ -17,12 +16,8 @@ from visslam.filter.mapping import MappingFilter
 from visslam.filter.predict import dead_reckoning, predict_covariances
 from visslam.filter.result import MODES, FilterResult
 from visslam.filter.slam import SlamFilter
+from visslam.filter.threads import single_threaded_blas
 from visslam.io.dataset import Dataset
-
-try:  # optional: per-frame matrices are a few hundred rows, where BLAS threads cost more than they gain
-    from threadpoolctl import threadpool_limits
-except ImportError:  # pragma: no cover
-    threadpool_limits = None
 
 Progress = Callable[[int, int], None]  # called with (frames done, total)
 
@@ -128,11 +123,6 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
         n_updates=c.n_updates, n_rejected=c.n_rejected, n_skipped=c.n_skipped, n_initialized=c.n_initialized,
         nis=nis, nis_frame=nis_frame, nis_landmark=nis_landmark, frame_time_s=frame_time,
         wall_time_s=time.perf_counter() - t_start, info=info)
-
-
-def single_threaded_blas() -> contextlib.AbstractContextManager:
-    """Limit BLAS to one thread when threadpoolctl is available (faster for these sizes)."""
-    return threadpool_limits(1) if threadpool_limits is not None else contextlib.nullcontext()
 
 
 def _loop(flt: MappingFilter | SlamFilter, mode: str, poses: NDArray, pose_cov: NDArray,

@@ -133,8 +133,10 @@ def joint_update(
     KH = np.zeros((n, n))
     KH[:, :6] = K @ H_pose[a].reshape(4 * La, 6)
     KH[:, cols[a].ravel()] = np.matmul(K.reshape(n, La, 4).transpose(1, 0, 2), H_lm[a]).transpose(1, 0, 2).reshape(n, 3 * La)
-    A = np.eye(n) - KH
-    P_new = A @ P @ A.T + (K * np.tile(pixel_variance, La)) @ K.T  # P = (I-KH) P (I-KH)' + K V K' (Joseph)
+    A = np.negative(KH, out=KH)
+    A[np.diag_indices(n)] += 1.0  # A = I - K H, in place
+    K_w = K * np.sqrt(np.tile(pixel_variance, La))  # K V^(1/2): K V K' = K_w K_w' (a symmetric product)
+    P_new = (A @ P) @ A.T + K_w @ K_w.T  # P = (I-KH) P (I-KH)' + K V K' (Joseph)
     P_new = 0.5 * (P_new + P_new.T)
 
     if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(P_new))):  # never let NaN/Inf in

@@ -1,0 +1,62 @@
+"""The marginalizing joint EKF equals a dense EKF that never marginalizes; its covariance
+stays symmetric positive definite; its state holds exactly the active landmarks."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simgen.generate import generate
+from simgen.scenario import load_scenario, override
+from visslam.filter.config import FilterConfig
+from visslam.filter.dense_reference import run_dense_reference
+from visslam.filter.noise import from_dataset
+from visslam.filter.run import initial_pose, run_filter
+from visslam.filter.slam import SlamFilter, last_observed_frame
+
+SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "loop_small.toml"
+
+
+@pytest.fixture(scope="module")
+def small():
+    # short, with outliers so the gate acts too; track dropouts end tracks early
+    sc = override(load_scenario(SCENARIO), trajectory__n_frames=60, camera__outlier_fraction=0.05)
+    return generate(sc, seed=3)
+
+
+def test_marginalizing_filter_equals_dense_reference(small):
+    cfg = FilterConfig(noise=from_dataset(small))
+    r = run_filter(small, "slam", cfg)
+    T, C, _, _ = run_dense_reference(small, cfg, initial_pose(small))
+    assert r.n_rejected.sum() > 0  # the gate was exercised, identically in both
+    assert np.abs(T - r.world_T_imu).max() < 1e-8
+    assert np.abs(C - r.pose_covariance).max() < 1e-8 * max(1.0, np.abs(C).max())
+
+
+def test_companion_dense_comparison_detects_a_different_filter(small):
+    """The comparison is sensitive: a filter with a slightly different V does not match."""
+    cfg = FilterConfig(noise=from_dataset(small))
+    noise = cfg.noise.with_overrides({"sigma_pixel": 1.01 * np.asarray(cfg.noise.sigma_pixel)}, "test")
+    r = run_filter(small, "slam", FilterConfig(noise=noise))
+    T, _, _, _ = run_dense_reference(small, cfg, initial_pose(small))
+    assert np.abs(T - r.world_T_imu).max() > 1e-6
+
+
+def test_covariance_symmetric_pd_and_state_is_the_active_set(small):
+    flt = SlamFilter(small, FilterConfig(noise=from_dataset(small)), initial_pose(small))
+    obs = small.observations
+    first = np.full(small.n_landmarks, -1)
+    first[obs.landmark[::-1]] = obs.frame[::-1]  # first observed frame
+    last = last_observed_frame(small)
+    max_active = 0
+    for k in range(small.n_frames):
+        flt.step(k)
+        P = flt.state.P
+        assert np.array_equal(P, P.T)
+        assert np.linalg.eigvalsh(P).min() > 0
+        expected = np.flatnonzero(flt.initialized & (first <= k) & (last >= k))
+        assert np.array_equal(np.sort(flt.state.ids), expected)  # ended tracks marginalized
+        max_active = max(max_active, flt.state.n_active)
+    assert max_active < 0.5 * small.n_landmarks  # cost per frame depends on the active set, not M

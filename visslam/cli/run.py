@@ -1,0 +1,140 @@
+"""``visslam run DATA.npz --mode predict|mapping|slam --out DIR``: run a filter on a file."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from visslam.errors import ConfigError
+from visslam.filter.result import MODES, FilterResult
+from visslam.io.dataset import Dataset
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or comma-separated numbers, got {text!r}") from None
+
+
+def add_filter_options(p: argparse.ArgumentParser) -> None:
+    """Options shared by ``run`` and ``bench``: config file, noise and gate overrides, extrinsic fix."""
+    p.add_argument("--config", type=Path, default=None, metavar="TOML",
+                   help="filter config file with [noise] and [filter] tables")
+    p.add_argument("--sigma-v", type=_floats, default=None, metavar="S[,S,S]",
+                   help="linear velocity noise std per sample (m/s), 1 or 3 values")
+    p.add_argument("--sigma-w", type=_floats, default=None, metavar="S[,S,S]",
+                   help="angular velocity noise std per sample (rad/s), 1 or 3 values")
+    p.add_argument("--sigma-px", type=_floats, default=None, metavar="S[,S,S,S]",
+                   help="pixel noise std (px) of uL,vL,uR,vR, 1 or 4 values")
+    p.add_argument("--gate-probability", type=float, default=None, metavar="P",
+                   help="chi-square gate probability of the per-landmark NIS test (default 0.999)")
+    p.add_argument("--min-disparity", type=float, default=None, metavar="PX",
+                   help="skip observations with disparity at or below this (default 1 px)")
+    p.add_argument("--fix-extrinsic", choices=("auto", "none", "flip"), default=None,
+                   help="mirrored-extrinsic fix: auto (doctor decides; default), none, or flip")
+
+
+def build_config(args: argparse.Namespace, dataset: Dataset):
+    """Noise from the dataset (or defaults) <- TOML file <- command-line flags."""
+    from visslam.filter.config import FilterConfig, load_config
+    from visslam.filter.noise import from_dataset, read_toml
+
+    config = FilterConfig(noise=from_dataset(dataset))
+    toml_fix = None
+    if args.config is not None:
+        config = load_config(args.config, config)
+        toml_fix = read_toml(args.config).get("filter", {}).get("fix_extrinsic")
+    flags = {k: v for k, v in (("sigma_linear_velocity", args.sigma_v), ("sigma_angular_velocity", args.sigma_w),
+                               ("sigma_pixel", args.sigma_px)) if v is not None}
+    config = replace(config, noise=config.noise.with_overrides(flags, source="cli"))
+    options: dict[str, object] = {}
+    if args.gate_probability is not None:
+        options["gate_probability"] = args.gate_probability
+    if args.min_disparity is not None:
+        options["min_disparity_px"] = args.min_disparity
+    options["fix_extrinsic"] = args.fix_extrinsic or toml_fix or "auto"
+    if getattr(args, "poses", None):
+        options["poses"] = args.poses
+    return config.with_options(options, source="command line")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run the EKF (predict, mapping or slam) on a dataset file")
+    p.add_argument("file", help="course npz file (format A or B, real or generated)")
+    p.add_argument("--mode", choices=MODES, default="slam", help="predict, mapping or slam (default slam)")
+    p.add_argument("--poses", choices=("deadreckoning", "truth"), default=None,
+                   help="mapping mode: hold poses at dead reckoning (default) or the file's ground truth")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="write results.npz, trajectory.tum and topview.png here")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_filter_options(p)
+    p.set_defaults(handler=handle)
+
+
+def summary_lines(result: FilterResult, dataset: Dataset, dead_reckoning: np.ndarray | None) -> list[str]:
+    """The one-screen summary printed at the end of a run."""
+    N, M = result.n_frames, int(result.landmark_initialized.shape[0])
+    duration = float(dataset.timestamps_s[-1] - dataset.timestamps_s[0]) if N > 1 else 0.0
+    wall = result.wall_time_s
+    lines = [
+        f"mode {result.mode}: {N} frames, {len(dataset.observations)} observations, {M} landmarks",
+        f"time {wall:.2f} s: {1e3 * wall / max(N, 1):.2f} ms/frame, {N / max(wall, 1e-9):.0f} frames/s, "
+        f"real-time factor {duration / max(wall, 1e-9):.1f}x",
+        f"landmarks mapped {int(result.landmark_initialized.sum())}/{M}; observations: "
+        f"{int(result.n_updates.sum())} updates, {int(result.n_initialized.sum())} initializations, "
+        f"{int(result.n_rejected.sum())} rejected by the gate, {int(result.n_skipped.sum())} skipped",
+    ]
+    if result.nis.size:
+        lines.append(f"mean NIS {float(np.mean(result.nis)):.2f} (4 expected when consistent)")
+    for key in ("noise", "fix_extrinsic"):
+        if key in result.info:
+            lines.append(f"{key}: {result.info[key]}")
+    p = result.world_T_imu[-1, :3, 3]
+    lines.append(f"final position [{p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}] m")
+    gt = dataset.ground_truth
+    if gt is not None:
+        from visslam.eval.metrics import ate
+
+        lines.append(f"ATE position RMSE {ate(result.world_T_imu, gt.world_T_imu).rmse_position_m:.3f} m"
+                     + (f" (dead reckoning {ate(dead_reckoning, gt.world_T_imu).rmse_position_m:.3f} m)"
+                        if dead_reckoning is not None else ""))
+    return lines
+
+
+def handle(args: argparse.Namespace) -> int:
+    from visslam.eval.progress import Progress
+    from visslam.filter.predict import dead_reckoning
+    from visslam.filter.run import initial_pose, run_filter
+    from visslam.io.npz import load_dataset
+    from visslam.io.results import save_result, save_tum
+    from visslam.plot.topview import save_topview
+
+    if args.poses == "truth" and args.mode != "mapping":
+        raise ConfigError("--poses applies to --mode mapping only")
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        raise ConfigError(f"--out {args.out}: exists and is not a directory")
+    dataset = load_dataset(args.file)
+    config = build_config(args, dataset)
+    bar = Progress(dataset.n_frames, f"{args.mode}", enabled=not args.quiet)
+    result = run_filter(dataset, args.mode, config, progress=lambda done, total: bar.advance(done - bar.done))
+    bar.close()
+    if config.fix_extrinsic == "auto":
+        print(f"visslam run: extrinsic {result.info['fix_extrinsic']}", file=sys.stderr)
+    dr = dead_reckoning(initial_pose(dataset), dataset.twists_imu, dataset.tau_s)
+    gt = dataset.ground_truth
+    if args.out is not None:
+        save_result(result, args.out / "results.npz")
+        save_tum(args.out / "trajectory.tum", result.timestamps_s, result.world_T_imu)
+        save_topview(args.out / "topview.png", result, dead_reckoning_world_T_imu=dr,
+                     gt_world_T_imu=None if gt is None else gt.world_T_imu,
+                     gt_m_world=None if gt is None else gt.m_world, title=f"{Path(args.file).name}: {args.mode}")
+    lines = summary_lines(result, dataset, dr if args.mode != "predict" else None)
+    if args.out is not None:
+        lines.append(f"wrote {args.out}/results.npz, trajectory.tum, topview.png")
+    print("\n".join(lines))
+    return 0
