@@ -56,7 +56,7 @@ class TrajectoryConfig:
     block_width_m: float = spec(40.0, "float", "loop: block width along y", unit="m", lo=1.0, hi=1e5)
     corner_radius_m: float = spec(8.0, "float", "loop: radius of the rounded corners (at most half the "
                                   "smaller side)", unit="m", lo=0.5, hi=1e5)
-    lobe_radius_m: float = spec(30.0, "float", "figure8: radius of each of the two lobes", unit="m",
+    lobe_radius_m: float = spec(30.0, "float", "figure8: lobe size R of the lemniscate of Gerono (the eight is 4R long, 2R wide)", unit="m",
                                 lo=1.0, hi=1e5)
     helix_radius_m: float = spec(25.0, "float", "helix: horizontal radius", unit="m", lo=1.0, hi=1e5)
     climb_rate_mps: float = spec(0.5, "float", "helix: vertical speed", unit="m/s", lo=-50.0, hi=50.0)

@@ -50,6 +50,8 @@ class Spec:
 
 
 def _num(x: float) -> str:
+    if isinstance(x, int):
+        return str(x)
     return str(int(x)) if float(x).is_integer() and abs(x) < 1e15 else repr(float(x))
 
 
@@ -75,7 +77,7 @@ def _number(source: str, name: str, s: Spec, x: Any, integer: bool = False) -> f
     ok_type = isinstance(x, int) if integer else isinstance(x, (int, float))
     if isinstance(x, bool) or not ok_type:
         raise _fail(source, name, s, x)
-    v = float(x)
+    v = x if integer else float(x)  # ints compare exactly (seeds up to 2**63 - 1)
     if not math.isfinite(v) or v < s.lo or v > s.hi or (s.open_lo and v == s.lo) or (s.open_hi and v == s.hi):
         raise _fail(source, name, s, x)
     return int(x) if integer else v

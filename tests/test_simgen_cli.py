@@ -1,0 +1,72 @@
+"""The simgen command line and the visslam.generators plugin."""
+
+from __future__ import annotations
+
+import importlib.metadata
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simgen import plugin
+from simgen.cli import main
+from simgen.generate import generate
+from simgen.scenario import load_scenario
+from visslam.io.npz import load_dataset
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture()
+def small(tmp_path) -> Path:
+    text = (ROOT / "scenarios/loop_small.toml").read_text().replace("n_frames = 400", "n_frames = 60")
+    p = tmp_path / "small.toml"
+    p.write_text(text)
+    return p
+
+
+def test_generate_writes_a_loadable_file_in_either_format(small, tmp_path, capsys):
+    for fmt in ("a", "b"):
+        out = tmp_path / f"out_{fmt}.npz"
+        assert main(["generate", str(small), "-o", str(out), "--seed", "9", "--format", fmt]) == 0
+        d = load_dataset(out)
+        assert d.format == fmt.upper() and d.seed == 9 and d.n_frames == 60
+        assert d.scenario_toml == small.read_text()
+    captured = capsys.readouterr()
+    assert "100%" in captured.err  # the progress bar goes to stderr
+    assert "60 frames" in captured.out
+
+
+def test_errors_are_one_line_and_leave_existing_output_alone(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[camera]\nfx = 0\n")
+    out = tmp_path / "keep.npz"
+    out.write_bytes(b"precious")
+    assert main(["generate", str(bad), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "camera.fx" in err and "Traceback" not in err
+    assert out.read_bytes() == b"precious"
+    assert main(["generate", str(tmp_path / "nope.toml"), "-o", str(out)]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_preview_draws_a_png(small, tmp_path):
+    out = tmp_path / "view.png"
+    assert main(["preview", str(small), "-o", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plugin_matches_generate(small):
+    a = plugin.generate(str(small), seed=3, map_seed=8)
+    b = generate(load_scenario(small), 3, map_seed=8)
+    np.testing.assert_array_equal(a.observations.z_px, b.observations.z_px)
+    np.testing.assert_array_equal(a.twists_imu, b.twists_imu)
+
+
+def test_plugin_is_registered_as_an_entry_point():
+    try:
+        importlib.metadata.distribution("visslam")
+    except importlib.metadata.PackageNotFoundError:
+        pytest.skip("visslam is not installed, so its entry points are not registered")
+    eps = importlib.metadata.entry_points(group="visslam.generators")
+    assert any(ep.name == "simgen" and ep.load() is plugin.generate for ep in eps)
