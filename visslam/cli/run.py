@@ -100,8 +100,8 @@ def summary_lines(result: FilterResult, dataset: Dataset, dead_reckoning: np.nda
     if gt is not None:
         from visslam.eval.metrics import ate
 
-        lines.append(f"ATE position RMSE {ate(result.world_T_imu, gt.world_T_imu).rmse_position_m:.3f} m"
-                     + (f" (dead reckoning {ate(dead_reckoning, gt.world_T_imu).rmse_position_m:.3f} m)"
+        lines.append(f"ATE position RMSE {ate(result.world_T_imu, gt.world_T_imu).position_rmse_m:.3f} m"
+                     + (f" (dead reckoning {ate(dead_reckoning, gt.world_T_imu).position_rmse_m:.3f} m)"
                         if dead_reckoning is not None else ""))
     return lines
 

@@ -1,0 +1,70 @@
+"""``visslam run``: outputs (results npz, TUM, PNG), summary, and one-line errors (exit 2)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simgen.generate import generate
+from simgen.scenario import load_scenario, override
+from visslam.cli.main import main
+from visslam.io.npz import save_dataset
+from visslam.io.results import load_result, load_tum
+
+SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "loop_small.toml"
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("data")
+    ds = generate(override(load_scenario(SCENARIO), trajectory__n_frames=120), seed=4)
+    gen = save_dataset(ds, d / "gen.npz")
+    bare = save_dataset(replace(ds, ground_truth=None, noise=None, scenario_toml=None, seed=None), d / "bare.npz")
+    return gen, bare, ds
+
+
+@pytest.mark.parametrize("mode", ["predict", "mapping", "slam"])
+def test_run_writes_outputs_and_summary(files, tmp_path, capsys, mode):
+    gen, _, ds = files
+    out = tmp_path / "out"
+    assert main(["run", str(gen), "--mode", mode, "--out", str(out), "--fix-extrinsic", "none"]) == 0
+    cap = capsys.readouterr()
+    assert "ATE position RMSE" in cap.out and "frames/s" in cap.out and "landmarks mapped" in cap.out
+    assert f"{mode} [" in cap.err  # progress bar on stderr
+    r = load_result(out / "results.npz")
+    assert r.mode == mode and r.world_T_imu.shape == (ds.n_frames, 4, 4)
+    t, T = load_tum(out / "trajectory.tum")
+    assert np.allclose(t, ds.timestamps_s) and np.allclose(T[:, :3, 3], r.world_T_imu[:, :3, 3], atol=1e-6)
+    assert (out / "topview.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_run_mapping_with_true_poses_and_overrides(files, tmp_path, capsys):
+    gen, _, _ = files
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[noise]\nsigma_pixel = 2.0\n[filter]\ngate_probability = 0.99\n")
+    assert main(["run", str(gen), "--mode", "mapping", "--poses", "truth", "--config", str(cfg),
+                 "--sigma-v", "0.1", "--quiet", "--out", str(tmp_path / "o")]) == 0
+    r = load_result(tmp_path / "o" / "results.npz")
+    assert "sigma_px=2 px" in r.info["noise"] and "sigma_v=0.1" in r.info["noise"]
+    assert r.info["gate_probability"] == "0.99" and r.info["poses"] == "truth"
+    assert "auto" in capsys.readouterr().err  # the auto extrinsic decision is reported
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["run", "{tmp}/missing.npz"], "missing.npz"),
+    (["run", "{bare}", "--mode", "mapping", "--poses", "truth"], "ground truth"),
+    (["run", "{gen}", "--mode", "slam", "--poses", "truth"], "--poses"),
+    (["run", "{gen}", "--config", "{tmp}/nope.toml"], "nope.toml"),
+    (["run", "{gen}", "--sigma-px", "0"], "sigma_pixel"),
+    (["run", "{gen}", "--sigma-px", "1,2"], "sigma_pixel"),
+    (["run", "{gen}", "--gate-probability", "1.5"], "gate_probability"),
+])
+def test_bad_input_is_one_line_exit_2(files, tmp_path, capsys, args, needle):
+    gen, bare, _ = files
+    argv = [a.format(tmp=tmp_path, gen=gen, bare=bare) for a in args] + ["--quiet"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1 and "Traceback" not in err

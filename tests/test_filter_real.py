@@ -1,0 +1,52 @@
+"""Both real course files run in every mode (skipped when ../shared/data/real is absent)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from visslam.filter.config import FilterConfig
+from visslam.filter.run import run_filter
+from visslam.io.npz import load_dataset
+
+_cache: dict[str, object] = {}
+
+
+def dataset(real_data_dir, name):
+    if name not in _cache:
+        _cache[name] = load_dataset(real_data_dir / name)
+    return _cache[name]
+
+
+def check_result(r, ds):
+    assert r.world_T_imu.shape == (ds.n_frames, 4, 4) and np.all(np.isfinite(r.world_T_imu))
+    assert np.all(np.isfinite(r.pose_covariance))
+    ok = r.landmark_initialized
+    assert np.all(np.isfinite(r.m_world[ok])) and np.all(np.isfinite(r.landmark_covariance[ok]))
+    if r.mode != "predict":
+        assert ok.sum() > 0.95 * ds.n_landmarks  # every feature used, none subsampled
+        total = r.n_updates + r.n_rejected + r.n_skipped + r.n_initialized
+        assert np.array_equal(total, ds.observations.per_frame_counts())
+
+
+@pytest.mark.parametrize("name", ["03.npz", "0027.npz"])
+@pytest.mark.parametrize("mode", ["predict", "mapping", "slam"])
+def test_real_file_every_mode(real_data_dir, name, mode):
+    ds = dataset(real_data_dir, name)
+    r = run_filter(ds, mode, FilterConfig(fix_extrinsic="auto"))
+    check_result(r, ds)
+    expected_fix = "flipped" if name == "03.npz" else "unchanged"
+    assert expected_fix in r.info["fix_extrinsic"]
+    if mode == "slam":
+        _cache[f"slam-{name}"] = r
+        # the pose covariance is a proper covariance at every frame
+        assert np.all(np.linalg.eigvalsh(r.pose_covariance) > 0)
+
+
+def test_flipped_extrinsic_makes_vision_agree_with_the_imu(real_data_dir):
+    """On 03.npz the doctor's fix turns most gate rejections into updates."""
+    ds = dataset(real_data_dir, "03.npz")
+    fixed = _cache.get("slam-03.npz") or run_filter(ds, "slam", FilterConfig(fix_extrinsic="flip"))
+    raw = run_filter(ds, "slam", FilterConfig(fix_extrinsic="none"))
+    rate = lambda r: r.n_rejected.sum() / (r.n_updates.sum() + r.n_rejected.sum())  # noqa: E731
+    assert rate(fixed) < 0.5 * rate(raw)
