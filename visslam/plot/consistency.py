@@ -23,17 +23,18 @@ def nees_figure(timestamps_s: NDArray, nees_by_quantity: dict[str, tuple[NDArray
     t = np.asarray(timestamps_s, dtype=np.float64) - float(timestamps_s[0])
     fig = Figure(figsize=(10, 2.6 * max(len(nees_by_quantity), 1)), layout="constrained")
     axs = np.atleast_1d(fig.subplots(len(nees_by_quantity), 1, sharex=True, squeeze=False)[:, 0])
-    for ax, (name, (a, dof)) in zip(axs, nees_by_quantity.items()):
-        a = np.atleast_2d(a)
-        mean, lo, hi, _ = anees_over_time(a, dof, alpha)
+    series = {name: (np.atleast_2d(a), dof, anees_over_time(np.atleast_2d(a), dof, alpha)) for name, (a, dof) in
+              nees_by_quantity.items()}
+    # one scale for every panel (log when any panel leaves its band by more than 20x dof)
+    log = any(np.nanmax(s[2][0], initial=0.0) > 20 * s[1] for s in series.values())
+    for ax, (name, (a, dof, (mean, lo, hi, _))) in zip(axs, series.items()):
         label = "NEES" if a.shape[0] == 1 else f"ANEES ({a.shape[0]} runs)"
         ax.fill_between(t, lo, hi, color="tab:green", alpha=0.25, step="mid",
                         label=f"{100 * (1 - alpha):g}% chi-square band")
         ax.plot(t, mean, color="tab:blue", lw=1.0, label=label)
         ax.axhline(dof, color="k", lw=0.6, ls="--", label=f"dof = {dof}")
         ax.set_ylabel(f"{name}")
-        finite = mean[np.isfinite(mean)]
-        if finite.size and finite.max() > 20 * dof:
+        if log:
             ax.set_yscale("log")
         ax.legend(loc="upper left", fontsize=8)
     axs[-1].set_xlabel("time [s]")
