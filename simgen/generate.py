@@ -46,6 +46,14 @@ def stereo_camera(cfg: CameraConfig) -> StereoCamera:
     return StereoCamera(K=frozen_array(K), baseline_m=float(cfg.baseline_m), imu_T_cam=frozen_array(imu_T_cam))
 
 
+def mirrored(camera: StereoCamera) -> StereoCamera:
+    """The rig with ``imu_T_cam`` pre-multiplied by ``diag(1, -1, -1, 1)`` (a rotation by pi
+    about IMU x): the extrinsic expressed in an x-forward, y-right, z-down body frame, as
+    stored in the real 03.npz."""
+    flip = np.diag([1.0, -1.0, -1.0, 1.0])
+    return StereoCamera(K=camera.K, baseline_m=camera.baseline_m, imu_T_cam=frozen_array(flip @ camera.imu_T_cam))
+
+
 def ground_truth_motion(scenario: Scenario, rng: np.random.Generator) -> tuple[NDArray, NDArray]:
     """Time stamps (N,) and poses (N, 4, 4) from the trajectory stream."""
     t_s = trajectory.timestamps(scenario.trajectory, rng)
@@ -92,6 +100,7 @@ def generate(
         width=cam_cfg.width_px, height=cam_cfg.height_px, min_depth=cam_cfg.min_depth_m,
         max_range=cam_cfg.max_range_m, min_disparity=cam_cfg.min_disparity_px,
         mesh=world.mesh if scenario.landmarks.occlusion else None,
+        progress=lambda f: report(0.15 + 0.4 * f),
     )
     report(0.75)
     keep, column = form_tracks(frame, landmark, N, world.m_world.shape[0], scenario.tracks, rng["tracks"])
@@ -133,7 +142,7 @@ def generate(
         timestamps_s=frozen_array(t_s),
         linear_velocity_imu=frozen_array(u_meas[:, :3]),
         angular_velocity_imu=frozen_array(u_meas[:, 3:]),
-        camera=camera,
+        camera=mirrored(camera) if cam_cfg.mirror_stored_extrinsic else camera,
         observations=observations,
         format=scenario.output.format,  # type: ignore[arg-type]
         ground_truth=gt,

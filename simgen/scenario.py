@@ -130,6 +130,9 @@ class CameraConfig:
                             lo=-1.0, hi=1.0, min_rows=3)
     imu_t_cam_m: tuple = spec((0.0, 0.0, 0.0), "vec", "position of the left camera in the IMU frame",
                               unit="m", n=3, lo=-1e3, hi=1e3)
+    mirror_stored_extrinsic: bool = spec(False, "bool", "store `diag(1, -1, -1, 1) @ imu_T_cam` in the file "
+                                         "instead of the true extrinsic, reproducing the mirrored extrinsic of the "
+                                         "real 03.npz (observations still come from the true rig)")
     min_depth_m: float = spec(1.0, "float", "a landmark is visible only beyond this depth (optical z)",
                               unit="m", lo=0.0, hi=1e5, open_lo=True)
     max_range_m: float = spec(80.0, "float", "... and within this distance from the left camera", unit="m",

@@ -8,6 +8,8 @@ otherwise).
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 import trimesh
 from numpy.typing import NDArray
@@ -56,6 +58,7 @@ def visible_pairs(
     min_disparity: float,
     mesh: trimesh.Trimesh | None = None,
     use_embree: bool | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
     """All visible (frame, landmark) pairs, sorted by frame then landmark.
 
@@ -65,6 +68,8 @@ def visible_pairs(
     world_T_imu : (N, 4, 4) poses
     m_world : (L, 3) landmarks
     mesh : occluder, or None for no occlusion
+    use_embree : None = embree if available, True = require it, False = triangle intersector
+    progress : called with the fraction of frames projected so far
 
     Returns
     -------
@@ -98,6 +103,8 @@ def visible_pairs(
             frames.append(f[ok])
             lms.append(j[ok])
             zs.append(z[ok])
+            if progress is not None:
+                progress(k1 / world_T_imu.shape[0])
     if not frames:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4))
     frame, landmark, z_px = np.concatenate(frames), np.concatenate(lms), np.concatenate(zs)

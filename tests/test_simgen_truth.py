@@ -99,3 +99,12 @@ def test_file_round_trip_keeps_everything(tmp_path, fmt):
     real = {"time_stamps", "features", "linear_velocity", "K", "b"} | (
         {"imu_T_cam", "angular_velocity"} if fmt == "B" else {"cam_T_imu", "rotational_velocity"})
     assert real <= keys
+
+
+def test_mirrored_extrinsic_option_stores_the_real_files_quirk():
+    s = scenario("loop", n_frames=40)
+    plain = generate(s)
+    mirror = generate(override(s, camera__mirror_stored_extrinsic=True))
+    flip = np.diag([1.0, -1.0, -1.0, 1.0])
+    np.testing.assert_allclose(mirror.camera.imu_T_cam, flip @ plain.camera.imu_T_cam, atol=0)
+    np.testing.assert_array_equal(mirror.observations.z_px, plain.observations.z_px)
