@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 from visslam.errors import VisslamError
 
@@ -20,7 +20,7 @@ def progress_bar(label: str, stream=None, width: int = 30) -> Callable[[float], 
 
     def draw(fraction: float) -> None:
         f = min(max(fraction, 0.0), 1.0)
-        n = int(round(f * width))
+        n = round(f * width)
         out.write(f"\r{label} [{'#' * n}{'.' * (width - n)}] {100 * f:3.0f}%")
         if f >= 1.0:
             out.write("\n")
@@ -39,8 +39,10 @@ def _generate(args: argparse.Namespace) -> int:
     dataset = generate(scenario, args.seed, progress=None if args.quiet else progress_bar("generate"))
     path = save_dataset(dataset, args.output, format=fmt)
     o = dataset.observations
-    print(f"{path}: format {fmt}, {dataset.n_frames} frames, {dataset.n_landmarks} landmark columns, "
-          f"{len(o)} observations ({len(o) / max(dataset.n_frames, 1):.1f} per frame), seed {dataset.seed}")
+    print(
+        f"{path}: format {fmt}, {dataset.n_frames} frames, {dataset.n_landmarks} landmark columns, "
+        f"{len(o)} observations ({len(o) / max(dataset.n_frames, 1):.1f} per frame), seed {dataset.seed}"
+    )
     return 0
 
 
@@ -66,22 +68,31 @@ def _bench(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         d = generate(scenario, args.seed)
         times.append(time.perf_counter() - t0)
-        print(f"run {i + 1}: {times[-1]:.2f} s ({d.n_frames} frames, {d.n_landmarks} columns, "
-              f"{len(d.observations)} observations)")
+        print(
+            f"run {i + 1}: {times[-1]:.2f} s ({d.n_frames} frames, {d.n_landmarks} columns, "
+            f"{len(d.observations)} observations)"
+        )
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"median {statistics.median(times):.2f} s over {args.repeat} runs, peak RSS {peak_mb:.0f} MB")
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="simgen", description="synthetic stereo + IMU datasets from scenario files")
+    p = argparse.ArgumentParser(
+        prog="simgen", description="synthetic stereo + IMU datasets from scenario files"
+    )
     sub = p.add_subparsers(dest="command", required=True)
     g = sub.add_parser("generate", help="write the dataset of a scenario as a course npz file")
     g.add_argument("scenario", help="scenario TOML file")
     g.add_argument("-o", "--output", required=True, help="output .npz (written atomically)")
     g.add_argument("--seed", type=int, default=None, help="seed (default: the scenario's)")
-    g.add_argument("--format", type=str.upper, choices=["A", "B"], default=None,
-                   help="course format (default: the scenario's [output] format)")
+    g.add_argument(
+        "--format",
+        type=str.upper,
+        choices=["A", "B"],
+        default=None,
+        help="course format (default: the scenario's [output] format)",
+    )
     g.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     g.set_defaults(handler=_generate)
     v = sub.add_parser("preview", help="draw a top view (trajectory, landmarks, buildings, observations)")

@@ -8,7 +8,7 @@ track stream follows ``seed`` (Monte Carlo over noise only).
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,7 +29,9 @@ WORLD_STREAMS = ("map", "trajectory")
 
 def streams(seed: int, map_seed: int | None = None) -> dict[str, np.random.Generator]:
     """Independent Generators per concern; world streams from ``map_seed`` when given."""
-    own = dict(zip(STREAMS, (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(len(STREAMS)))))
+    own = dict(
+        zip(STREAMS, (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(len(STREAMS))))
+    )
     if map_seed is not None:
         world = dict(zip(STREAMS, np.random.SeedSequence(map_seed).spawn(len(STREAMS))))
         own.update({k: np.random.default_rng(world[k]) for k in WORLD_STREAMS})
@@ -39,11 +41,17 @@ def streams(seed: int, map_seed: int | None = None) -> dict[str, np.random.Gener
 def stereo_camera(cfg: CameraConfig) -> StereoCamera:
     """The rig of a scenario; the default rotation looks along IMU +x (KITTI-like)."""
     K = np.array([[cfg.fx, 0.0, cfg.cx], [0.0, cfg.fy, cfg.cy], [0.0, 0.0, 1.0]])
-    R = np.array(cfg.imu_R_cam) if cfg.imu_R_cam else np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    R = (
+        np.array(cfg.imu_R_cam)
+        if cfg.imu_R_cam
+        else np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    )
     imu_T_cam = np.eye(4)
     imu_T_cam[:3, :3] = R
     imu_T_cam[:3, 3] = cfg.imu_t_cam_m
-    return StereoCamera(K=frozen_array(K), baseline_m=float(cfg.baseline_m), imu_T_cam=frozen_array(imu_T_cam))
+    return StereoCamera(
+        K=frozen_array(K), baseline_m=float(cfg.baseline_m), imu_T_cam=frozen_array(imu_T_cam)
+    )
 
 
 def mirrored(camera: StereoCamera) -> StereoCamera:
@@ -51,7 +59,9 @@ def mirrored(camera: StereoCamera) -> StereoCamera:
     about IMU x): the extrinsic expressed in an x-forward, y-right, z-down body frame, as
     stored in the real 03.npz."""
     flip = np.diag([1.0, -1.0, -1.0, 1.0])
-    return StereoCamera(K=camera.K, baseline_m=camera.baseline_m, imu_T_cam=frozen_array(flip @ camera.imu_T_cam))
+    return StereoCamera(
+        K=camera.K, baseline_m=camera.baseline_m, imu_T_cam=frozen_array(flip @ camera.imu_T_cam)
+    )
 
 
 def ground_truth_motion(scenario: Scenario, rng: np.random.Generator) -> tuple[NDArray, NDArray]:
@@ -96,9 +106,14 @@ def generate(
     report(0.15)
     N = t_s.shape[0]
     frame, landmark, z_true = visible_pairs(
-        camera, world_T_imu, world.m_world,
-        width=cam_cfg.width_px, height=cam_cfg.height_px, min_depth=cam_cfg.min_depth_m,
-        max_range=cam_cfg.max_range_m, min_disparity=cam_cfg.min_disparity_px,
+        camera,
+        world_T_imu,
+        world.m_world,
+        width=cam_cfg.width_px,
+        height=cam_cfg.height_px,
+        min_depth=cam_cfg.min_depth_m,
+        max_range=cam_cfg.max_range_m,
+        min_disparity=cam_cfg.min_disparity_px,
         mesh=world.mesh if scenario.landmarks.occlusion else None,
         progress=lambda f: report(0.15 + 0.4 * f),
     )

@@ -29,8 +29,9 @@ def imu_bias(cfg: ImuConfig, tau_s: NDArray, rng: np.random.Generator) -> NDArra
     return const + np.concatenate([np.zeros((1, 6)), np.cumsum(steps[:-1], axis=0)])
 
 
-def imu_measurements(u_true: NDArray, bias: NDArray | None, cfg: ImuConfig,
-                     rng: np.random.Generator) -> NDArray[np.float64]:
+def imu_measurements(
+    u_true: NDArray, bias: NDArray | None, cfg: ImuConfig, rng: np.random.Generator
+) -> NDArray[np.float64]:
     """(N, 6) measured twists: true (N, 6) + bias + white Gaussian noise."""
     sigma = np.array(cfg.noise_sigma_v + cfg.noise_sigma_w)
     noisy = u_true + rng.standard_normal(u_true.shape) * sigma
@@ -42,7 +43,9 @@ def pixel_noise(z_true: NDArray, sigma_px: NDArray, rng: np.random.Generator) ->
     return z_true + rng.standard_normal(z_true.shape) * sigma_px
 
 
-def outliers(z: NDArray, cfg: CameraConfig, rng: np.random.Generator) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+def outliers(
+    z: NDArray, cfg: CameraConfig, rng: np.random.Generator
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """Replace ``round(fraction * P)`` random observations (P, 4) by mismatches.
 
     A mismatch is a uniformly random left pixel, a disparity uniform between the minimum
@@ -51,7 +54,7 @@ def outliers(z: NDArray, cfg: CameraConfig, rng: np.random.Generator) -> tuple[N
     (P,) outlier flags."""
     P = z.shape[0]
     flag = np.zeros(P, dtype=bool)
-    n = int(round(cfg.outlier_fraction * P))
+    n = round(cfg.outlier_fraction * P)
     if n == 0:
         return z, flag
     pick = rng.choice(P, n, replace=False)

@@ -7,10 +7,11 @@ Every field, its unit, default and allowed range is declared once here (see
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import math
 import sys
 import tomllib
-import dataclasses
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -26,90 +27,204 @@ INF = math.inf
 class TrajectoryConfig:
     """Ground-truth motion at the camera rate."""
 
-    kind: str = spec("loop", "str", "motion: `drive` (car from a speed/yaw-rate profile), `waypoints` "
-                     "(smooth spline through points), `loop` (rounded city block), `figure8`, `helix` (3-D drone)",
-                     choices=("drive", "waypoints", "loop", "figure8", "helix"))
+    kind: str = spec(
+        "loop",
+        "str",
+        "motion: `drive` (car from a speed/yaw-rate profile), `waypoints` "
+        "(smooth spline through points), `loop` (rounded city block), `figure8`, `helix` (3-D drone)",
+        choices=("drive", "waypoints", "loop", "figure8", "helix"),
+    )
     n_frames: int = spec(400, "int", "number of frames N", lo=2, hi=1_000_000)
     rate_hz: float = spec(10.0, "float", "camera rate", unit="Hz", lo=0.0, hi=1000.0, open_lo=True)
     start_time_s: float = spec(0.0, "float", "time stamp of frame 0", unit="s", lo=0.0, hi=1e10)
-    timestamp_jitter_s: float = spec(0.0, "float", "std of Gaussian jitter of each time stamp (clipped to "
-                                     "+-0.3/rate_hz so stamps stay increasing)", unit="s", lo=0.0, hi=1.0)
-    speed_mps: float = spec(10.0, "float", "cruise speed (drive, waypoints, loop, figure8: along the path; "
-                            "helix: horizontal)", unit="m/s", lo=0.0, hi=100.0)
-    profile: tuple = spec((), "table", "drive: knots `[t_s, speed_mps, yaw_rate_rps]`, linearly "
-                          "interpolated; empty = a random profile of straights, turns and stops", n=3,
-                          lo=-1e9, hi=1e9, min_rows=1)
-    turn_rate_rps: float = spec(0.25, "float", "drive (random profile): peak yaw rate of a turn",
-                                unit="rad/s", lo=0.0, hi=3.0)
-    turn_duration_s: float = spec(6.0, "float", "drive (random profile): duration of a turn", unit="s",
-                                  lo=0.0, hi=1e4, open_lo=True)
-    mean_straight_s: float = spec(15.0, "float", "drive (random profile): mean duration of a straight "
-                                  "(exponentially distributed)", unit="s", lo=0.0, hi=1e5, open_lo=True)
-    stop_probability: float = spec(0.0, "float", "drive (random profile): probability that a straight "
-                                   "ends in a full stop", lo=0.0, hi=1.0)
-    stop_duration_s: float = spec(5.0, "float", "drive (random profile): standstill time of a stop",
-                                  unit="s", lo=0.0, hi=1e4)
-    waypoints_m: tuple = spec((), "table", "waypoints: `[x, y]` points in the world frame (at least 2)",
-                              unit="m", n=2, lo=-1e7, hi=1e7, min_rows=2)
+    timestamp_jitter_s: float = spec(
+        0.0,
+        "float",
+        "std of Gaussian jitter of each time stamp (clipped to +-0.3/rate_hz so stamps stay increasing)",
+        unit="s",
+        lo=0.0,
+        hi=1.0,
+    )
+    speed_mps: float = spec(
+        10.0,
+        "float",
+        "cruise speed (drive, waypoints, loop, figure8: along the path; helix: horizontal)",
+        unit="m/s",
+        lo=0.0,
+        hi=100.0,
+    )
+    profile: tuple = spec(
+        (),
+        "table",
+        "drive: knots `[t_s, speed_mps, yaw_rate_rps]`, linearly "
+        "interpolated; empty = a random profile of straights, turns and stops",
+        n=3,
+        lo=-1e9,
+        hi=1e9,
+        min_rows=1,
+    )
+    turn_rate_rps: float = spec(
+        0.25, "float", "drive (random profile): peak yaw rate of a turn", unit="rad/s", lo=0.0, hi=3.0
+    )
+    turn_duration_s: float = spec(
+        6.0, "float", "drive (random profile): duration of a turn", unit="s", lo=0.0, hi=1e4, open_lo=True
+    )
+    mean_straight_s: float = spec(
+        15.0,
+        "float",
+        "drive (random profile): mean duration of a straight (exponentially distributed)",
+        unit="s",
+        lo=0.0,
+        hi=1e5,
+        open_lo=True,
+    )
+    stop_probability: float = spec(
+        0.0,
+        "float",
+        "drive (random profile): probability that a straight ends in a full stop",
+        lo=0.0,
+        hi=1.0,
+    )
+    stop_duration_s: float = spec(
+        5.0, "float", "drive (random profile): standstill time of a stop", unit="s", lo=0.0, hi=1e4
+    )
+    waypoints_m: tuple = spec(
+        (),
+        "table",
+        "waypoints: `[x, y]` points in the world frame (at least 2)",
+        unit="m",
+        n=2,
+        lo=-1e7,
+        hi=1e7,
+        min_rows=2,
+    )
     closed: bool = spec(False, "bool", "waypoints: the spline closes back to the first point (periodic)")
     block_length_m: float = spec(60.0, "float", "loop: block length along x", unit="m", lo=1.0, hi=1e5)
     block_width_m: float = spec(40.0, "float", "loop: block width along y", unit="m", lo=1.0, hi=1e5)
-    corner_radius_m: float = spec(8.0, "float", "loop: radius of the rounded corners (at most half the "
-                                  "smaller side)", unit="m", lo=0.5, hi=1e5)
-    lobe_radius_m: float = spec(30.0, "float", "figure8: lobe size R of the lemniscate of Gerono (the eight is 4R long, 2R wide)", unit="m",
-                                lo=1.0, hi=1e5)
+    corner_radius_m: float = spec(
+        8.0,
+        "float",
+        "loop: radius of the rounded corners (at most half the smaller side)",
+        unit="m",
+        lo=0.5,
+        hi=1e5,
+    )
+    lobe_radius_m: float = spec(
+        30.0,
+        "float",
+        "figure8: lobe size R of the lemniscate of Gerono (the eight is 4R long, 2R wide)",
+        unit="m",
+        lo=1.0,
+        hi=1e5,
+    )
     helix_radius_m: float = spec(25.0, "float", "helix: horizontal radius", unit="m", lo=1.0, hi=1e5)
     climb_rate_mps: float = spec(0.5, "float", "helix: vertical speed", unit="m/s", lo=-50.0, hi=50.0)
     start_height_m: float = spec(10.0, "float", "helix: height of frame 0", unit="m", lo=-1e4, hi=1e4)
-    roll_amplitude_rad: float = spec(0.15, "float", "helix: amplitude of the roll oscillation", unit="rad",
-                                     lo=0.0, hi=1.2)
-    pitch_amplitude_rad: float = spec(0.1, "float", "helix: amplitude of the pitch oscillation", unit="rad",
-                                      lo=0.0, hi=1.2)
-    attitude_period_s: float = spec(8.0, "float", "helix: period of the roll/pitch oscillations", unit="s",
-                                    lo=0.0, hi=1e5, open_lo=True)
+    roll_amplitude_rad: float = spec(
+        0.15, "float", "helix: amplitude of the roll oscillation", unit="rad", lo=0.0, hi=1.2
+    )
+    pitch_amplitude_rad: float = spec(
+        0.1, "float", "helix: amplitude of the pitch oscillation", unit="rad", lo=0.0, hi=1.2
+    )
+    attitude_period_s: float = spec(
+        8.0, "float", "helix: period of the roll/pitch oscillations", unit="s", lo=0.0, hi=1e5, open_lo=True
+    )
 
 
 @dataclass(frozen=True)
 class LandmarksConfig:
     """Where landmarks are and what can hide them."""
 
-    corridor_density_per_m: float = spec(10.0, "float", "random points per metre of path in a corridor on "
-                                         "both sides (0 = none)", unit="1/m", lo=0.0, hi=1e4)
-    density_variation: float = spec(0.0, "float", "corridor: coefficient of variation of the density "
-                                    "between 20 m stretches of path (Gamma-distributed, mean 1; 0 = uniform)",
-                                    lo=0.0, hi=5.0)
-    lateral_m: tuple = spec((3.0, 30.0), "interval", "corridor: distance from the path, left or right",
-                            unit="m", lo=0.0, hi=1e4)
-    height_m: tuple = spec((-1.5, 10.0), "interval", "corridor: height band relative to the path (world z)",
-                           unit="m", lo=-1e4, hi=1e4)
-    extend_m: float = spec(80.0, "float", "the path is extended straight by this much before frame 0 and "
-                           "after frame N-1 when placing landmarks and buildings", unit="m", lo=0.0, hi=1e5)
-    urban_canyon: bool = spec(False, "bool", "build box buildings of random size along both sides of the "
-                              "path, plus a road-strip ground, as the scene mesh")
-    setback_m: float = spec(8.0, "float", "urban canyon: distance from the path to the facades", unit="m",
-                            lo=0.5, hi=1e4)
-    building_length_m: tuple = spec((10.0, 40.0), "interval", "urban canyon: facade length along the path",
-                                    unit="m", lo=1.0, hi=1e4)
-    building_depth_m: tuple = spec((8.0, 20.0), "interval", "urban canyon: building depth away from the road",
-                                   unit="m", lo=1.0, hi=1e4)
-    building_height_m: tuple = spec((6.0, 30.0), "interval", "urban canyon: building height above ground",
-                                    unit="m", lo=1.0, hi=1e4)
-    building_gap_m: tuple = spec((2.0, 12.0), "interval", "urban canyon: gap between neighbouring buildings",
-                                 unit="m", lo=0.0, hi=1e4)
-    ground_z_m: float = spec(-1.7, "float", "urban canyon: height of the road-strip ground", unit="m",
-                             lo=-1e4, hi=1e4)
-    mesh_file: str = spec("", "str", "a mesh file (obj, ply, stl, glb) added to the scene mesh; relative "
-                          "paths are relative to the scenario file")
-    mesh_scale: float = spec(1.0, "float", "scale applied to `mesh_file` vertices", lo=0.0, hi=1e6,
-                             open_lo=True)
-    mesh_translation_m: tuple = spec((0.0, 0.0, 0.0), "vec", "translation applied to `mesh_file` after "
-                                     "scaling", unit="m", n=3, lo=-1e7, hi=1e7)
-    surface_density_per_m2: float = spec(0.05, "float", "points sampled per square metre of scene-mesh "
-                                         "surface (downward-facing faces excluded)", unit="1/m^2",
-                                         lo=0.0, hi=1e4)
+    corridor_density_per_m: float = spec(
+        10.0,
+        "float",
+        "random points per metre of path in a corridor on both sides (0 = none)",
+        unit="1/m",
+        lo=0.0,
+        hi=1e4,
+    )
+    density_variation: float = spec(
+        0.0,
+        "float",
+        "corridor: coefficient of variation of the density "
+        "between 20 m stretches of path (Gamma-distributed, mean 1; 0 = uniform)",
+        lo=0.0,
+        hi=5.0,
+    )
+    lateral_m: tuple = spec(
+        (3.0, 30.0), "interval", "corridor: distance from the path, left or right", unit="m", lo=0.0, hi=1e4
+    )
+    height_m: tuple = spec(
+        (-1.5, 10.0),
+        "interval",
+        "corridor: height band relative to the path (world z)",
+        unit="m",
+        lo=-1e4,
+        hi=1e4,
+    )
+    extend_m: float = spec(
+        80.0,
+        "float",
+        "the path is extended straight by this much before frame 0 and "
+        "after frame N-1 when placing landmarks and buildings",
+        unit="m",
+        lo=0.0,
+        hi=1e5,
+    )
+    urban_canyon: bool = spec(
+        False,
+        "bool",
+        "build box buildings of random size along both sides of the "
+        "path, plus a road-strip ground, as the scene mesh",
+    )
+    setback_m: float = spec(
+        8.0, "float", "urban canyon: distance from the path to the facades", unit="m", lo=0.5, hi=1e4
+    )
+    building_length_m: tuple = spec(
+        (10.0, 40.0), "interval", "urban canyon: facade length along the path", unit="m", lo=1.0, hi=1e4
+    )
+    building_depth_m: tuple = spec(
+        (8.0, 20.0), "interval", "urban canyon: building depth away from the road", unit="m", lo=1.0, hi=1e4
+    )
+    building_height_m: tuple = spec(
+        (6.0, 30.0), "interval", "urban canyon: building height above ground", unit="m", lo=1.0, hi=1e4
+    )
+    building_gap_m: tuple = spec(
+        (2.0, 12.0), "interval", "urban canyon: gap between neighbouring buildings", unit="m", lo=0.0, hi=1e4
+    )
+    ground_z_m: float = spec(
+        -1.7, "float", "urban canyon: height of the road-strip ground", unit="m", lo=-1e4, hi=1e4
+    )
+    mesh_file: str = spec(
+        "",
+        "str",
+        "a mesh file (obj, ply, stl, glb) added to the scene mesh; relative "
+        "paths are relative to the scenario file",
+    )
+    mesh_scale: float = spec(
+        1.0, "float", "scale applied to `mesh_file` vertices", lo=0.0, hi=1e6, open_lo=True
+    )
+    mesh_translation_m: tuple = spec(
+        (0.0, 0.0, 0.0),
+        "vec",
+        "translation applied to `mesh_file` after scaling",
+        unit="m",
+        n=3,
+        lo=-1e7,
+        hi=1e7,
+    )
+    surface_density_per_m2: float = spec(
+        0.05,
+        "float",
+        "points sampled per square metre of scene-mesh surface (downward-facing faces excluded)",
+        unit="1/m^2",
+        lo=0.0,
+        hi=1e4,
+    )
     occlusion: bool = spec(True, "bool", "the scene mesh hides landmarks behind it (ray casting)")
-    points_m: tuple = spec((), "table", "extra landmarks at fixed world positions `[x, y, z]`", unit="m",
-                           n=3, lo=-1e7, hi=1e7)
+    points_m: tuple = spec(
+        (), "table", "extra landmarks at fixed world positions `[x, y, z]`", unit="m", n=3, lo=-1e7, hi=1e7
+    )
 
 
 @dataclass(frozen=True)
@@ -121,67 +236,161 @@ class CameraConfig:
     cx: float = spec(682.049453, "float", "principal point, u", unit="px", lo=-1e6, hi=1e6)
     cy: float = spec(238.769549, "float", "principal point, v", unit="px", lo=-1e6, hi=1e6)
     baseline_m: float = spec(0.6, "float", "stereo baseline", unit="m", lo=0.0, hi=1e3, open_lo=True)
-    width_px: int = spec(1408, "int", "image width; a pixel is inside when 0 <= u < width", unit="px",
-                         lo=16, hi=100_000)
-    height_px: int = spec(377, "int", "image height; inside when 0 <= v < height", unit="px",
-                          lo=16, hi=100_000)
-    imu_R_cam: tuple = spec((), "table", "rotation of the left optical frame in the IMU frame (3 rows of 3); "
-                            "empty = KITTI-like: optical z along IMU +x, x along -y, y along -z", n=3,
-                            lo=-1.0, hi=1.0, min_rows=3)
-    imu_t_cam_m: tuple = spec((0.0, 0.0, 0.0), "vec", "position of the left camera in the IMU frame",
-                              unit="m", n=3, lo=-1e3, hi=1e3)
-    mirror_stored_extrinsic: bool = spec(False, "bool", "store `diag(1, -1, -1, 1) @ imu_T_cam` in the file "
-                                         "instead of the true extrinsic, reproducing the mirrored extrinsic of the "
-                                         "real 03.npz (observations still come from the true rig)")
-    min_depth_m: float = spec(1.0, "float", "a landmark is visible only beyond this depth (optical z)",
-                              unit="m", lo=0.0, hi=1e5, open_lo=True)
-    max_range_m: float = spec(80.0, "float", "... and within this distance from the left camera", unit="m",
-                              lo=0.0, hi=1e6, open_lo=True)
-    min_disparity_px: float = spec(1.0, "float", "... and with true disparity uL - uR at least this",
-                                   unit="px", lo=0.0, hi=1e5)
-    noise_sigma_px: tuple = spec((1.0, 1.0, 1.0, 1.0), "vec", "std of independent Gaussian noise on uL, vL, "
-                                 "uR, vR (vR's true value equals vL's)", unit="px", n=4, lo=0.0, hi=1e3)
-    outlier_fraction: float = spec(0.0, "float", "fraction of observations replaced by a wrong pixel "
-                                   "tuple (still inside both images, disparity >= minimum)", lo=0.0, hi=0.9)
+    width_px: int = spec(
+        1408, "int", "image width; a pixel is inside when 0 <= u < width", unit="px", lo=16, hi=100_000
+    )
+    height_px: int = spec(
+        377, "int", "image height; inside when 0 <= v < height", unit="px", lo=16, hi=100_000
+    )
+    imu_R_cam: tuple = spec(
+        (),
+        "table",
+        "rotation of the left optical frame in the IMU frame (3 rows of 3); "
+        "empty = KITTI-like: optical z along IMU +x, x along -y, y along -z",
+        n=3,
+        lo=-1.0,
+        hi=1.0,
+        min_rows=3,
+    )
+    imu_t_cam_m: tuple = spec(
+        (0.0, 0.0, 0.0), "vec", "position of the left camera in the IMU frame", unit="m", n=3, lo=-1e3, hi=1e3
+    )
+    mirror_stored_extrinsic: bool = spec(
+        False,
+        "bool",
+        "store `diag(1, -1, -1, 1) @ imu_T_cam` in the file "
+        "instead of the true extrinsic, reproducing the mirrored extrinsic of the "
+        "real 03.npz (observations still come from the true rig)",
+    )
+    min_depth_m: float = spec(
+        1.0,
+        "float",
+        "a landmark is visible only beyond this depth (optical z)",
+        unit="m",
+        lo=0.0,
+        hi=1e5,
+        open_lo=True,
+    )
+    max_range_m: float = spec(
+        80.0,
+        "float",
+        "... and within this distance from the left camera",
+        unit="m",
+        lo=0.0,
+        hi=1e6,
+        open_lo=True,
+    )
+    min_disparity_px: float = spec(
+        1.0, "float", "... and with true disparity uL - uR at least this", unit="px", lo=0.0, hi=1e5
+    )
+    noise_sigma_px: tuple = spec(
+        (1.0, 1.0, 1.0, 1.0),
+        "vec",
+        "std of independent Gaussian noise on uL, vL, uR, vR (vR's true value equals vL's)",
+        unit="px",
+        n=4,
+        lo=0.0,
+        hi=1e3,
+    )
+    outlier_fraction: float = spec(
+        0.0,
+        "float",
+        "fraction of observations replaced by a wrong pixel "
+        "tuple (still inside both images, disparity >= minimum)",
+        lo=0.0,
+        hi=0.9,
+    )
 
 
 @dataclass(frozen=True)
 class ImuConfig:
     """Twist measurement noise: measured = true + bias + N(0, sigma^2) per sample and axis."""
 
-    noise_sigma_v: tuple = spec((0.05, 0.05, 0.05), "vec", "white noise std of linear velocity, per "
-                                "sample and axis", unit="m/s", n=3, lo=0.0, hi=100.0)
-    noise_sigma_w: tuple = spec((0.005, 0.005, 0.005), "vec", "white noise std of angular velocity, per "
-                                "sample and axis", unit="rad/s", n=3, lo=0.0, hi=10.0)
-    bias_v: tuple = spec((0.0, 0.0, 0.0), "vec", "constant bias of linear velocity (initial value of the "
-                         "walk)", unit="m/s", n=3, lo=-100.0, hi=100.0)
-    bias_w: tuple = spec((0.0, 0.0, 0.0), "vec", "constant bias of angular velocity", unit="rad/s", n=3,
-                         lo=-10.0, hi=10.0)
-    bias_walk_v: tuple = spec((0.0, 0.0, 0.0), "vec", "random-walk intensity of the linear velocity bias: "
-                              "b[k+1] = b[k] + sqrt(tau_k) N(0, q^2)", unit="m/s/sqrt(s)", n=3,
-                              lo=0.0, hi=100.0)
-    bias_walk_w: tuple = spec((0.0, 0.0, 0.0), "vec", "random-walk intensity of the angular velocity bias",
-                              unit="rad/s/sqrt(s)", n=3, lo=0.0, hi=10.0)
+    noise_sigma_v: tuple = spec(
+        (0.05, 0.05, 0.05),
+        "vec",
+        "white noise std of linear velocity, per sample and axis",
+        unit="m/s",
+        n=3,
+        lo=0.0,
+        hi=100.0,
+    )
+    noise_sigma_w: tuple = spec(
+        (0.005, 0.005, 0.005),
+        "vec",
+        "white noise std of angular velocity, per sample and axis",
+        unit="rad/s",
+        n=3,
+        lo=0.0,
+        hi=10.0,
+    )
+    bias_v: tuple = spec(
+        (0.0, 0.0, 0.0),
+        "vec",
+        "constant bias of linear velocity (initial value of the walk)",
+        unit="m/s",
+        n=3,
+        lo=-100.0,
+        hi=100.0,
+    )
+    bias_w: tuple = spec(
+        (0.0, 0.0, 0.0), "vec", "constant bias of angular velocity", unit="rad/s", n=3, lo=-10.0, hi=10.0
+    )
+    bias_walk_v: tuple = spec(
+        (0.0, 0.0, 0.0),
+        "vec",
+        "random-walk intensity of the linear velocity bias: b[k+1] = b[k] + sqrt(tau_k) N(0, q^2)",
+        unit="m/s/sqrt(s)",
+        n=3,
+        lo=0.0,
+        hi=100.0,
+    )
+    bias_walk_w: tuple = spec(
+        (0.0, 0.0, 0.0),
+        "vec",
+        "random-walk intensity of the angular velocity bias",
+        unit="rad/s/sqrt(s)",
+        n=3,
+        lo=0.0,
+        hi=10.0,
+    )
 
 
 @dataclass(frozen=True)
 class TracksConfig:
     """Front-end behaviour: how visible landmarks become feature tracks (columns)."""
 
-    max_length_frames: int = spec(0, "int", "a track ends after this many frames (0 = unlimited); a "
-                                  "re-detection starts a new column", unit="frames", lo=0, hi=10_000_000)
-    dropout_probability: float = spec(0.0, "float", "per-frame probability that a running track is lost",
-                                      lo=0.0, hi=1.0, open_hi=True)
-    max_per_frame: int = spec(0, "int", "cap of features per frame (0 = none); running tracks are kept "
-                              "first, new detections fill the rest at random", lo=0, hi=10_000_000)
+    max_length_frames: int = spec(
+        0,
+        "int",
+        "a track ends after this many frames (0 = unlimited); a re-detection starts a new column",
+        unit="frames",
+        lo=0,
+        hi=10_000_000,
+    )
+    dropout_probability: float = spec(
+        0.0, "float", "per-frame probability that a running track is lost", lo=0.0, hi=1.0, open_hi=True
+    )
+    max_per_frame: int = spec(
+        0,
+        "int",
+        "cap of features per frame (0 = none); running tracks are kept "
+        "first, new detections fill the rest at random",
+        lo=0,
+        hi=10_000_000,
+    )
 
 
 @dataclass(frozen=True)
 class OutputConfig:
     """File layout of ``simgen generate`` (overridden by ``--format``)."""
 
-    format: str = spec("B", "str", "course format B (`imu_T_cam`, `angular_velocity`) or A "
-                       "(`cam_T_imu`, `rotational_velocity`)", choices=("A", "B"))
+    format: str = spec(
+        "B",
+        "str",
+        "course format B (`imu_T_cam`, `angular_velocity`) or A (`cam_T_imu`, `rotational_velocity`)",
+        choices=("A", "B"),
+    )
 
 
 @dataclass(frozen=True)
@@ -266,30 +475,45 @@ def _check_cross_fields(s: Scenario) -> None:
     t, c, lm = s.trajectory, s.camera, s.landmarks
     src = s.source
     if t.timestamp_jitter_s > 0.3 / t.rate_hz:
-        raise ScenarioError(src, "trajectory.timestamp_jitter_s",
-                            f"must be in [0, 0.3 / rate_hz] = [0, {0.3 / t.rate_hz:g}] s, got {t.timestamp_jitter_s}")
+        raise ScenarioError(
+            src,
+            "trajectory.timestamp_jitter_s",
+            f"must be in [0, 0.3 / rate_hz] = [0, {0.3 / t.rate_hz:g}] s, got {t.timestamp_jitter_s}",
+        )
     if t.kind == "waypoints" and len(t.waypoints_m) < (3 if t.closed else 2):
-        raise ScenarioError(src, "trajectory.waypoints_m", f"kind 'waypoints' needs at least "
-                            f"{3 if t.closed else 2} points{' when closed' if t.closed else ''}, "
-                            f"got {len(t.waypoints_m)}")
+        raise ScenarioError(
+            src,
+            "trajectory.waypoints_m",
+            f"kind 'waypoints' needs at least "
+            f"{3 if t.closed else 2} points{' when closed' if t.closed else ''}, "
+            f"got {len(t.waypoints_m)}",
+        )
     if t.kind == "drive" and t.profile:
         times = [row[0] for row in t.profile]
-        if any(b <= a for a, b in zip(times, times[1:])):
+        if any(b <= a for a, b in itertools.pairwise(times)):
             raise ScenarioError(src, "trajectory.profile", "knot times t_s must be strictly increasing")
         if any(row[1] < 0 or row[1] > 100 for row in t.profile):
             raise ScenarioError(src, "trajectory.profile", "speed_mps of each knot must be in [0, 100]")
     if t.kind == "loop" and t.corner_radius_m > 0.5 * min(t.block_length_m, t.block_width_m):
-        raise ScenarioError(src, "trajectory.corner_radius_m", "must be in [0.5, min(block_length_m, "
-                            f"block_width_m) / 2] = [0.5, {0.5 * min(t.block_length_m, t.block_width_m):g}] m, "
-                            f"got {t.corner_radius_m}")
+        raise ScenarioError(
+            src,
+            "trajectory.corner_radius_m",
+            "must be in [0.5, min(block_length_m, "
+            f"block_width_m) / 2] = [0.5, {0.5 * min(t.block_length_m, t.block_width_m):g}] m, "
+            f"got {t.corner_radius_m}",
+        )
     if t.kind in ("loop", "figure8", "waypoints", "helix") and t.speed_mps <= 0:
-        raise ScenarioError(src, "trajectory.speed_mps", f"kind '{t.kind}' needs a speed in (0, 100] m/s, got 0")
+        raise ScenarioError(
+            src, "trajectory.speed_mps", f"kind '{t.kind}' needs a speed in (0, 100] m/s, got 0"
+        )
     if c.imu_R_cam:
         R = np.array(c.imu_R_cam)
         if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0):
             raise ScenarioError(src, "camera.imu_R_cam", "must be a rotation matrix (orthonormal, det +1)")
     if c.max_range_m <= c.min_depth_m:
-        raise ScenarioError(src, "camera.max_range_m", f"must be > min_depth_m = {c.min_depth_m}, got {c.max_range_m}")
+        raise ScenarioError(
+            src, "camera.max_range_m", f"must be > min_depth_m = {c.min_depth_m}, got {c.max_range_m}"
+        )
     if lm.mesh_file and s.mesh_path() is not None and not s.mesh_path().is_file():
         raise ScenarioError(src, "landmarks.mesh_file", f"no such mesh file: {s.mesh_path()}")
 
@@ -314,14 +538,18 @@ def override(scenario: Scenario, **changes: object) -> Scenario:
     new = scenario
     for key, value in changes.items():
         if key == "seed":
-            new = dataclasses.replace(new, seed=convert(new.source, "seed", fields(TopLevel)[0].metadata["spec"], value))
+            new = dataclasses.replace(
+                new, seed=convert(new.source, "seed", fields(TopLevel)[0].metadata["spec"], value)
+            )
             continue
         section, _, name = key.partition("__")
         if section not in SECTIONS:
             raise ScenarioError(new.source, key, f"unknown section (allowed: {', '.join(SECTIONS)})")
         cls_fields = {f.name: f for f in fields(SECTIONS[section])}
         if name not in cls_fields:
-            raise ScenarioError(new.source, f"{section}.{name}", f"unknown field (allowed: {', '.join(cls_fields)})")
+            raise ScenarioError(
+                new.source, f"{section}.{name}", f"unknown field (allowed: {', '.join(cls_fields)})"
+            )
         v = convert(new.source, f"{section}.{name}", cls_fields[name].metadata["spec"], value)
         new = dataclasses.replace(new, **{section: dataclasses.replace(getattr(new, section), **{name: v})})
     _check_cross_fields(new)
@@ -331,6 +559,14 @@ def override(scenario: Scenario, **changes: object) -> Scenario:
 def noiseless(scenario: Scenario) -> Scenario:
     """``scenario`` with zero pixel and IMU noise, no outliers and no bias (exact data)."""
     zero3 = [0.0, 0.0, 0.0]
-    return override(scenario, camera__noise_sigma_px=0.0, camera__outlier_fraction=0.0,
-                    imu__noise_sigma_v=zero3, imu__noise_sigma_w=zero3, imu__bias_v=zero3, imu__bias_w=zero3,
-                    imu__bias_walk_v=zero3, imu__bias_walk_w=zero3)
+    return override(
+        scenario,
+        camera__noise_sigma_px=0.0,
+        camera__outlier_fraction=0.0,
+        imu__noise_sigma_v=zero3,
+        imu__noise_sigma_w=zero3,
+        imu__bias_v=zero3,
+        imu__bias_w=zero3,
+        imu__bias_walk_v=zero3,
+        imu__bias_walk_w=zero3,
+    )

@@ -61,15 +61,18 @@ def spec(default: Any, kind: Kind, doc: str, **kw: Any) -> Any:
 
 
 def _fail(source: str, name: str, s: Spec, got: Any, what: str | None = None) -> ScenarioError:
-    expected = what or {
-        "float": f"a number in {s.range_text()}",
-        "int": f"an integer in {s.range_text()}",
-        "bool": "true or false",
-        "str": s.range_text(),
-        "vec": f"a number or a list of {s.n} numbers, each in {s.range_text()}",
-        "interval": f"[min, max] with min <= max, both in {s.range_text()}",
-        "table": f"a list of rows of {s.n} numbers, each in {s.range_text()}",
-    }[s.kind]
+    expected = (
+        what
+        or {
+            "float": f"a number in {s.range_text()}",
+            "int": f"an integer in {s.range_text()}",
+            "bool": "true or false",
+            "str": s.range_text(),
+            "vec": f"a number or a list of {s.n} numbers, each in {s.range_text()}",
+            "interval": f"[min, max] with min <= max, both in {s.range_text()}",
+            "table": f"a list of rows of {s.n} numbers, each in {s.range_text()}",
+        }[s.kind]
+    )
     return ScenarioError(source, name, f"must be {expected}, got {got!r}")
 
 
@@ -135,19 +138,26 @@ def parse_section(cls: type, table: Any, source: str, section: str) -> Any:
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(table) - set(fields))
     if unknown:
-        raise ScenarioError(source, f"{section}.{unknown[0]}",
-                            f"unknown field (allowed in [{section}]: {', '.join(fields)})")
+        raise ScenarioError(
+            source, f"{section}.{unknown[0]}", f"unknown field (allowed in [{section}]: {', '.join(fields)})"
+        )
     values = {k: convert(source, f"{section}.{k}", fields[k].metadata["spec"], v) for k, v in table.items()}
     return cls(**values)
 
 
 def section_markdown(cls: type, section: str) -> str:
     """A markdown table documenting every field of section ``cls``."""
-    lines = [f"### `[{section}]`" if section else "### top level", "",
-             "| field | type | unit | default | allowed | meaning |", "|---|---|---|---|---|---|"]
+    lines = [
+        f"### `[{section}]`" if section else "### top level",
+        "",
+        "| field | type | unit | default | allowed | meaning |",
+        "|---|---|---|---|---|---|",
+    ]
     for f in dataclasses.fields(cls):
         s: Spec = f.metadata["spec"]
-        kind = {"vec": f"{s.n} numbers", "table": f"rows of {s.n}", "interval": "[min, max]"}.get(s.kind, s.kind)
+        kind = {"vec": f"{s.n} numbers", "table": f"rows of {s.n}", "interval": "[min, max]"}.get(
+            s.kind, s.kind
+        )
         default = _default_text(f.default)
         lines.append(f"| `{f.name}` | {kind} | {s.unit or '-'} | {default} | {s.range_text()} | {s.doc} |")
     return "\n".join(lines) + "\n"

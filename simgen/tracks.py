@@ -14,8 +14,14 @@ from numpy.typing import NDArray
 from simgen.scenario import TracksConfig
 
 
-def form_tracks(frame: NDArray[np.int64], landmark: NDArray[np.int64], n_frames: int, n_landmarks: int,
-                cfg: TracksConfig, rng: np.random.Generator) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+def form_tracks(
+    frame: NDArray[np.int64],
+    landmark: NDArray[np.int64],
+    n_frames: int,
+    n_landmarks: int,
+    cfg: TracksConfig,
+    rng: np.random.Generator,
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Select observations and give each its column.
 
     Parameters

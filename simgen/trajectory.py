@@ -48,7 +48,14 @@ def planar_poses(x: NDArray, y: NDArray, yaw: NDArray) -> NDArray[np.float64]:
 
 def pose_matrices(p: NDArray, yaw: NDArray, pitch: NDArray, roll: NDArray) -> NDArray[np.float64]:
     """(N, 4, 4) poses from positions (N, 3) and ``R = Rz(yaw) Ry(pitch) Rx(roll)`` angles (N,)."""
-    cy, sy, cp, sp, cr, sr = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+    cy, sy, cp, sp, cr, sr = (
+        np.cos(yaw),
+        np.sin(yaw),
+        np.cos(pitch),
+        np.sin(pitch),
+        np.cos(roll),
+        np.sin(roll),
+    )
     T = np.zeros((p.shape[0], 4, 4))
     T[:, 0, 0] = cy * cp
     T[:, 0, 1] = cy * sp * sr - sy * cr
@@ -66,6 +73,7 @@ def pose_matrices(p: NDArray, yaw: NDArray, pitch: NDArray, roll: NDArray) -> ND
 
 # ------------------------------------------------------------------ drive
 
+
 def drive_profile(cfg: TrajectoryConfig, duration_s: float, rng: np.random.Generator) -> NDArray[np.float64]:
     """(K, 3) knots ``[t_s, speed_mps, yaw_rate_rps]``: the scenario's, or a random one of
     straights (exponential length), optional stops and smooth turns of random sign."""
@@ -79,11 +87,18 @@ def drive_profile(cfg: TrajectoryConfig, duration_s: float, rng: np.random.Gener
         knots.append((t, v, 0.0))
         if rng.random() < cfg.stop_probability:
             brake = max(1.0, v / 3.0)  # about 3 m/s^2
-            knots += [(t + brake, 0.0, 0.0), (t + brake + cfg.stop_duration_s, 0.0, 0.0),
-                      (t + 2 * brake + cfg.stop_duration_s, v, 0.0)]
+            knots += [
+                (t + brake, 0.0, 0.0),
+                (t + brake + cfg.stop_duration_s, 0.0, 0.0),
+                (t + 2 * brake + cfg.stop_duration_s, v, 0.0),
+            ]
             t += 2 * brake + cfg.stop_duration_s
         rate = cfg.turn_rate_rps * rng.uniform(0.6, 1.0) * rng.choice([-1.0, 1.0])
-        knots += [(t + ramp, v, rate), (t + cfg.turn_duration_s - ramp, v, rate), (t + cfg.turn_duration_s, v, 0.0)]
+        knots += [
+            (t + ramp, v, rate),
+            (t + cfg.turn_duration_s - ramp, v, rate),
+            (t + cfg.turn_duration_s, v, 0.0),
+        ]
         t += cfg.turn_duration_s
     return np.array(knots, dtype=np.float64)
 
@@ -105,6 +120,7 @@ def _drive(cfg: TrajectoryConfig, rel: NDArray, rng: np.random.Generator) -> tup
 
 
 # ------------------------------------------------------------------ curves
+
 
 def _curve(cfg: TrajectoryConfig) -> tuple[NDArray[np.float64], bool]:
     """Dense (K, 2) polyline of the path and whether it is closed."""
@@ -169,7 +185,9 @@ def _helix(cfg: TrajectoryConfig, rel: NDArray) -> NDArray[np.float64]:
     """A climbing circle (starts at the origin heading +x) with roll and pitch oscillations."""
     R, v = cfg.helix_radius_m, cfg.speed_mps
     th = v / R * rel
-    p = np.stack([R * np.sin(th), R * (1.0 - np.cos(th)), cfg.start_height_m + cfg.climb_rate_mps * rel], axis=1)
+    p = np.stack(
+        [R * np.sin(th), R * (1.0 - np.cos(th)), cfg.start_height_m + cfg.climb_rate_mps * rel], axis=1
+    )
     phase = 2 * np.pi * rel / cfg.attitude_period_s
     pitch = -np.arctan2(cfg.climb_rate_mps, v) + cfg.pitch_amplitude_rad * np.sin(phase)
     roll = cfg.roll_amplitude_rad * np.sin(phase + np.pi / 3)

@@ -8,7 +8,7 @@ otherwise).
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import trimesh
@@ -36,8 +36,15 @@ def make_intersector(mesh: trimesh.Trimesh, use_embree: bool | None = None) -> o
     return ray_triangle.RayMeshIntersector(mesh)
 
 
-def in_view(camera: StereoCamera, z: NDArray, depth: NDArray, width: int, height: int,
-            min_depth: float, min_disparity: float) -> NDArray[np.bool_]:
+def in_view(
+    camera: StereoCamera,
+    z: NDArray,
+    depth: NDArray,
+    width: int,
+    height: int,
+    min_depth: float,
+    min_disparity: float,
+) -> NDArray[np.bool_]:
     """(P,) True where observation ``z`` (P, 4) of a point at optical depth (P,) is visible:
     beyond ``min_depth``, inside both images (``0 <= u < width``, ``0 <= v < height``) and
     with disparity ``uL - uR >= min_disparity``."""
@@ -114,8 +121,9 @@ def visible_pairs(
     return frame, landmark, z_px
 
 
-def occluded(mesh: trimesh.Trimesh, origins: NDArray, targets: NDArray,
-             use_embree: bool | None = None) -> NDArray[np.bool_]:
+def occluded(
+    mesh: trimesh.Trimesh, origins: NDArray, targets: NDArray, use_embree: bool | None = None
+) -> NDArray[np.bool_]:
     """(P,) True where the segment from ``origins`` (P, 3) to ``targets`` (P, 3) crosses the mesh
     before reaching the target; a hit within 2 cm + 0.1 % of the distance counts as the target
     itself (points sampled on the mesh surface, float32 in embree)."""

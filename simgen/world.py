@@ -93,7 +93,9 @@ def corridor_points(path: NDArray, cfg: LandmarksConfig, rng: np.random.Generato
     return point + lateral[:, None] * left + height[:, None] * np.array([0.0, 0.0, 1.0])
 
 
-def urban_canyon(path: NDArray, cfg: LandmarksConfig, rng: np.random.Generator) -> tuple[trimesh.Trimesh, NDArray]:
+def urban_canyon(
+    path: NDArray, cfg: LandmarksConfig, rng: np.random.Generator
+) -> tuple[trimesh.Trimesh, NDArray]:
     """Box buildings of random size along both sides of the path plus a road-strip ground.
 
     Buildings whose footprint comes closer than half the setback to any path point are
@@ -138,7 +140,9 @@ def urban_canyon(path: NDArray, cfg: LandmarksConfig, rng: np.random.Generator) 
 
 def road_strip(path: NDArray, half_width: float, z: float) -> trimesh.Trimesh:
     """A flat ground ribbon of half width ``half_width`` following the path at height ``z``."""
-    _, tangent, left = _frames_along(path, np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]))
+    _, _tangent, left = _frames_along(
+        path, np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    )
     centre = path.copy()
     centre[:, 2] = z
     verts = np.concatenate([centre + half_width * left, centre - half_width * left])
@@ -152,7 +156,7 @@ def user_mesh(path: Path, cfg: LandmarksConfig, source: str) -> trimesh.Trimesh:
     """Load a mesh file (obj, ply, stl, glb; scenes are flattened), scaled and translated."""
     try:
         loaded = trimesh.load(str(path), force="mesh")
-    except Exception as exc:  # trimesh raises many types for unreadable files
+    except Exception as exc:  # noqa: BLE001 - trimesh raises many types for unreadable files
         raise ScenarioError(source, "landmarks.mesh_file", f"cannot load mesh {path} ({exc})") from None
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise ScenarioError(source, "landmarks.mesh_file", f"{path} holds no triangles")
@@ -162,7 +166,9 @@ def user_mesh(path: Path, cfg: LandmarksConfig, source: str) -> trimesh.Trimesh:
     return mesh
 
 
-def surface_points(mesh: trimesh.Trimesh, density_per_m2: float, rng: np.random.Generator) -> NDArray[np.float64]:
+def surface_points(
+    mesh: trimesh.Trimesh, density_per_m2: float, rng: np.random.Generator
+) -> NDArray[np.float64]:
     """(L, 3) points uniform over the area of the faces that do not face down."""
     up = mesh.face_normals[:, 2] > -0.5
     area = mesh.area_faces * up

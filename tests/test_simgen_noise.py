@@ -63,10 +63,16 @@ def test_outliers_are_far_from_truth_and_flagged(pixel_data):
 
 @pytest.fixture(scope="module")
 def imu_data():
-    s = override(LOOP, trajectory__n_frames=4000, landmarks__corridor_density_per_m=0.0,
-                 trajectory__timestamp_jitter_s=0.01, imu__noise_sigma_v=[0.1, 0.02, 0.05],
-                 imu__noise_sigma_w=[0.003, 0.004, 0.01], imu__bias_w=[0.01, 0.0, -0.02],
-                 imu__bias_walk_w=[0.001, 0.002, 0.0005])
+    s = override(
+        LOOP,
+        trajectory__n_frames=4000,
+        landmarks__corridor_density_per_m=0.0,
+        trajectory__timestamp_jitter_s=0.01,
+        imu__noise_sigma_v=[0.1, 0.02, 0.05],
+        imu__noise_sigma_w=[0.003, 0.004, 0.01],
+        imu__bias_w=[0.01, 0.0, -0.02],
+        imu__bias_walk_w=[0.001, 0.002, 0.0005],
+    )
     return s, generate(s, seed=5)
 
 

@@ -24,9 +24,17 @@ def test_the_presets_are_there_and_load():
 
 
 def test_kitti_presets_are_sized_like_the_real_files():
-    k03, k10 = load_scenario(ROOT / "scenarios/kitti03_like.toml"), load_scenario(ROOT / "scenarios/kitti10_like.toml")
+    k03, k10 = (
+        load_scenario(ROOT / "scenarios/kitti03_like.toml"),
+        load_scenario(ROOT / "scenarios/kitti10_like.toml"),
+    )
     assert k03.trajectory.n_frames == 1010 and k10.trajectory.n_frames == 3026
-    assert (k03.camera.fx, k03.camera.cx, k03.camera.cy, k03.camera.baseline_m) == (552.554261, 682.049453, 238.769549, 0.6)
+    assert (k03.camera.fx, k03.camera.cx, k03.camera.cy, k03.camera.baseline_m) == (
+        552.554261,
+        682.049453,
+        238.769549,
+        0.6,
+    )
     assert k10.landmarks.urban_canyon and k10.landmarks.occlusion
 
 
@@ -34,25 +42,37 @@ BAD = [
     ("[camera]\nfxx = 1.0\n", "camera.fxx", "unknown field"),
     ("[cameras]\n", "cameras", "unknown field or section"),
     ("[camera]\nfx = -3.0\n", "camera.fx", "(0, 1000000]"),
-    ("[camera]\nfx = \"big\"\n", "camera.fx", "must be a number"),
+    ('[camera]\nfx = "big"\n', "camera.fx", "must be a number"),
     ("[camera]\nwidth_px = 12.5\n", "camera.width_px", "an integer in [16, 100000]"),
     ("[camera]\noutlier_fraction = 0.95\n", "camera.outlier_fraction", "[0, 0.9]"),
     ("[camera]\nnoise_sigma_px = [1.0, 2.0]\n", "camera.noise_sigma_px", "list of 4 numbers"),
     ("[camera]\nimu_R_cam = [[1, 0, 0], [0, 1, 0], [0, 0, -1]]\n", "camera.imu_R_cam", "rotation matrix"),
     ("[camera]\nmin_depth_m = 10.0\nmax_range_m = 5.0\n", "camera.max_range_m", "> min_depth_m"),
     ("[imu]\nnoise_sigma_w = -0.1\n", "imu.noise_sigma_w", "[0, 10]"),
-    ("[trajectory]\nkind = \"spiral\"\n", "trajectory.kind", "one of 'drive'"),
+    ('[trajectory]\nkind = "spiral"\n', "trajectory.kind", "one of 'drive'"),
     ("[trajectory]\nn_frames = 1\n", "trajectory.n_frames", "[2, 1000000]"),
-    ("[trajectory]\nrate_hz = 10.0\ntimestamp_jitter_s = 0.05\n", "trajectory.timestamp_jitter_s", "[0, 0.03]"),
-    ("[trajectory]\nkind = \"waypoints\"\nwaypoints_m = [[0, 0]]\n", "trajectory.waypoints_m", "at least 2 rows"),
-    ("[trajectory]\nkind = \"waypoints\"\n", "trajectory.waypoints_m", "at least 2 points"),
-    ("[trajectory]\nkind = \"drive\"\nprofile = [[0, 5, 0], [0, 6, 0]]\n", "trajectory.profile", "strictly increasing"),
+    (
+        "[trajectory]\nrate_hz = 10.0\ntimestamp_jitter_s = 0.05\n",
+        "trajectory.timestamp_jitter_s",
+        "[0, 0.03]",
+    ),
+    (
+        '[trajectory]\nkind = "waypoints"\nwaypoints_m = [[0, 0]]\n',
+        "trajectory.waypoints_m",
+        "at least 2 rows",
+    ),
+    ('[trajectory]\nkind = "waypoints"\n', "trajectory.waypoints_m", "at least 2 points"),
+    (
+        '[trajectory]\nkind = "drive"\nprofile = [[0, 5, 0], [0, 6, 0]]\n',
+        "trajectory.profile",
+        "strictly increasing",
+    ),
     ("[trajectory]\ncorner_radius_m = 30.0\n", "trajectory.corner_radius_m", "min(block_length_m"),
     ("[landmarks]\nlateral_m = [30.0, 3.0]\n", "landmarks.lateral_m", "min <= max"),
-    ("[landmarks]\nmesh_file = \"nowhere.obj\"\n", "landmarks.mesh_file", "no such mesh file"),
+    ('[landmarks]\nmesh_file = "nowhere.obj"\n', "landmarks.mesh_file", "no such mesh file"),
     ("[landmarks]\npoints_m = [[1, 2]]\n", "landmarks.points_m", "rows of 3 numbers"),
     ("[tracks]\ndropout_probability = 1.0\n", "tracks.dropout_probability", "[0, 1)"),
-    ("[output]\nformat = \"C\"\n", "output.format", "one of 'A', 'B'"),
+    ('[output]\nformat = "C"\n', "output.format", "one of 'A', 'B'"),
     ("seed = -1\n", "seed", "[0, 9223372036854775807]"),
     ("seed = 1\nseed = 2\n", None, "not valid TOML"),
     ("trajectory = 3\n", "trajectory", "must be a table"),

@@ -11,13 +11,18 @@ from simgen.scenario import load_scenario, override
 from visslam.io.npz import save_dataset
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
-LOOP = override(load_scenario(SCENARIOS / "loop_small.toml"), trajectory__n_frames=150,
-                camera__outlier_fraction=0.05, trajectory__timestamp_jitter_s=0.001)
+LOOP = override(
+    load_scenario(SCENARIOS / "loop_small.toml"),
+    trajectory__n_frames=150,
+    camera__outlier_fraction=0.05,
+    trajectory__timestamp_jitter_s=0.001,
+)
 
 
 def same_structure(a, b) -> bool:
-    return (np.array_equal(a.observations.frame, b.observations.frame)
-            and np.array_equal(a.observations.landmark, b.observations.landmark))
+    return np.array_equal(a.observations.frame, b.observations.frame) and np.array_equal(
+        a.observations.landmark, b.observations.landmark
+    )
 
 
 def test_same_scenario_and_seed_give_identical_files(tmp_path):
@@ -37,8 +42,13 @@ def test_pixel_noise_changes_leave_world_motion_and_tracks_alone():
     a = generate(LOOP, 3)
     b = generate(override(LOOP, camera__noise_sigma_px=2.5), 3)
     assert same_structure(a, b)
-    for x, y in [(a.ground_truth.world_T_imu, b.ground_truth.world_T_imu), (a.ground_truth.m_world, b.ground_truth.m_world),
-                 (a.twists_imu, b.twists_imu), (a.timestamps_s, b.timestamps_s), (a.ground_truth.outlier, b.ground_truth.outlier)]:
+    for x, y in [
+        (a.ground_truth.world_T_imu, b.ground_truth.world_T_imu),
+        (a.ground_truth.m_world, b.ground_truth.m_world),
+        (a.twists_imu, b.twists_imu),
+        (a.timestamps_s, b.timestamps_s),
+        (a.ground_truth.outlier, b.ground_truth.outlier),
+    ]:
         np.testing.assert_array_equal(x, y)
     assert not np.array_equal(a.observations.z_px, b.observations.z_px)
 

@@ -17,15 +17,33 @@ SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
 # every trajectory kind, short, plus stops and jitter where they apply
 KINDS = {
-    "loop": dict(trajectory__kind="loop"),
-    "figure8": dict(trajectory__kind="figure8", trajectory__lobe_radius_m=20.0),
-    "drive": dict(trajectory__kind="drive", trajectory__stop_probability=1.0, trajectory__mean_straight_s=1.0,
-                  trajectory__stop_duration_s=2.0, trajectory__timestamp_jitter_s=0.002),
-    "drive_profile": dict(trajectory__kind="drive", trajectory__profile=[[0, 5, 0], [5, 8, 0.3], [10, 0, 0], [14, 6, -0.2]]),
-    "waypoints": dict(trajectory__kind="waypoints", trajectory__waypoints_m=[[0, 0], [30, 5], [50, 30], [20, 50]]),
-    "waypoints_closed": dict(trajectory__kind="waypoints", trajectory__closed=True,
-                             trajectory__waypoints_m=[[0, 0], [40, 0], [40, 30], [0, 30]]),
-    "helix": dict(trajectory__kind="helix", trajectory__start_time_s=1.3e9, landmarks__height_m=[-10.0, 10.0]),
+    "loop": {"trajectory__kind": "loop"},
+    "figure8": {"trajectory__kind": "figure8", "trajectory__lobe_radius_m": 20.0},
+    "drive": {
+        "trajectory__kind": "drive",
+        "trajectory__stop_probability": 1.0,
+        "trajectory__mean_straight_s": 1.0,
+        "trajectory__stop_duration_s": 2.0,
+        "trajectory__timestamp_jitter_s": 0.002,
+    },
+    "drive_profile": {
+        "trajectory__kind": "drive",
+        "trajectory__profile": [[0, 5, 0], [5, 8, 0.3], [10, 0, 0], [14, 6, -0.2]],
+    },
+    "waypoints": {
+        "trajectory__kind": "waypoints",
+        "trajectory__waypoints_m": [[0, 0], [30, 5], [50, 30], [20, 50]],
+    },
+    "waypoints_closed": {
+        "trajectory__kind": "waypoints",
+        "trajectory__closed": True,
+        "trajectory__waypoints_m": [[0, 0], [40, 0], [40, 30], [0, 30]],
+    },
+    "helix": {
+        "trajectory__kind": "helix",
+        "trajectory__start_time_s": 1.3e9,
+        "landmarks__height_m": [-10.0, 10.0],
+    },
 }
 
 
@@ -74,30 +92,42 @@ def test_motion_kinds_have_the_expected_degrees_of_freedom():
 def test_loop_revisits_its_start():
     d = generate(load_scenario(SCENARIOS / "loop_small.toml"))
     p = d.ground_truth.world_T_imu[:, :3, 3]
-    later = np.linalg.norm(p[d.n_frames // 2:] - p[0], axis=1)
+    later = np.linalg.norm(p[d.n_frames // 2 :] - p[0], axis=1)
     assert later.min() < 1.0
 
 
 @pytest.mark.parametrize("fmt", ["A", "B"])
 def test_file_round_trip_keeps_everything(tmp_path, fmt):
-    d = generate(override(load_scenario(SCENARIOS / "loop_small.toml"), trajectory__n_frames=120,
-                          camera__outlier_fraction=0.05, imu__bias_walk_w=0.001))
+    d = generate(
+        override(
+            load_scenario(SCENARIOS / "loop_small.toml"),
+            trajectory__n_frames=120,
+            camera__outlier_fraction=0.05,
+            imu__bias_walk_w=0.001,
+        )
+    )
     path = save_dataset(d, tmp_path / "x.npz", format=fmt)
     e = load_dataset(path)
     assert e.format == fmt
-    for a, b in [(d.timestamps_s, e.timestamps_s), (d.twists_imu, e.twists_imu),
-                 (d.observations.z_px, e.observations.z_px), (d.observations.landmark, e.observations.landmark),
-                 (d.ground_truth.world_T_imu, e.ground_truth.world_T_imu),
-                 (d.ground_truth.m_world, e.ground_truth.m_world),
-                 (d.ground_truth.outlier, e.ground_truth.outlier),
-                 (d.ground_truth.bias_angular_velocity, e.ground_truth.bias_angular_velocity),
-                 (d.noise.sigma_pixel, e.noise.sigma_pixel), (d.camera.imu_T_cam, e.camera.imu_T_cam)]:
+    for a, b in [
+        (d.timestamps_s, e.timestamps_s),
+        (d.twists_imu, e.twists_imu),
+        (d.observations.z_px, e.observations.z_px),
+        (d.observations.landmark, e.observations.landmark),
+        (d.ground_truth.world_T_imu, e.ground_truth.world_T_imu),
+        (d.ground_truth.m_world, e.ground_truth.m_world),
+        (d.ground_truth.outlier, e.ground_truth.outlier),
+        (d.ground_truth.bias_angular_velocity, e.ground_truth.bias_angular_velocity),
+        (d.noise.sigma_pixel, e.noise.sigma_pixel),
+        (d.camera.imu_T_cam, e.camera.imu_T_cam),
+    ]:
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
     assert e.scenario_toml == d.scenario_toml and e.seed == d.seed
     with np.load(path, allow_pickle=False) as f:
         keys = set(f.files)
     real = {"time_stamps", "features", "linear_velocity", "K", "b"} | (
-        {"imu_T_cam", "angular_velocity"} if fmt == "B" else {"cam_T_imu", "rotational_velocity"})
+        {"imu_T_cam", "angular_velocity"} if fmt == "B" else {"cam_T_imu", "rotational_velocity"}
+    )
     assert real <= keys
 
 

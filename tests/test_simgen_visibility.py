@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from simgen.generate import generate, stereo_camera
 from simgen.scenario import load_scenario, noiseless, override
 from simgen.visibility import visible_pairs
-from visslam.core.stereo import observe
+from visslam.core.stereo import camera_points, observe
 from visslam.io.npz import save_dataset
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -30,8 +30,7 @@ def assert_invariants(d, scenario) -> None:
     assert np.all((z[:, [0, 2]] >= 0) & (z[:, [0, 2]] < cam.width_px))
     assert np.all((z[:, [1, 3]] >= 0) & (z[:, [1, 3]] < cam.height_px))
     assert np.all(z[:, 0] - z[:, 2] >= cam.min_disparity_px)
-    q_depth = (np.einsum("pij,pj->pi", (d.camera.cam_T_imu @ np.linalg.inv(gt.world_T_imu))[o.frame][:, :3, :3],
-                         gt.m_world[o.landmark]) + (d.camera.cam_T_imu @ np.linalg.inv(gt.world_T_imu))[o.frame][:, :3, 3])[:, 2]
+    q_depth = camera_points(d.camera, gt.world_T_imu[o.frame], gt.m_world[o.landmark])[:, 2]
     assert np.all(q_depth > cam.min_depth_m)
     # each column: one contiguous run; columns sorted by first frame; no empty column
     M = d.n_landmarks
@@ -73,11 +72,23 @@ def test_presets_satisfy_invariants_and_dense_minus_one_convention(tmp_path):
     min_disp=st.floats(0.0, 5.0),
     seed=st.integers(0, 2**32),
 )
-def test_invariants_hold_over_scenario_parameters(kind, density, sigma, outliers, dropout, max_len, cap, min_disp, seed):
-    s = override(LOOP, trajectory__kind=kind, trajectory__n_frames=80, landmarks__corridor_density_per_m=density,
-                 landmarks__height_m=[-8.0, 8.0], camera__noise_sigma_px=sigma, camera__outlier_fraction=outliers,
-                 camera__min_disparity_px=min_disp, tracks__dropout_probability=dropout,
-                 tracks__max_length_frames=max_len, tracks__max_per_frame=cap, seed=seed)
+def test_invariants_hold_over_scenario_parameters(
+    kind, density, sigma, outliers, dropout, max_len, cap, min_disp, seed
+):
+    s = override(
+        LOOP,
+        trajectory__kind=kind,
+        trajectory__n_frames=80,
+        landmarks__corridor_density_per_m=density,
+        landmarks__height_m=[-8.0, 8.0],
+        camera__noise_sigma_px=sigma,
+        camera__outlier_fraction=outliers,
+        camera__min_disparity_px=min_disp,
+        tracks__dropout_probability=dropout,
+        tracks__max_length_frames=max_len,
+        tracks__max_per_frame=cap,
+        seed=seed,
+    )
     assert_invariants(generate(s), s)
 
 
@@ -120,10 +131,12 @@ noise_sigma_px = 0.0
 def test_landmark_behind_a_wall_is_never_observed(tmp_path, ext):
     open_d = generate(_wall_scenario(tmp_path, False, ext))
     walled = generate(_wall_scenario(tmp_path, True, ext))
+
     # column -> physical point: the hidden one is straight ahead (y = 0), the control at y = 20
     def frames_seen(d, y):
         o, m = d.observations, d.ground_truth.m_world
         return int(np.sum(np.isclose(m[o.landmark, 1], y)))
+
     assert frames_seen(open_d, 0.0) == 30 and frames_seen(open_d, 20.0) == 30
     assert frames_seen(walled, 0.0) == 0
     assert frames_seen(walled, 20.0) == 30
@@ -131,18 +144,25 @@ def test_landmark_behind_a_wall_is_never_observed(tmp_path, ext):
 
 def test_embree_and_triangle_intersectors_agree():
     pytest.importorskip("embreex")
-    s = override(load_scenario(SCENARIOS / "urban_canyon.toml"), trajectory__n_frames=25,
-                 landmarks__extend_m=20.0)
+    s = override(
+        load_scenario(SCENARIOS / "urban_canyon.toml"), trajectory__n_frames=25, landmarks__extend_m=20.0
+    )
     worlds = []
     generate(s, world_out=worlds)
     w = worlds[0]
     T = generate(s).ground_truth.world_T_imu
     cam = stereo_camera(s.camera)
-    kw = dict(width=s.camera.width_px, height=s.camera.height_px, min_depth=s.camera.min_depth_m,
-              max_range=s.camera.max_range_m, min_disparity=s.camera.min_disparity_px, mesh=w.mesh)
+    kw = {
+        "width": s.camera.width_px,
+        "height": s.camera.height_px,
+        "min_depth": s.camera.min_depth_m,
+        "max_range": s.camera.max_range_m,
+        "min_disparity": s.camera.min_disparity_px,
+        "mesh": w.mesh,
+    }
     fast = visible_pairs(cam, T, w.m_world, use_embree=True, **kw)
     slow = visible_pairs(cam, T, w.m_world, use_embree=False, **kw)
     none = visible_pairs(cam, T, w.m_world, **{**kw, "mesh": None})
     assert len(fast[0]) < 0.9 * len(none[0]), "the canyon must hide a good share of candidates"
-    pairs = lambda r: set(zip(r[0].tolist(), r[1].tolist()))  # noqa: E731
+    pairs = lambda r: set(zip(r[0].tolist(), r[1].tolist()))
     assert len(pairs(fast) ^ pairs(slow)) <= 0.001 * len(fast[0])
