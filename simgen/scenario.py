@@ -136,7 +136,7 @@ class LandmarksConfig:
     """Where landmarks are and what can hide them."""
 
     corridor_density_per_m: float = spec(
-        10.0,
+        2.0,
         "float",
         "random points per metre of path in a corridor on both sides (0 = none)",
         unit="1/m",
@@ -488,6 +488,8 @@ def _check_cross_fields(s: Scenario) -> None:
             f"{3 if t.closed else 2} points{' when closed' if t.closed else ''}, "
             f"got {len(t.waypoints_m)}",
         )
+    if t.kind == "waypoints" and any(a == b for a, b in itertools.pairwise(t.waypoints_m)):
+        raise ScenarioError(src, "trajectory.waypoints_m", "consecutive points must differ")
     if t.kind == "drive" and t.profile:
         times = [row[0] for row in t.profile]
         if any(b <= a for a, b in itertools.pairwise(times)):
