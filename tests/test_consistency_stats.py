@@ -138,3 +138,14 @@ def test_anees_over_time_counts_runs():
     assert n[2] == 7 and n[0] == 8
     assert mean[2] == pytest.approx(np.nanmean(a[:, 2]))
     assert (lo[2], hi[2]) == pytest.approx(C.chi2_interval(6, 7))
+
+
+def test_tail_fraction_separates_wild_values_from_an_overconfident_bulk():
+    rng = np.random.default_rng(8)
+    x = rng.chisquare(3, 100_000)
+    assert C.tail_fraction(x, 3) == pytest.approx(0.01, abs=0.002)
+    wild = x.copy()
+    wild[:200] = 1e4  # 0.2 % wild values: the mean explodes, the tail share barely moves
+    c = C.pooled_test(wild, 3, "landmark")
+    assert c.verdict == "optimistic" and c.tail_fraction < 0.015
+    assert C.pooled_test(10 * x, 3, "landmark").tail_fraction > 0.5

@@ -96,3 +96,13 @@ def test_bad_scenario_seed_names_the_field(tmp_path):
     p.write_text("seed = -3\n")
     with pytest.raises(ConfigError, match="'seed'"):
         scenario_seed(p)
+
+
+def test_a_failing_run_in_a_worker_is_one_line_naming_the_field(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("seed = 1\n[trajectory]\nn_frames = -5\n")
+    assert main(["montecarlo", str(bad), "--runs", "3", "--mode", "predict", "--workers", "2",
+                 "--no-progress", "--out", str(tmp_path / "x.npz")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "n_frames" in err and "run " in err
+    assert not (tmp_path / "x.npz").exists()

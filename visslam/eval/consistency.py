@@ -160,6 +160,9 @@ class ConsistencyCheck:
     verdict : consistent | optimistic | pessimistic | n/a
     checkpoints : (K,) frames tested (empty for pooled tests)
     checkpoint_anees : (K,) statistic at each checkpoint
+    tail_fraction : fraction of the individual samples above the chi2(dof) 99% quantile
+        (about 0.01 when consistent): tells a few wild values (heavy tail, e.g. far stereo
+        points) from a bulk that is overconfident
     """
 
     quantity: str
@@ -172,6 +175,14 @@ class ConsistencyCheck:
     verdict: Verdict
     checkpoints: NDArray[np.int64]
     checkpoint_anees: NDArray[np.float64]
+    tail_fraction: float = float("nan")
+
+
+def tail_fraction(samples: NDArray, dof: int) -> float:
+    """Fraction of finite samples above ``chi2.ppf(0.99, dof)`` (NaN when there are none)."""
+    x = np.asarray(samples, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    return float(np.mean(x > chi2.ppf(0.99, dof))) if x.size else float("nan")
 
 
 def default_checkpoints(n_frames: int, count: int = 10) -> NDArray[np.int64]:
@@ -244,7 +255,8 @@ def checkpoint_test(nees_runs: NDArray, dof: int, quantity: str, alpha: float = 
     else:
         # the checkpoint farthest from the interval's centre, in units of its half-width
         worst, v = int(np.argmax(np.abs(values - 0.5 * (lo + hi)))), "consistent"
-    return ConsistencyCheck(quantity, dof, R, float(values[worst]), lo, hi, alpha, v, ks, values)
+    return ConsistencyCheck(quantity, dof, R, float(values[worst]), lo, hi, alpha, v, ks, values,
+                            tail_fraction(a[:, ks], dof))
 
 
 def pooled_test(samples: NDArray, dof: int, quantity: str, alpha: float = 0.01,
@@ -286,15 +298,17 @@ def pooled_test(samples: NDArray, dof: int, quantity: str, alpha: float = 0.01,
         m2 = dof * (dof + 2) * chi2.cdf(q, dof + 4) / g
         half = norm.ppf(1 - alpha / 2) * np.sqrt(max(m2 - m1 * m1, 0.0) / N)
         lo, hi = float(m1 - half), float(m1 + half)
+    tail = tail_fraction(x, dof) if gate_probability is None else float("nan")  # gated: tail cut off
     return ConsistencyCheck(quantity, dof, N, mean, lo, hi, alpha, verdict(mean, lo, hi), none,
-                            np.array([mean]))
+                            np.array([mean]), tail)
 
 
 def format_checks(checks: list[ConsistencyCheck]) -> str:
     """A fixed-width table of consistency checks."""
-    lines = [f"{'quantity':<10} {'dof':>3} {'N':>7} {'ANEES':>9} {'interval':>21}  verdict"]
+    lines = [f"{'quantity':<10} {'dof':>3} {'N':>7} {'ANEES':>9} {'interval':>21}  {'>q99':>6}  verdict"]
     for c in checks:
         interval = f"[{c.lo:8.3f}, {c.hi:8.3f}]" if np.isfinite(c.lo) else f"{'-':>21}"
+        tail = f"{100 * c.tail_fraction:5.1f}%" if np.isfinite(c.tail_fraction) else f"{'-':>6}"
         where = f"  ({c.checkpoints.size} checkpoints, Bonferroni)" if c.checkpoints.size > 1 else ""
-        lines.append(f"{c.quantity:<10} {c.dof:>3} {c.n:>7} {c.anees:>9.3f} {interval:>21}  {c.verdict}{where}")
+        lines.append(f"{c.quantity:<10} {c.dof:>3} {c.n:>7} {c.anees:>9.3f} {interval:>21}  {tail}  {c.verdict}{where}")
     return "\n".join(lines)

@@ -25,7 +25,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 from numpy.typing import NDArray
 
-from visslam.errors import ConfigError
+from visslam.errors import ConfigError, VisslamError
 from visslam.eval import consistency as C
 from visslam.eval import metrics
 from visslam.eval.progress import Progress
@@ -39,6 +39,14 @@ POSE_BLOCKS = tuple(POSE_DOF)  # ("pose", "position", "rotation")
 DEFAULT_SEGMENTS_M = (10.0, 20.0, 50.0)
 # BLAS threads per worker process: the runs are the parallelism; threads would oversubscribe.
 _THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+class MonteCarloError(VisslamError):
+    """A run of a study failed; the message names the run and its seed.
+
+    Only a message, so it survives pickling back from a worker process (exceptions with
+    extra constructor arguments do not).
+    """
 
 
 def find_generator(name: str | None = None) -> Callable[..., Any]:
@@ -152,7 +160,21 @@ def resolve_noise(dataset: Any, overrides: tuple[tuple[str, Any], ...] = (), w_s
 
 
 def simulate_and_filter(task: RunTask) -> RunOutcome:
-    """Generate the run's dataset, filter it and reduce the result to :class:`RunOutcome`."""
+    """Generate the run's dataset, filter it and reduce the result to :class:`RunOutcome`.
+
+    Raises
+    ------
+    MonteCarloError
+        naming the run, its seed and the cause, whatever went wrong inside.
+    """
+    try:
+        return _simulate_and_filter(task)
+    except Exception as exc:  # one picklable line per failed run, never a worker traceback
+        raise MonteCarloError(f"run {task.index} (seed {task.seed}) failed: "
+                              f"{'' if isinstance(exc, VisslamError) else type(exc).__name__ + ': '}{exc}") from None
+
+
+def _simulate_and_filter(task: RunTask) -> RunOutcome:
     from visslam.filter.run import run_filter  # the filter is heavy; import where it runs
 
     t0 = time.perf_counter()
@@ -271,8 +293,12 @@ def _local(tasks: list[RunTask], workers: int) -> Iterator[RunOutcome]:
         ctx = multiprocessing.get_context("forkserver")
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
             futures = [pool.submit(simulate_and_filter, t) for t in tasks]
-            for fut in as_completed(futures):
-                yield fut.result()
+            try:
+                for fut in as_completed(futures):
+                    yield fut.result()
+            except BaseException:  # first failure (or Ctrl-C): do not start the remaining runs
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
     finally:
         for k, v in saved.items():
             if v is None:
@@ -299,8 +325,12 @@ def _dask(tasks: list[RunTask], address: str, workers: int) -> Iterator[RunOutco
         raise ConfigError(f"--dask {address}: cannot connect ({exc})") from None
     try:
         futures = client.map(simulate_and_filter, tasks, pure=False)
-        for fut in dask_completed(futures):
-            yield fut.result()
+        try:
+            for fut in dask_completed(futures):
+                yield fut.result()
+        except BaseException:
+            client.cancel(futures)
+            raise
     finally:
         client.close()
         if cluster is not None:
@@ -402,7 +432,8 @@ def format_summary(mc: MonteCarloResult, checks: list[C.ConsistencyCheck]) -> st
     lines += ["", f"consistency (alpha = {checks[0].alpha:g})" if checks else "consistency: nothing to test",
               C.format_checks(checks),
               "pose rows: ANEES over runs at checkpoints, worst shown, Bonferroni-corrected interval; "
-              "landmark/nis rows: pooled over runs" + (" (nis truncated at the gate)" if mc.gate_probability else "")]
+              "landmark/nis rows: pooled over runs" + (" (nis truncated at the gate)" if mc.gate_probability else "")
+              + "; >q99: share of single values above the chi-square 99% quantile (1% expected)"]
     return "\n".join(lines)
 
 

@@ -104,6 +104,7 @@ def format_evaluation(ev: RunEvaluation) -> str:
     """The one-screen report of ``visslam eval``."""
     cons = C.format_checks(ev.checks)
     note = ("pose rows: single-run NEES at checkpoints vs chi2(n) (Bonferroni), worst checkpoint shown;"
-            " landmark/nis rows: average of all samples (nis truncated at the gate)")
+            " landmark/nis rows: average of all samples (nis truncated at the gate);"
+            " >q99: share of single values above the chi-square 99% quantile (1% expected)")
     return "\n".join([format_errors([ev.ate, ev.ate_aligned], ev.rpe, ev.map), "", "consistency (alpha = "
                       f"{ev.checks[0].alpha:g})" if ev.checks else "consistency", cons, note])
