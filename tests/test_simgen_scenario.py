@@ -62,7 +62,11 @@ BAD = [
         "at least 2 rows",
     ),
     ('[trajectory]\nkind = "waypoints"\n', "trajectory.waypoints_m", "at least 2 points"),
-    ('[trajectory]\nkind = "waypoints"\nwaypoints_m = [[1, 1], [1, 1]]\n', "trajectory.waypoints_m", "must differ"),
+    (
+        '[trajectory]\nkind = "waypoints"\nwaypoints_m = [[1, 1], [1, 1]]\n',
+        "trajectory.waypoints_m",
+        "must differ",
+    ),
     (
         '[trajectory]\nkind = "drive"\nprofile = [[0, 5, 0], [0, 6, 0]]\n',
         "trajectory.profile",
