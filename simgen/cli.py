@@ -36,7 +36,9 @@ def _generate(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     fmt = (args.format or scenario.output.format).upper()
-    dataset = generate(scenario, args.seed, progress=None if args.quiet else progress_bar("generate"))
+    dataset = generate(
+        scenario, args.seed, map_seed=args.map_seed, progress=None if args.quiet else progress_bar("generate")
+    )
     path = save_dataset(dataset, args.output, format=fmt)
     o = dataset.observations
     print(
@@ -87,6 +89,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("-o", "--output", required=True, help="output .npz (written atomically)")
     g.add_argument("--seed", type=int, default=None, help="seed (default: the scenario's)")
     g.add_argument(
+        "--map-seed",
+        type=int,
+        default=None,
+        help="seed of the map and trajectory only (noise and tracks follow --seed)",
+    )
+    g.add_argument(
         "--format",
         type=str.upper,
         choices=["A", "B"],
@@ -110,9 +118,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if getattr(args, "seed", None) is not None and args.seed < 0:
-        print("simgen: error: --seed must be >= 0", file=sys.stderr)
-        return 2
+    for opt in ("seed", "map_seed"):
+        if (getattr(args, opt, None) or 0) < 0:
+            print(f"simgen: error: --{opt.replace('_', '-')} must be >= 0", file=sys.stderr)
+            return 2
     try:
         return int(args.handler(args))
     except VisslamError as exc:

@@ -26,14 +26,16 @@ def preview(scenario: Scenario, path: str | os.PathLike[str], seed: int | None =
     obs = d.observations
     p = gt.world_T_imu[:, :3, 3]
     fig, ax = plt.subplots(figsize=(9, 8), dpi=110)
-    if world.footprints.shape[0]:
-        ax.add_collection(
-            PolyCollection(world.footprints, facecolor="0.85", edgecolor="0.5", lw=0.5, label="buildings")
-        )
     ax.scatter(world.m_world[:, 0], world.m_world[:, 1], s=1, c="0.7", lw=0, label="landmarks")
     m_obs = gt.m_world[obs.landmark]
     hb = ax.hexbin(m_obs[:, 0], m_obs[:, 1], gridsize=60, bins="log", cmap="viridis", mincnt=1, alpha=0.8)
-    fig.colorbar(hb, ax=ax, label="observations (log)")
+    fig.colorbar(hb, ax=ax, label="observations (log)", shrink=0.7)
+    if world.footprints.shape[0]:  # outlines on top so the density underneath stays visible
+        ax.add_collection(
+            PolyCollection(
+                world.footprints, facecolor="none", edgecolor="0.2", lw=0.4, zorder=3, label="buildings"
+            )
+        )
     ax.plot(p[:, 0], p[:, 1], "r-", lw=1.2, label="trajectory")
     ax.plot(p[0, 0], p[0, 1], "ko", ms=4, label="start")
     counts = obs.per_frame_counts()

@@ -50,6 +50,16 @@ def test_errors_are_one_line_and_leave_existing_output_alone(tmp_path, capsys):
     assert "no such file" in capsys.readouterr().err
 
 
+def test_map_seed_option_keeps_the_world(small, tmp_path):
+    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
+    assert main(["generate", str(small), "-o", str(a), "--seed", "1", "--map-seed", "6", "-q"]) == 0
+    assert main(["generate", str(small), "-o", str(b), "--seed", "2", "--map-seed", "6", "-q"]) == 0
+    da, db = load_dataset(a), load_dataset(b)
+    np.testing.assert_array_equal(da.ground_truth.world_T_imu, db.ground_truth.world_T_imu)
+    assert not np.array_equal(da.twists_imu, db.twists_imu)
+    assert main(["generate", str(small), "-o", str(a), "--map-seed", "-1"]) == 2
+
+
 def test_preview_draws_a_png(small, tmp_path):
     out = tmp_path / "view.png"
     assert main(["preview", str(small), "-o", str(out)]) == 0
