@@ -126,6 +126,13 @@ def test_every_field_is_documented_with_its_range():
             assert f.metadata["spec"].range_text() in doc
 
 
+def test_field_reference_in_the_docs_is_up_to_date():
+    from simgen.scenario import DOCS_MARKER, fields_markdown
+
+    doc = (ROOT / "docs" / "scenarios.md").read_text()
+    assert doc.split(DOCS_MARKER)[1].strip() == fields_markdown().strip()
+
+
 def test_defaults_are_valid_and_frozen():
     s = parse_scenario("", "<empty>")
     with pytest.raises(dataclasses.FrozenInstanceError):
