@@ -27,7 +27,7 @@ def verdicts(mc, alpha=0.01):
     return {c.quantity: c.verdict for c in consistency_checks(mc, alpha)}
 
 
-def study(path, mode, runs, config=FilterConfig(), **kw):
+def study(path, mode, runs, config=None, **kw):
     return run_montecarlo(path, runs, mode, config, workers=1, progress=False, **kw)
 
 

@@ -16,11 +16,12 @@ import math
 import os
 import time
 import tomllib
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from importlib.metadata import entry_points
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -169,7 +170,7 @@ def simulate_and_filter(task: RunTask) -> RunOutcome:
     """
     try:
         return _simulate_and_filter(task)
-    except Exception as exc:  # one picklable line per failed run, never a worker traceback
+    except Exception as exc:  # noqa: BLE001 -- one picklable line per failed run, never a worker traceback
         raise MonteCarloError(f"run {task.index} (seed {task.seed}) failed: "
                               f"{'' if isinstance(exc, VisslamError) else type(exc).__name__ + ': '}{exc}") from None
 
@@ -418,10 +419,10 @@ def format_summary(mc: MonteCarloResult, checks: list[C.ConsistencyCheck]) -> st
         return f"{np.mean(x):>9.4f} {np.median(x):>9.4f} {np.max(x):>9.4f}"
 
     n_frames = mc.timestamps_s.shape[0]
-    lines = [f"{mc.scenario}: {mc.n_runs} runs, mode {mc.mode}, {n_frames} frames, scenario seed "
-             f"{mc.scenario_seed}, map {'redrawn per run' if mc.map_seed is None else f'seed {mc.map_seed}'}",
-             f"wall {mc.wall_time_s:.2f} s ({mc.info.get('executor', '')}, {mc.info.get('workers', '')} workers); "
-             f"per run: filter {np.median(mc.filter_time_s):.3f} s, total {np.median(mc.total_time_s):.3f} s (median)",
+    lines = [(f"{mc.scenario}: {mc.n_runs} runs, mode {mc.mode}, {n_frames} frames, scenario seed "
+              f"{mc.scenario_seed}, map {'redrawn per run' if mc.map_seed is None else f'seed {mc.map_seed}'}"),
+             (f"wall {mc.wall_time_s:.2f} s ({mc.info.get('executor', '')}, {mc.info.get('workers', '')} workers); "
+              f"per run: filter {np.median(mc.filter_time_s):.3f} s, total {np.median(mc.total_time_s):.3f} s (median)"),
              "",
              f"{'error over runs':<22} {'mean':>9} {'median':>9} {'max':>9}",
              f"{'ATE position [m]':<22} {stats(mc.ate_position_m)}",
