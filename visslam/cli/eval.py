@@ -29,6 +29,16 @@ def _alpha(text: str) -> float:
     return a
 
 
+def _count(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got '{text}'") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="evaluate a run against ground truth (ATE, RPE, NEES/NIS verdicts, plots)",
                        description=__doc__)
@@ -41,10 +51,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--segments", type=_segments, default=(10.0, 20.0, 30.0, 40.0, 50.0), metavar="M,M,...",
                    help="RPE segment lengths in metres (default 10,20,30,40,50)")
     p.add_argument("--alpha", type=_alpha, default=0.01, help="significance of the chi-square tests (default 0.01)")
+    p.add_argument("--checkpoints", type=_count, default=10, metavar="K",
+                   help="number of evenly spaced frames where pose NEES is tested (default 10, Bonferroni)")
     p.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from visslam.eval.consistency import default_checkpoints
     from visslam.eval.run_eval import evaluate_run, format_evaluation
     from visslam.io.npz import load_dataset
     from visslam.io.results import load_result
@@ -56,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     if dataset.ground_truth is None:
         raise DatasetError(args.truth, None, "has no ground truth (gt_* keys); eval needs a generated file")
     ev = evaluate_run(result, dataset.ground_truth, alpha=args.alpha, alignment=args.align,
-                      segments_m=args.segments)
+                      segments_m=args.segments, checkpoints=default_checkpoints(result.n_frames, args.checkpoints))
     print(f"{args.results_dir / 'results.npz'}: mode {result.mode}, {result.n_frames} frames, "
           f"{int(result.landmark_initialized.sum())} landmarks mapped; truth {args.truth}")
     print(format_evaluation(ev), flush=True)

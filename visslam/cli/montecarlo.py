@@ -36,6 +36,16 @@ def _alpha(text: str) -> float:
     return v
 
 
+def _count(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got '{text}'") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("montecarlo", help="Monte Carlo study: ATE, RPE, ANEES with chi-square verdicts",
                        description=__doc__)
@@ -59,12 +69,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="results (default montecarlo_<scenario>_<mode>.npz in the current directory)")
     p.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write ANEES/NIS PNGs into DIR")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--checkpoints", type=_count, default=10, metavar="K",
+                   help="number of evenly spaced frames where pose NEES is tested (default 10, Bonferroni)")
     p.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
+    from visslam.eval.consistency import default_checkpoints
     from visslam.eval.montecarlo import consistency_checks, format_summary, run_montecarlo, save_montecarlo
     from visslam.filter.config import FilterConfig, load_config
     from visslam.filter.noise import noise_overrides_from_toml, read_toml
@@ -79,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     mc = run_montecarlo(args.scenario, args.runs, args.mode, config, noise_overrides=overrides, workers=args.workers,
                         redraw_map=args.redraw_map, dask=args.dask, generator=args.generator,
                         w_scale=args.scale_w, v_scale=args.scale_v, progress=not args.no_progress)
-    checks = consistency_checks(mc, args.alpha)
+    checks = consistency_checks(mc, args.alpha, default_checkpoints(mc.timestamps_s.shape[0], args.checkpoints))
     out = args.out if args.out is not None else Path(f"montecarlo_{args.scenario.stem}_{args.mode}.npz")
     save_montecarlo(mc, out, checks)
     print(format_summary(mc, checks), flush=True)

@@ -71,8 +71,10 @@ def evaluate_run(result: FilterResult, truth: GroundTruth, *, alpha: float = 0.0
     nees = pose_nees_blocks(result, truth)
     lm = C.landmark_nees(result.m_world, truth.m_world, result.landmark_covariance, result.landmark_initialized)
     checks = [C.checkpoint_test(v[None, :], POSE_DOF[b], b, alpha, checkpoints) for b, v in nees.items()]
-    checks.append(C.pooled_test(lm, 3, "landmark", alpha))
-    checks.append(C.pooled_test(result.nis, 4, "nis", alpha, gate_probability(result)))
+    if np.isfinite(lm).any():  # modes without landmarks (predict) have nothing to test here
+        checks.append(C.pooled_test(lm, 3, "landmark", alpha))
+    if result.nis.size:
+        checks.append(C.pooled_test(result.nis, 4, "nis", alpha, gate_probability(result)))
     return RunEvaluation(
         ate=metrics.ate(est, gt, "none"),
         ate_aligned=metrics.ate(est, gt, alignment),
