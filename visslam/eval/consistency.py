@@ -253,8 +253,10 @@ def checkpoint_test(nees_runs: NDArray, dof: int, quantity: str, alpha: float = 
     elif below.any():
         worst, v = int(np.argmin(values)), "pessimistic"
     else:
-        # the checkpoint farthest from the interval's centre, in units of its half-width
-        worst, v = int(np.argmax(np.abs(values - 0.5 * (lo + hi)))), "consistent"
+        # the checkpoint closest to leaving the interval, relative to each side's half-width
+        c = 0.5 * (lo + hi)
+        closeness = np.where(values >= c, (values - c) / (hi - c), (c - values) / (c - lo))
+        worst, v = int(np.argmax(closeness)), "consistent"
     return ConsistencyCheck(quantity, dof, R, float(values[worst]), lo, hi, alpha, v, ks, values,
                             tail_fraction(a[:, ks], dof))
 
