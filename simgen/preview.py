@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 from simgen.scenario import Scenario
+from visslam.io.atomic import atomic_write
 
 
 def preview(scenario: Scenario, path: str | os.PathLike[str], seed: int | None = None) -> Path:
@@ -47,15 +47,7 @@ def preview(scenario: Scenario, path: str | os.PathLike[str], seed: int | None =
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal")
     ax.legend(loc="upper right", fontsize=7, markerscale=2)
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=out.suffix or ".png", dir=out.parent)
-    os.close(fd)
     try:
-        fig.savefig(tmp)
-        os.replace(tmp, out)
+        return atomic_write(path, lambda fh: fig.savefig(fh, format="png"))
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return out

@@ -284,3 +284,15 @@ def test_cli_info_on_real_files(real_data_dir, name):
     assert f"format          {fmt}" in out and "ground truth    no" in out
     if mean is not None:
         assert f"obs per frame   mean {mean}, min {lo}, max {hi}" in out
+
+
+def test_saved_file_has_normal_permissions(tmp_path):
+    """Atomic writes go through mkstemp (mode 0600); the result must be a normal file."""
+    import os
+
+    mask = os.umask(0o022)
+    try:
+        path = save_dataset(synthetic_dataset(), tmp_path / "perm.npz")
+    finally:
+        os.umask(mask)
+    assert path.stat().st_mode & 0o777 == 0o644

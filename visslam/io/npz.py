@@ -29,7 +29,6 @@ key                             shape      meaning
 from __future__ import annotations
 
 import os
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import IO, Iterator
@@ -40,6 +39,7 @@ from numpy.typing import NDArray
 from visslam.core import se3
 from visslam.core.stereo import StereoCamera
 from visslam.errors import DatasetError
+from visslam.io.atomic import atomic_write
 from visslam.io.dataset import Dataset, DatasetFormat, GroundTruth, NoiseParams, Observations, frozen_array
 
 # Names of each format's keys; everything else in the files is identical.
@@ -332,25 +332,16 @@ def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: Dataset
     if dataset.seed is not None:
         arrays["seed"] = np.array(dataset.seed, dtype=np.int64)
 
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "wb") as raw:
-            with zipfile.ZipFile(raw, "w", zipfile.ZIP_DEFLATED, compresslevel=compresslevel) as zf:
-                for key, a in arrays.items():
-                    with zf.open(key + ".npy", "w", force_zip64=True) as fh:
-                        # np.ascontiguousarray would turn 0-d arrays such as b into shape (1,)
-                        np.lib.format.write_array(fh, np.array(a, order="C"), allow_pickle=False)
-                with zf.open("features.npy", "w", force_zip64=True) as fh:
-                    _write_features(fh, obs)
-            raw.flush()
-            os.fsync(raw.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return p
+    def write(raw) -> None:
+        with zipfile.ZipFile(raw, "w", zipfile.ZIP_DEFLATED, compresslevel=compresslevel) as zf:
+            for key, a in arrays.items():
+                with zf.open(key + ".npy", "w", force_zip64=True) as fh:
+                    # np.ascontiguousarray would turn 0-d arrays such as b into shape (1,)
+                    np.lib.format.write_array(fh, np.array(a, order="C"), allow_pickle=False)
+            with zf.open("features.npy", "w", force_zip64=True) as fh:
+                _write_features(fh, obs)
+
+    return atomic_write(p, write)
 
 
 def _write_features(fh: IO[bytes], obs: Observations) -> None:

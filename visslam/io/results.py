@@ -9,7 +9,6 @@ two string arrays ``info_keys``/``info_values``. Everything loads with ``allow_p
 from __future__ import annotations
 
 import os
-import tempfile
 import zipfile
 from dataclasses import fields
 from pathlib import Path
@@ -19,26 +18,11 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from visslam.errors import DatasetError
+from visslam.io.atomic import atomic_write
 from visslam.filter.result import FilterResult
 
 # Fields stored with the stacking axis last, as in the course's (4, 4, N) pose arrays.
 _STACK_LAST = {"world_T_imu", "pose_covariance", "m_world", "landmark_covariance"}
-
-
-def _atomic_write(path: Path, write) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def save_result(result: FilterResult, path: str | os.PathLike[str]) -> Path:
@@ -54,7 +38,7 @@ def save_result(result: FilterResult, path: str | os.PathLike[str]) -> Path:
         else:
             a = np.asarray(value)
             arrays[f.name] = np.moveaxis(a, 0, -1) if f.name in _STACK_LAST else a
-    return _atomic_write(Path(path), lambda fh: np.savez_compressed(fh, **arrays))
+    return atomic_write(Path(path), lambda fh: np.savez_compressed(fh, **arrays))
 
 
 def load_result(path: str | os.PathLike[str]) -> FilterResult:
@@ -104,7 +88,7 @@ def save_tum(path: str | os.PathLike[str], timestamps_s: NDArray, world_T_imu: N
     q_xyzw = Rotation.from_matrix(world_T_imu[:, :3, :3]).as_quat()  # scalar-last, as TUM
     rows = np.column_stack([timestamps_s, world_T_imu[:, :3, 3], q_xyzw])
     text = "\n".join(" ".join(f"{x:.9f}" for x in row) for row in rows) + "\n"
-    return _atomic_write(Path(path), lambda fh: fh.write(text.encode()))
+    return atomic_write(Path(path), lambda fh: fh.write(text.encode()))
 
 
 def load_tum(path: str | os.PathLike[str]) -> tuple[NDArray, NDArray]:
