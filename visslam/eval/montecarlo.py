@@ -34,6 +34,7 @@ from visslam.eval.run_eval import POSE_DOF, pose_nees_blocks
 from visslam.filter.config import FilterConfig
 from visslam.filter.noise import NoiseConfig, from_dataset
 from visslam.filter.result import MODES
+from visslam.io.atomic import atomic_write
 
 GENERATOR_GROUP = "visslam.generators"
 POSE_BLOCKS = tuple(POSE_DOF)  # ("pose", "position", "rotation")
@@ -441,8 +442,6 @@ def format_summary(mc: MonteCarloResult, checks: list[C.ConsistencyCheck]) -> st
 def save_montecarlo(mc: MonteCarloResult, path: str | os.PathLike[str],
                     checks: list[C.ConsistencyCheck] | None = None) -> Path:
     """Write a study to one npz atomically (no pickles: strings as str arrays)."""
-    from visslam.io.results import _atomic_write
-
     arrays: dict[str, Any] = {
         "scenario": np.array(mc.scenario), "mode": np.array(mc.mode),
         "scenario_seed": np.array(mc.scenario_seed, dtype=np.int64),
@@ -462,4 +461,4 @@ def save_montecarlo(mc: MonteCarloResult, path: str | os.PathLike[str],
         arrays["check_anees"] = np.array([c.anees for c in checks])
         arrays["check_interval"] = np.array([[c.lo, c.hi] for c in checks])
         arrays["check_n"] = np.array([c.n for c in checks], dtype=np.int64)
-    return _atomic_write(Path(path), lambda fh: np.savez_compressed(fh, **arrays))
+    return atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
