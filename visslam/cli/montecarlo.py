@@ -94,8 +94,8 @@ def run(args: argparse.Namespace) -> int:
                         w_scale=args.scale_w, v_scale=args.scale_v, progress=not args.no_progress)
     checks = consistency_checks(mc, args.alpha, default_checkpoints(mc.timestamps_s.shape[0], args.checkpoints))
     out = args.out if args.out is not None else Path(f"montecarlo_{args.scenario.stem}_{args.mode}.npz")
+    print(format_summary(mc, checks), flush=True)  # first: a failed write must not hide the results
     save_montecarlo(mc, out, checks)
-    print(format_summary(mc, checks), flush=True)
     print(f"wrote {out}", file=sys.stderr)
     if args.plots is not None:
         from visslam.plot.montecarlo import write_montecarlo_plots
