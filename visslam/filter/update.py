@@ -58,6 +58,33 @@ def gate(r: NDArray[np.float64], S_blocks: NDArray[np.float64], threshold: float
     return nis, nis <= threshold
 
 
+def fuse_rows(z: NDArray[np.float64], pixel_variance: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+    """Replace ``vL`` and ``vR`` by their precision-weighted mean: an exact reduction.
+
+    On a rectified rig rows 2 and 4 of ``M`` are equal, so ``vL`` and ``vR`` measure the same
+    quantity with independent noise; their weighted mean is a sufficient statistic and the
+    difference ``vL - vR`` is pure noise, independent of the state. The EKF update with the
+    3 rows ``[uL, v, uR]`` therefore equals the 4-row update exactly (it is 0.4x the cost of
+    the Cholesky factor and 0.6x the solve), and the 4-dof NIS is the 3-row NIS plus
+    ``(vL - vR)^2 / (var_vL + var_vR)``.
+
+    Parameters
+    ----------
+    z : (L, 4) observations, pixel_variance : (4,) diagonal of V
+
+    Returns
+    -------
+    z3 : (L, 3) ``[uL, v, uR]``, var3 : (3,) their variances, nis_row : (L,) the
+    row-difference part of the NIS
+    """
+    w_l, w_r = 1.0 / pixel_variance[1], 1.0 / pixel_variance[3]
+    v = (w_l * z[:, 1] + w_r * z[:, 3]) / (w_l + w_r)
+    z3 = np.column_stack([z[:, 0], v, z[:, 2]])
+    var3 = np.array([pixel_variance[0], 1.0 / (w_l + w_r), pixel_variance[2]])
+    nis_row = (z[:, 1] - z[:, 3]) ** 2 / (pixel_variance[1] + pixel_variance[3])
+    return z3, var3, nis_row
+
+
 @dataclass(frozen=True)
 class UpdateOutcome:
     """Bookkeeping of one frame's update.
@@ -84,8 +111,9 @@ def joint_update(
 ) -> tuple[NDArray, NDArray, NDArray, UpdateOutcome]:
     """One batched EKF update of the joint state ``[pose; landmarks]`` with L observations.
 
-    ``H`` is block sparse (each row block touches the pose and one landmark), so ``P H'`` and
-    ``H P H'`` are formed block-wise; only the gain and the Joseph form are dense.
+    The vL and vR rows are first fused into one (exact, see :func:`fuse_rows`). ``H`` is block
+    sparse (each row block touches the pose and one landmark), so ``P H'`` and ``H P H'`` are
+    formed block-wise; only the gain and the Joseph form are dense.
 
     Parameters
     ----------
@@ -103,39 +131,47 @@ def joint_update(
     mu : (4, 4), m_world : (A, 3), P : (6 + 3A, 6 + 3A) new arrays, and an UpdateOutcome
     """
     n, L = P.shape[0], slots.shape[0]
-    z_hat, H_pose, H_lm = observation_jacobians(camera, mu, m_world[slots])
-    r = z - z_hat  # (L, 4) innovations
+    z_hat, H4_pose, H4_lm = observation_jacobians(camera, mu, m_world[slots])
+    z3, var3, nis_row = fuse_rows(z, pixel_variance)
+    r = z3 - z_hat[:, :3]  # (L, 3) innovations of [uL, v, uR]
+    H_pose, H_lm = H4_pose[:, :3], H4_lm[:, :3]  # rows of vL and vR are identical: keep one
     cols = 6 + 3 * slots[:, None] + np.arange(3)  # (L, 3) state columns of each landmark
+    d = 3  # rows per observation
 
-    # C = P H' (n, 4L), block-wise: pose columns plus each landmark's own 3 columns
-    C = P[:, :6] @ H_pose.reshape(4 * L, 6).T
-    C += np.matmul(np.swapaxes(P[:, cols], 0, 1), np.swapaxes(H_lm, 1, 2)).transpose(1, 0, 2).reshape(n, 4 * L)
-    # S = H P H' + V (4L, 4L)
-    S = H_pose.reshape(4 * L, 6) @ C[:6]
-    S += np.matmul(H_lm, C[cols.ravel()].reshape(L, 3, 4 * L)).reshape(4 * L, 4 * L)
-    S[np.diag_indices(4 * L)] += np.tile(pixel_variance, L)
+    # C = P H' (n, 3L), block-wise: pose columns plus each landmark's own 3 columns
+    C = P[:, :6] @ H_pose.reshape(d * L, 6).T
+    C += np.matmul(np.swapaxes(P[:, cols], 0, 1), np.swapaxes(H_lm, 1, 2)).transpose(1, 0, 2).reshape(n, d * L)
+    # S = H P H' + V (3L, 3L)
+    S = H_pose.reshape(d * L, 6) @ C[:6]
+    S += np.matmul(H_lm, C[cols.ravel()].reshape(L, 3, d * L)).reshape(d * L, d * L)
+    S[np.diag_indices(d * L)] += np.tile(var3, L)
 
-    blocks = S.reshape(L, 4, L, 4)[np.arange(L), :, np.arange(L), :]  # (L, 4, 4)
-    nis, accept = gate(r, blocks, gate_threshold)
+    blocks = S.reshape(L, d, L, d)[np.arange(L), :, np.arange(L), :]  # (L, 3, 3)
+    nis3, _ = gate(r, blocks, np.inf)
+    nis = nis3 + nis_row  # the 4-dof NIS of [uL, vL, uR, vR]: fused part + row-difference part
+    accept = np.isfinite(nis) & (nis <= gate_threshold)
     a = np.flatnonzero(accept)
     if a.size == 0:
         return mu, m_world, P, UpdateOutcome(accept, nis)
-    rows = (4 * a[:, None] + np.arange(4)).ravel()
-    S_a, C_a = S[np.ix_(rows, rows)], C[:, rows]
+    if a.size == L:  # the usual case: no copies
+        S_a, C_a = S, C
+    else:
+        rows = (d * a[:, None] + np.arange(d)).ravel()
+        S_a, C_a = S[np.ix_(rows, rows)], C[:, rows]
     try:
-        factor = scipy.linalg.cho_factor(S_a, check_finite=False)
+        factor = scipy.linalg.cho_factor(S_a, overwrite_a=True, check_finite=False)  # S_a is ours
     except (np.linalg.LinAlgError, ValueError):  # numerically indefinite S: skip the update
         return mu, m_world, P, UpdateOutcome(np.zeros(L, bool), nis)
-    K = scipy.linalg.cho_solve(factor, C_a.T, check_finite=False).T  # K = P H' S^-1 (n, 4La)
+    K = scipy.linalg.cho_solve(factor, C_a.T, check_finite=False).T  # K = P H' S^-1 (n, 3La)
     dx = K @ r[a].ravel()
 
     La = a.size
     KH = np.zeros((n, n))
-    KH[:, :6] = K @ H_pose[a].reshape(4 * La, 6)
-    KH[:, cols[a].ravel()] = np.matmul(K.reshape(n, La, 4).transpose(1, 0, 2), H_lm[a]).transpose(1, 0, 2).reshape(n, 3 * La)
+    KH[:, :6] = K @ H_pose[a].reshape(d * La, 6)
+    KH[:, cols[a].ravel()] = np.matmul(K.reshape(n, La, d).transpose(1, 0, 2), H_lm[a]).transpose(1, 0, 2).reshape(n, 3 * La)
     A = np.negative(KH, out=KH)
     A[np.diag_indices(n)] += 1.0  # A = I - K H, in place
-    K_w = K * np.sqrt(np.tile(pixel_variance, La))  # K V^(1/2): K V K' = K_w K_w' (a symmetric product)
+    K_w = K * np.sqrt(np.tile(var3, La))  # K V^(1/2): K V K' = K_w K_w' (a symmetric product)
     P_new = (A @ P) @ A.T + K_w @ K_w.T  # P = (I-KH) P (I-KH)' + K V K' (Joseph)
     P_new = 0.5 * (P_new + P_new.T)
 

@@ -42,7 +42,8 @@ def topview_figure(result: FilterResult, dead_reckoning_world_T_imu: NDArray | N
     ax.plot(p[:, 0], p[:, 1], "-", c="tab:blue", lw=1.5, label=f"estimate ({result.mode})")
     ax.plot(p[:1, 0], p[:1, 1], "o", c="tab:blue")
     # Keep the trajectory in view: far, badly triangulated landmarks must not shrink it.
-    xy = np.concatenate([p[:, :2]] + ([gt_world_T_imu[:, :2, 3]] if gt_world_T_imu is not None else []))
+    shown = [p[:, :2]] + [T[:, :2, 3] for T in (gt_world_T_imu, dead_reckoning_world_T_imu) if T is not None]
+    xy = np.concatenate(shown)
     lo, hi = xy.min(axis=0), xy.max(axis=0)
     pad = 0.15 * max(float(np.max(hi - lo)), 10.0)
     ax.set_xlim(lo[0] - pad, hi[0] + pad)

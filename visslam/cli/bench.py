@@ -1,0 +1,72 @@
+"""``visslam bench FILE...``: time the filter on whole files (every frame, every feature).
+
+Prints per file the median over ``--repeats`` runs of the filter's wall time, ms/frame,
+frames/s, the real-time factor (data duration / wall time), the CPU time (unaffected by
+other processes on a shared machine) and the peak memory: the traced peak of one run
+(numpy buffers included) and the process's peak RSS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import statistics
+import sys
+import time
+import tracemalloc
+from dataclasses import replace
+from pathlib import Path
+
+from visslam.filter.result import MODES
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from visslam.cli.run import add_filter_options
+
+    p = sub.add_parser("bench", help="time the filter on dataset files (ms/frame, real-time factor, memory)")
+    p.add_argument("files", nargs="+", type=Path, help="course npz files (real or generated)")
+    p.add_argument("--mode", choices=MODES, default="slam", help="filter mode (default slam)")
+    p.add_argument("--repeats", type=int, default=3, help="runs per file; the median is reported (default 3)")
+    add_filter_options(p)
+    p.set_defaults(handler=handle, poses=None)
+
+
+def handle(args: argparse.Namespace) -> int:
+    from visslam.cli.run import build_config
+    from visslam.errors import ConfigError
+    from visslam.filter.run import resolve_extrinsic, run_filter
+    from visslam.io.npz import load_dataset
+
+    if args.repeats < 1:
+        raise ConfigError(f"--repeats must be >= 1, got {args.repeats}")
+    header = (f"{'file':<22} {'frames':>6} {'obs/fr':>6} {'load s':>6} {'wall s':>7} {'ms/frame':>8} "
+              f"{'frames/s':>8} {'RT x':>6} {'cpu s':>6} {'traced MB':>9} {'RSS MB':>7}")
+    print(f"visslam bench: mode {args.mode}, median of {args.repeats} runs")
+    print(header)
+    for path in args.files:
+        t0 = time.perf_counter()
+        ds = load_dataset(path)
+        t_load = time.perf_counter() - t0
+        config = build_config(args, ds)
+        t0 = time.perf_counter()
+        ds, fix = resolve_extrinsic(ds, config.fix_extrinsic)  # once, outside the timed runs
+        t_fix = time.perf_counter() - t0
+        config = replace(config, fix_extrinsic="none")
+        walls, cpus = [], []
+        for _ in range(args.repeats):
+            c0 = time.process_time()
+            walls.append(run_filter(ds, args.mode, config).wall_time_s)
+            cpus.append(time.process_time() - c0)
+        tracemalloc.start()
+        run_filter(ds, args.mode, config)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
+        wall = statistics.median(walls)
+        N = ds.n_frames
+        duration = float(ds.timestamps_s[-1] - ds.timestamps_s[0])
+        print(f"{path.name:<22} {N:>6} {len(ds.observations) / N:>6.1f} {t_load:>6.2f} {wall:>7.2f} "
+              f"{1e3 * wall / N:>8.2f} {N / wall:>8.0f} {duration / wall:>6.1f} {statistics.median(cpus):>6.2f} {peak / 2**20:>9.0f} {rss_mb:>7.0f}")
+        print(f"{'':<22} runs {', '.join(f'{w:.2f}' for w in walls)} s; extrinsic {fix} ({t_fix:.2f} s)",
+              file=sys.stderr)
+    return 0
