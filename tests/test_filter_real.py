@@ -48,5 +48,8 @@ def test_flipped_extrinsic_makes_vision_agree_with_the_imu(real_data_dir):
     ds = dataset(real_data_dir, "03.npz")
     fixed = _cache.get("slam-03.npz") or run_filter(ds, "slam", FilterConfig(fix_extrinsic="flip"))
     raw = run_filter(ds, "slam", FilterConfig(fix_extrinsic="none"))
-    rate = lambda r: r.n_rejected.sum() / (r.n_updates.sum() + r.n_rejected.sum())  # noqa: E731
-    assert rate(fixed) < 0.5 * rate(raw)
+    assert rejection_rate(fixed) < 0.5 * rejection_rate(raw)
+
+
+def rejection_rate(r) -> float:
+    return float(r.n_rejected.sum() / (r.n_updates.sum() + r.n_rejected.sum()))

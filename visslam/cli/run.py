@@ -83,11 +83,11 @@ def summary_lines(result: FilterResult, dataset: Dataset, dead_reckoning: np.nda
     wall = result.wall_time_s
     lines = [
         f"mode {result.mode}: {N} frames, {len(dataset.observations)} observations, {M} landmarks",
-        f"time {wall:.2f} s: {1e3 * wall / max(N, 1):.2f} ms/frame, {N / max(wall, 1e-9):.0f} frames/s, "
-        f"real-time factor {duration / max(wall, 1e-9):.1f}x",
-        f"landmarks mapped {int(result.landmark_initialized.sum())}/{M}; observations: "
-        f"{int(result.n_updates.sum())} updates, {int(result.n_initialized.sum())} initializations, "
-        f"{int(result.n_rejected.sum())} rejected by the gate, {int(result.n_skipped.sum())} skipped",
+        (f"time {wall:.2f} s: {1e3 * wall / max(N, 1):.2f} ms/frame, {N / max(wall, 1e-9):.0f} frames/s, "
+         f"real-time factor {duration / max(wall, 1e-9):.1f}x"),
+        (f"landmarks mapped {int(result.landmark_initialized.sum())}/{M}; observations: "
+         f"{int(result.n_updates.sum())} updates, {int(result.n_initialized.sum())} initializations, "
+         f"{int(result.n_rejected.sum())} rejected by the gate, {int(result.n_skipped.sum())} skipped"),
     ]
     if result.nis.size:
         lines.append(f"mean NIS {float(np.mean(result.nis)):.2f} (4 expected when consistent)")

@@ -48,9 +48,9 @@ class ExtrinsicReport:
 
     def describe(self) -> str:
         lines = [f"extrinsic: {self.verdict}",
-                 f"slope of vision yaw rate vs gyro z: {self.slope:+.3f} "
-                 f"(95% CI {self.slope_low:+.3f} .. {self.slope_high:+.3f}; {self.n_pairs} frame pairs, "
-                 f"gyro z std {self.gyro_z_std:.3f} rad/s)"]
+                 (f"slope of vision yaw rate vs gyro z: {self.slope:+.3f} "
+                  f"(95% CI {self.slope_low:+.3f} .. {self.slope_high:+.3f}; {self.n_pairs} frame pairs, "
+                  f"gyro z std {self.gyro_z_std:.3f} rad/s)")]
         if self.verdict == "mirrored":
             lines.append(f"fix: {self.fix}   (visslam run --fix-extrinsic flip, or auto)")
         elif self.verdict == "fine":

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import Any, Literal
 
 from scipy.stats import chi2
 
@@ -63,7 +64,7 @@ class FilterConfig:
         """NIS threshold: the chi-square (4 dof) quantile at ``gate_probability`` (inf at 1)."""
         return float(chi2.ppf(self.gate_probability, 4)) if self.gate_probability < 1.0 else float("inf")
 
-    def with_options(self, options: Mapping[str, Any], source: str) -> "FilterConfig":
+    def with_options(self, options: Mapping[str, Any], source: str) -> FilterConfig:
         """A copy with top-level options replaced, naming ``source`` on unknown fields."""
         if not options:
             return self
@@ -94,7 +95,7 @@ def load_config(path: str | Path, base: FilterConfig) -> FilterConfig:
     unknown = set(doc) - {"noise", "filter"}
     if unknown:
         raise ConfigError(f"{path}: unknown table(s) {sorted(unknown)}; expected [noise] and [filter]")
-    noise = base.noise.with_overrides(noise_overrides_from_toml(doc, path), source=f"toml")
+    noise = base.noise.with_overrides(noise_overrides_from_toml(doc, path), source="toml")
     options = doc.get("filter", {})
     if not isinstance(options, Mapping):
         raise ConfigError(f"{path}: [filter] must be a table")

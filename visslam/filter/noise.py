@@ -11,11 +11,11 @@ dataset's noise parameters <- a TOML file's ``[noise]`` table <- command-line fl
 
 from __future__ import annotations
 
-import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -71,7 +71,7 @@ class NoiseConfig:
         """Observation noise ``V = diag(sigma_px^2)`` (4, 4)."""
         return np.diag(self.pixel_variance)
 
-    def with_overrides(self, overrides: Mapping[str, Any], source: str) -> "NoiseConfig":
+    def with_overrides(self, overrides: Mapping[str, Any], source: str) -> NoiseConfig:
         """A copy with the given fields replaced (scalars broadcast to every axis)."""
         if not overrides:
             return self
@@ -136,7 +136,3 @@ def noise_overrides_from_toml(doc: Mapping[str, Any], path: str | Path) -> dict[
     if not isinstance(table, Mapping):
         raise ConfigError(f"{path}: [noise] must be a table")
     return dict(table)
-
-
-def is_finite_positive(x: float) -> bool:
-    return math.isfinite(x) and x > 0

@@ -31,7 +31,7 @@ class JointState:
     P: NDArray[np.float64]
 
     @classmethod
-    def initial(cls, world_T_imu: NDArray[np.float64], P_pose: NDArray[np.float64]) -> "JointState":
+    def initial(cls, world_T_imu: NDArray[np.float64], P_pose: NDArray[np.float64]) -> JointState:
         return cls(np.array(world_T_imu, dtype=float), np.zeros(0, np.int64), np.zeros((0, 3)), np.array(P_pose, float))
 
     @property
@@ -43,7 +43,7 @@ class JointState:
         idx = np.arange(self.n_active)
         return self.P[6:, 6:].reshape(self.n_active, 3, self.n_active, 3)[idx, :, idx, :]
 
-    def keep(self, mask: NDArray[np.bool_]) -> "JointState":
+    def keep(self, mask: NDArray[np.bool_]) -> JointState:
         """Marginalize out the active landmarks where ``mask`` is False (drop rows and columns)."""
         if np.all(mask):
             return self
@@ -51,7 +51,7 @@ class JointState:
         idx = np.concatenate([np.arange(6), (6 + 3 * slots[:, None] + np.arange(3)).ravel()])
         return JointState(self.world_T_imu, self.ids[slots], self.m_world[slots], self.P[np.ix_(idx, idx)])
 
-    def append(self, ids: NDArray[np.int64], m_world: NDArray[np.float64], P: NDArray[np.float64]) -> "JointState":
+    def append(self, ids: NDArray[np.int64], m_world: NDArray[np.float64], P: NDArray[np.float64]) -> JointState:
         """Add new landmarks at the end; ``P`` is the already augmented covariance."""
         return JointState(
             self.world_T_imu, np.concatenate([self.ids, ids]), np.concatenate([self.m_world, m_world]), P

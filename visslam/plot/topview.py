@@ -42,9 +42,13 @@ def topview_figure(result: FilterResult, dead_reckoning_world_T_imu: NDArray | N
     ax.plot(p[:, 0], p[:, 1], "-", c="tab:blue", lw=1.5, label=f"estimate ({result.mode})")
     ax.plot(p[:1, 0], p[:1, 1], "o", c="tab:blue")
     # Keep the trajectory in view: far, badly triangulated landmarks must not shrink it.
-    shown = [p[:, :2]] + [T[:, :2, 3] for T in (gt_world_T_imu, dead_reckoning_world_T_imu) if T is not None]
-    xy = np.concatenate(shown)
+    xy = np.concatenate([p[:, :2]] + ([gt_world_T_imu[:, :2, 3]] if gt_world_T_imu is not None else []))
     lo, hi = xy.min(axis=0), xy.max(axis=0)
+    if dead_reckoning_world_T_imu is not None:  # show dead reckoning, up to twice the estimate's extent
+        size = max(float(np.max(hi - lo)), 10.0)
+        dr = dead_reckoning_world_T_imu[:, :2, 3]
+        lo = np.maximum(np.minimum(lo, dr.min(axis=0)), lo - size / 2)
+        hi = np.minimum(np.maximum(hi, dr.max(axis=0)), hi + size / 2)
     pad = 0.15 * max(float(np.max(hi - lo)), 10.0)
     ax.set_xlim(lo[0] - pad, hi[0] + pad)
     ax.set_ylim(lo[1] - pad, hi[1] + pad)
