@@ -43,6 +43,18 @@ def test_slam_position_error_clearly_below_dead_reckoning(noisy_loop):
     assert 3.0 < float(np.mean(slam.nis)) < 5.0  # innovations consistent with their covariance (4 dof)
 
 
+@pytest.mark.parametrize("sigma_scale", [0.1, 30.0])
+def test_companion_broken_filters_fail_the_slam_check(noisy_loop, sigma_scale):
+    """Overconfident vision (sigma_px x 0.1) or vision all but ignored (x 30): the same
+    position-error check fails."""
+    noise = from_dataset(noisy_loop)
+    broken = noise.with_overrides({"sigma_pixel": sigma_scale * np.asarray(noise.sigma_pixel)}, "test")
+    gt = noisy_loop.ground_truth
+    dr = position_rmse(run_filter(noisy_loop, "predict", FilterConfig(noise=noise)), gt)
+    slam = run_filter(noisy_loop, "slam", FilterConfig(noise=broken))
+    assert not position_rmse(slam, gt) < 0.5 * dr
+
+
 def inside_rate(ds, pixel_variance_scale: float) -> float:
     noise = from_dataset(ds)
     noise = replace(noise, sigma_pixel=tuple(np.sqrt(pixel_variance_scale) * np.asarray(noise.sigma_pixel)))

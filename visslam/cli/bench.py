@@ -1,9 +1,9 @@
 """``visslam bench FILE...``: time the filter on whole files (every frame, every feature).
 
 Prints per file the median over ``--repeats`` runs of the filter's wall time, ms/frame,
-frames/s, the real-time factor (data duration / wall time), the CPU time (unaffected by
-other processes on a shared machine) and the peak memory: the traced peak of one run
-(numpy buffers included) and the process's peak RSS.
+frames/s, the real-time factor (data duration / wall time), the CPU time (less affected by
+other processes on a shared machine) and the peak memory (the process's peak resident set
+so far, loading included: an upper bound for each file).
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ import resource
 import statistics
 import sys
 import time
-import tracemalloc
 from dataclasses import replace
 from pathlib import Path
 
@@ -40,7 +39,7 @@ def handle(args: argparse.Namespace) -> int:
     if args.repeats < 1:
         raise ConfigError(f"--repeats must be >= 1, got {args.repeats}")
     header = (f"{'file':<22} {'frames':>6} {'obs/fr':>6} {'load s':>6} {'wall s':>7} {'ms/frame':>8} "
-              f"{'frames/s':>8} {'RT x':>6} {'cpu s':>6} {'traced MB':>9} {'RSS MB':>7}")
+              f"{'frames/s':>8} {'RT x':>6} {'cpu s':>6} {'peak RSS MB':>11}")
     print(f"visslam bench: mode {args.mode}, median of {args.repeats} runs")
     print(header)
     for path in args.files:
@@ -57,16 +56,12 @@ def handle(args: argparse.Namespace) -> int:
             c0 = time.process_time()
             walls.append(run_filter(ds, args.mode, config).wall_time_s)
             cpus.append(time.process_time() - c0)
-        tracemalloc.start()
-        run_filter(ds, args.mode, config)
-        _, peak = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
         rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
         wall = statistics.median(walls)
         N = ds.n_frames
         duration = float(ds.timestamps_s[-1] - ds.timestamps_s[0])
         print(f"{path.name:<22} {N:>6} {len(ds.observations) / N:>6.1f} {t_load:>6.2f} {wall:>7.2f} "
-              f"{1e3 * wall / N:>8.2f} {N / wall:>8.0f} {duration / wall:>6.1f} {statistics.median(cpus):>6.2f} {peak / 2**20:>9.0f} {rss_mb:>7.0f}")
+              f"{1e3 * wall / N:>8.2f} {N / wall:>8.0f} {duration / wall:>6.1f} {statistics.median(cpus):>6.2f} {rss_mb:>11.0f}")
         print(f"{'':<22} runs {', '.join(f'{w:.2f}' for w in walls)} s; extrinsic {fix} ({t_fix:.2f} s)",
               file=sys.stderr)
     return 0
