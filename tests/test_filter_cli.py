@@ -68,3 +68,17 @@ def test_bad_input_is_one_line_exit_2(files, tmp_path, capsys, args, needle):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert needle in err and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_bench_prints_figures(files, capsys):
+    gen, _, ds = files
+    assert main(["bench", str(gen), "--repeats", "2", "--fix-extrinsic", "none"]) == 0
+    out = capsys.readouterr().out
+    assert "ms/frame" in out and "RT x" in out and "peak RSS MB" in out
+    row = next(line for line in out.splitlines() if line.startswith("gen.npz")).split()
+    assert int(row[1]) == ds.n_frames and float(row[4]) > 0  # frames, median wall time
+
+
+def test_bench_bad_repeats(files, capsys):
+    assert main(["bench", str(files[0]), "--repeats", "0"]) == 2
+    assert "--repeats" in capsys.readouterr().err
