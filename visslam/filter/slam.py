@@ -119,7 +119,10 @@ class SlamFilter:
             self.counts.n_rejected[k] = upd.size - self.counts.n_updates[k]
             self.counts.record_nis(k, lm[upd][out.accepted], out.nis[out.accepted])
 
-        new = np.flatnonzero(ok & (slot < 0) & ~self.initialized[lm])
+        known = self.initialized[lm]
+        # seen again after its track was marginalized: impossible with the last-frame rule, but counted
+        self.counts.n_skipped[k] += int(np.count_nonzero(ok & (slot < 0) & known))
+        new = np.flatnonzero(ok & (slot < 0) & ~known)
         if new.size:
             m_new, G_pose, G_z, valid = triangulate_new(self.ds.camera, s.world_T_imu, z[new], cfg.min_disparity_px)
             self.counts.n_skipped[k] += int(np.count_nonzero(~valid))
