@@ -3,6 +3,7 @@ stays symmetric positive definite; its state holds exactly the active landmarks.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,9 +13,11 @@ from simgen.generate import generate
 from simgen.scenario import load_scenario, override
 from visslam.filter.config import FilterConfig
 from visslam.filter.dense_reference import run_dense_reference
+from visslam.filter.initialize import augment
 from visslam.filter.noise import from_dataset
 from visslam.filter.run import initial_pose, run_filter
 from visslam.filter.slam import SlamFilter, last_observed_frame
+from visslam.io.dataset import Observations
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "loop_small.toml"
 
@@ -60,3 +63,36 @@ def test_covariance_symmetric_pd_and_state_is_the_active_set(small):
         assert np.array_equal(np.sort(flt.state.ids), expected)  # ended tracks marginalized
         max_active = max(max_active, flt.state.n_active)
     assert max_active < 0.5 * small.n_landmarks  # cost per frame depends on the active set, not M
+
+
+def test_unobserved_landmark_columns_cost_nothing(small):
+    """Ten times more landmark columns that are never observed: identical run, same state sizes."""
+    o = small.observations
+    wide = replace(small, observations=Observations.from_arrays(o.frame, o.landmark, o.z_px, o.n_frames,
+                                                                10 * o.n_landmarks))
+    cfg = FilterConfig(noise=from_dataset(small))
+    a, b = SlamFilter(small, cfg, initial_pose(small)), SlamFilter(wide, cfg, initial_pose(small))
+    for k in range(small.n_frames):
+        a.step(k)
+        b.step(k)
+        assert a.state.P.shape == b.state.P.shape
+    assert np.array_equal(a.state.world_T_imu, b.state.world_T_imu)
+
+
+def test_augmentation_is_the_linearized_joint_covariance():
+    """augment(P) == J blockdiag(P, V) J' with J = [[I, 0], [G_pose (on the pose), G_z]]."""
+    rng = np.random.default_rng(0)
+    n, L = 6 + 3 * 4, 3
+    X = rng.normal(size=(n, n))
+    P = X @ X.T + np.eye(n)
+    G_pose, G_z = rng.normal(size=(L, 3, 6)), rng.normal(size=(L, 3, 4))
+    var = np.array([1.0, 2.0, 3.0, 4.0])
+    J = np.zeros((n + 3 * L, n + 4 * L))
+    J[:n, :n] = np.eye(n)
+    for i in range(L):
+        J[n + 3 * i:n + 3 * i + 3, :6] = G_pose[i]
+        J[n + 3 * i:n + 3 * i + 3, n + 4 * i:n + 4 * i + 4] = G_z[i]
+    big = np.zeros((n + 4 * L, n + 4 * L))
+    big[:n, :n] = P
+    big[n:, n:] = np.diag(np.tile(var, L))
+    assert np.allclose(augment(P, G_pose, G_z, var), J @ big @ J.T, rtol=1e-12, atol=1e-10)
