@@ -8,15 +8,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from simgen.generate import generate
 from simgen.scenario import load_scenario, override
+from visslam.core import se3, stereo
 from visslam.filter.config import FilterConfig
 from visslam.filter.dense_reference import run_dense_reference
 from visslam.filter.initialize import augment
 from visslam.filter.noise import from_dataset
 from visslam.filter.run import initial_pose, run_filter
 from visslam.filter.slam import SlamFilter, last_observed_frame
+from visslam.filter.update import joint_update
 from visslam.io.dataset import Observations
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "loop_small.toml"
@@ -96,3 +100,39 @@ def test_augmentation_is_the_linearized_joint_covariance():
     big[:n, :n] = P
     big[n:, n:] = np.diag(np.tile(var, L))
     assert np.allclose(augment(P, G_pose, G_z, var), J @ big @ J.T, rtol=1e-12, atol=1e-10)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n_lm=st.integers(1, 6))
+def test_joint_update_equals_textbook_four_row_update(seed, n_lm):
+    """The fused 3-row batched update equals K = P H' S^-1 with all 4 rows and the Joseph form."""
+    rng = np.random.default_rng(seed)
+    cam = generate(override(load_scenario(SCENARIO), trajectory__n_frames=2), seed=0).camera
+    mu = se3.exp(rng.normal(scale=[1, 1, 0.2, 0.05, 0.05, 0.3]))
+    q = np.column_stack([rng.uniform(-8, 8, n_lm), rng.uniform(-3, 3, n_lm), rng.uniform(5, 40, n_lm), np.ones(n_lm)])
+    m = (mu @ cam.imu_T_cam @ q.T).T[:, :3]  # points in front of the camera
+    n = 6 + 3 * n_lm
+    X = rng.normal(size=(n, n)) * 0.1
+    P = X @ X.T + 0.01 * np.eye(n)
+    var = rng.uniform(0.5, 2.0, 4)
+    slots = rng.permutation(n_lm)
+    z = stereo.observe(cam, mu, m[slots] + rng.normal(scale=0.1, size=(n_lm, 3)))
+    mu_new, m_new, P_new, out = joint_update(cam, mu, m, P, slots, z, var, np.inf)
+
+    z_hat, Hp, Hl = stereo.observation_jacobians(cam, mu, m[slots])
+    H = np.zeros((4 * n_lm, n))
+    for i, s in enumerate(slots):
+        H[4 * i:4 * i + 4, :6] = Hp[i]
+        H[4 * i:4 * i + 4, 6 + 3 * s:9 + 3 * s] = Hl[i]
+    R = np.diag(np.tile(var, n_lm))
+    S = H @ P @ H.T + R
+    K = P @ H.T @ np.linalg.inv(S)
+    A = np.eye(n) - K @ H
+    dx = K @ (z - z_hat).ravel()
+    r = (z - z_hat).ravel()
+    assert np.allclose(P_new, A @ P @ A.T + K @ R @ K.T, atol=1e-9)
+    assert np.allclose(mu_new, mu @ se3.exp(dx[:6]), atol=1e-9)
+    assert np.allclose(m_new, m + dx[6:].reshape(-1, 3), atol=1e-9)
+    blocks = [S[4 * i:4 * i + 4, 4 * i:4 * i + 4] for i in range(n_lm)]
+    expected_nis = [r[4 * i:4 * i + 4] @ np.linalg.solve(blocks[i], r[4 * i:4 * i + 4]) for i in range(n_lm)]
+    assert np.allclose(out.nis, expected_nis, rtol=1e-8)
