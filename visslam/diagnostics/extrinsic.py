@@ -78,9 +78,11 @@ def kabsch_trimmed(a: NDArray[np.float64], b: NDArray[np.float64], keep: float =
     return rot.as_matrix()
 
 
-def vision_yaw_rates(dataset: Dataset, max_depth_m: float = 60.0,
-                     min_disparity_px: float = 1.0) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+def vision_yaw_rates(dataset: Dataset, max_depth_m: float = 60.0, min_disparity_px: float = 1.0,
+                     max_pairs: int | None = None) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """Yaw rate (rad/s, about IMU z) of the camera between frames k and k+1, from stereo points.
+
+    ``max_pairs`` limits the work to the frame pairs with the largest gyro z rates (None: all).
 
     Returns
     -------
@@ -91,8 +93,14 @@ def vision_yaw_rates(dataset: Dataset, max_depth_m: float = 60.0,
     R_ic = cam.imu_T_cam[:3, :3]
     tau = dataset.tau_s
     frames, rates = [], []
-    prev_lm, prev_z = obs.at_frame(0)
-    for k in range(dataset.n_frames - 1):
+    pairs = np.arange(dataset.n_frames - 1)
+    if max_pairs is not None and pairs.size > max_pairs:
+        # the pairs that turn most: selecting on the regressor (gyro) leaves the slope unbiased
+        # and gives it the most leverage
+        turn = np.abs(dataset.angular_velocity_imu[pairs, 2])
+        pairs = np.sort(pairs[np.argsort(-turn, kind="stable")[:max_pairs]])
+    for k in pairs:
+        prev_lm, prev_z = obs.at_frame(k)
         lm, z = obs.at_frame(k + 1)
         common, ia, ib = np.intersect1d(prev_lm, lm, assume_unique=True, return_indices=True)
         if common.size >= MIN_POINTS and tau[k] > 0:
@@ -103,11 +111,11 @@ def vision_yaw_rates(dataset: Dataset, max_depth_m: float = 60.0,
                 R_imu = R_ic @ R_cam @ R_ic.T  # imu_k R imu_k+1 through the given extrinsic
                 rates.append(Rotation.from_matrix(R_imu).as_rotvec()[2] / tau[k])
                 frames.append(k)
-        prev_lm, prev_z = lm, z
     return np.asarray(frames, np.int64), np.asarray(rates, float)
 
 
-def diagnose(dataset: Dataset, min_pairs: int = 20, min_gyro_std: float = 0.01) -> ExtrinsicReport:
+def diagnose(dataset: Dataset, min_pairs: int = 20, min_gyro_std: float = 0.01,
+             max_pairs: int | None = 600) -> ExtrinsicReport:
     """Check whether the dataset's extrinsic is mirrored relative to its gyro.
 
     Parameters
@@ -115,12 +123,13 @@ def diagnose(dataset: Dataset, min_pairs: int = 20, min_gyro_std: float = 0.01) 
     dataset : Dataset
     min_pairs : fewest frame pairs with a rotation estimate for a verdict
     min_gyro_std : least gyro z variation (rad/s) for a verdict (straight driving tells nothing)
+    max_pairs : frame pairs to use at most, those turning most (bounds the time on long files)
 
     Returns
     -------
     ExtrinsicReport
     """
-    frames, yaw = vision_yaw_rates(dataset)
+    frames, yaw = vision_yaw_rates(dataset, max_pairs=max_pairs)
     gyro = dataset.angular_velocity_imu[frames, 2] if frames.size else np.zeros(0)
     gyro_std = float(np.std(gyro)) if gyro.size else 0.0
     if frames.size < min_pairs or gyro_std < min_gyro_std:
