@@ -82,7 +82,8 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
     mu0 = initial_pose(dataset)
     frame_time = np.zeros(N)
     info = {"noise": config.noise.describe(), "fix_extrinsic": fix_info,
-            "gate_probability": f"{config.gate_probability:g}", "min_disparity_px": f"{config.min_disparity_px:g}"}
+            "gate_probability": f"{config.gate_probability:g}", "min_disparity_px": f"{config.min_disparity_px:g}",
+            "initial_pose": "ground truth frame 0" if dataset.ground_truth is not None else "identity"}
 
     if mode == "predict" or (mode == "mapping" and config.poses == "deadreckoning"):
         poses = dead_reckoning(mu0, twists, tau)
