@@ -6,37 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from visslam.cli import argtypes
 from visslam.errors import ConfigError, DatasetError
-
-
-def _segments(text: str) -> tuple[float, ...]:
-    try:
-        values = tuple(float(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated metres, got '{text}'") from None
-    if not values or min(values) <= 0:
-        raise argparse.ArgumentTypeError(f"segment lengths must be > 0 m, got '{text}'")
-    return values
-
-
-def _alpha(text: str) -> float:
-    try:
-        a = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
-    if not 0.0 < a < 1.0:
-        raise argparse.ArgumentTypeError(f"alpha must be in (0, 1), got {a}")
-    return a
-
-
-def _count(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got '{text}'") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -48,10 +19,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-plots", action="store_true", help="print the table only")
     p.add_argument("--align", choices=("none", "se3", "posyaw"), default="se3",
                    help="alignment for the second ATE row (the first is always unaligned)")
-    p.add_argument("--segments", type=_segments, default=(10.0, 20.0, 30.0, 40.0, 50.0), metavar="M,M,...",
+    p.add_argument("--segments", type=argtypes.positive_floats, default=(10.0, 20.0, 30.0, 40.0, 50.0), metavar="M,M,...",
                    help="RPE segment lengths in metres (default 10,20,30,40,50)")
-    p.add_argument("--alpha", type=_alpha, default=0.01, help="significance of the chi-square tests (default 0.01)")
-    p.add_argument("--checkpoints", type=_count, default=10, metavar="K",
+    p.add_argument("--alpha", type=argtypes.probability, default=0.01, help="significance of the chi-square tests (default 0.01)")
+    p.add_argument("--checkpoints", type=argtypes.positive_int, default=10, metavar="K",
                    help="number of evenly spaced frames where pose NEES is tested (default 10, Bonferroni)")
     p.set_defaults(handler=run)
 

@@ -6,53 +6,17 @@ import argparse
 import sys
 from pathlib import Path
 
+from visslam.cli import argtypes
 from visslam.filter.result import MODES
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got '{text}'") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {v}")
-    return v
-
-
-def _alpha(text: str) -> float:
-    v = _positive_float(text)
-    if v >= 1:
-        raise argparse.ArgumentTypeError(f"alpha must be in (0, 1), got {v}")
-    return v
-
-
-def _count(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got '{text}'") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("montecarlo", help="Monte Carlo study: ATE, RPE, ANEES with chi-square verdicts",
                        description=__doc__)
     p.add_argument("scenario", type=Path, metavar="SCENARIO.toml")
-    p.add_argument("--runs", type=_positive_int, required=True, help="number of runs N")
+    p.add_argument("--runs", type=argtypes.positive_int, required=True, help="number of runs N")
     p.add_argument("--mode", choices=MODES, required=True)
-    p.add_argument("--workers", type=_positive_int, default=None, help="local processes (default: CPU count)")
+    p.add_argument("--workers", type=argtypes.positive_int, default=None, help="local processes (default: CPU count)")
     p.add_argument("--redraw-map", action="store_true", help="draw a new map per run (default: fixed map)")
     p.add_argument("--dask", default=None, metavar="ADDRESS|local",
                    help="run on a Dask cluster (scheduler address, or 'local' for a LocalCluster)")
@@ -60,16 +24,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", type=Path, default=None, metavar="TOML", help="filter config ([noise], [filter])")
     p.add_argument("--poses", choices=("deadreckoning", "truth"), default=None,
                    help="pose source in mapping mode")
-    p.add_argument("--scale-w", type=_positive_float, default=1.0, metavar="S",
+    p.add_argument("--scale-w", type=argtypes.positive_float, default=1.0, metavar="S",
                    help="multiply the dataset's matched process noise W (to see the harness catch it)")
-    p.add_argument("--scale-v", type=_positive_float, default=1.0, metavar="S",
+    p.add_argument("--scale-v", type=argtypes.positive_float, default=1.0, metavar="S",
                    help="multiply the dataset's matched pixel noise V")
-    p.add_argument("--alpha", type=_alpha, default=0.01, help="family-wise significance (default 0.01)")
+    p.add_argument("--alpha", type=argtypes.probability, default=0.01, help="family-wise significance (default 0.01)")
     p.add_argument("--out", type=Path, default=None, metavar="FILE.npz",
                    help="results (default montecarlo_<scenario>_<mode>.npz in the current directory)")
     p.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write ANEES/NIS PNGs into DIR")
     p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--checkpoints", type=_count, default=10, metavar="K",
+    p.add_argument("--checkpoints", type=argtypes.positive_int, default=10, metavar="K",
                    help="number of evenly spaced frames where pose NEES is tested (default 10, Bonferroni)")
     p.set_defaults(handler=run)
 

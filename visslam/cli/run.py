@@ -9,27 +9,21 @@ from pathlib import Path
 
 import numpy as np
 
+from visslam.cli import argtypes
 from visslam.errors import ConfigError
 from visslam.filter.result import MODES, FilterResult
 from visslam.io.dataset import Dataset
-
-
-def _floats(text: str) -> list[float]:
-    try:
-        return [float(x) for x in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number or comma-separated numbers, got {text!r}") from None
 
 
 def add_filter_options(p: argparse.ArgumentParser) -> None:
     """Options shared by ``run`` and ``bench``: config file, noise and gate overrides, extrinsic fix."""
     p.add_argument("--config", type=Path, default=None, metavar="TOML",
                    help="filter config file with [noise] and [filter] tables")
-    p.add_argument("--sigma-v", type=_floats, default=None, metavar="S[,S,S]",
+    p.add_argument("--sigma-v", type=argtypes.floats, default=None, metavar="S[,S,S]",
                    help="linear velocity noise std per sample (m/s), 1 or 3 values")
-    p.add_argument("--sigma-w", type=_floats, default=None, metavar="S[,S,S]",
+    p.add_argument("--sigma-w", type=argtypes.floats, default=None, metavar="S[,S,S]",
                    help="angular velocity noise std per sample (rad/s), 1 or 3 values")
-    p.add_argument("--sigma-px", type=_floats, default=None, metavar="S[,S,S,S]",
+    p.add_argument("--sigma-px", type=argtypes.floats, default=None, metavar="S[,S,S,S]",
                    help="pixel noise std (px) of uL,vL,uR,vR, 1 or 4 values")
     p.add_argument("--gate-probability", type=float, default=None, metavar="P",
                    help="chi-square gate probability of the per-landmark NIS test (default 0.999)")
