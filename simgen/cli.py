@@ -7,26 +7,55 @@ stderr and exit status 2, never a traceback.
 from __future__ import annotations
 
 import argparse
+import io
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
+from typing import TextIO
 
 from visslam.errors import VisslamError
 
 
-def progress_bar(label: str, stream=None, width: int = 30) -> Callable[[float], None]:
-    """A progress callback drawing ``label [#####.....]  50%`` on stderr."""
-    out = stream or sys.stderr
+class ProgressBar:
+    """A progress callback drawing ``label [#####.....]  50%`` on one line of stderr.
 
-    def draw(fraction: float) -> None:
+    Call it with the fraction done in [0, 1]; :meth:`close` (also on leaving a ``with``
+    block, even by an exception) ends the line, so an error message or the next command's
+    output never continues the bar's line.
+    """
+
+    def __init__(self, label: str, stream: TextIO | None = None, width: int = 30) -> None:
+        self.label, self.width = label, width
+        self.out = stream or sys.stderr
+        self.open = False  # a drawn line not yet ended by a newline
+        self.last = ""
+
+    def __call__(self, fraction: float) -> None:
         f = min(max(fraction, 0.0), 1.0)
-        n = round(f * width)
-        out.write(f"\r{label} [{'#' * n}{'.' * (width - n)}] {100 * f:3.0f}%")
-        if f >= 1.0:
-            out.write("\n")
-        out.flush()
+        n = round(f * self.width)
+        text = f"{self.label} [{'#' * n}{'.' * (self.width - n)}] {100 * f:3.0f}%"
+        if text != self.last:  # redraw only on change: logs of a redirected stderr stay short
+            self.out.write("\r" + text)
+            self.out.flush()
+            self.open, self.last = True, text
 
-    return draw
+    def note(self, text: str) -> None:
+        """Append ``text`` to the current line (e.g. the step after the bar is full)."""
+        self.out.write(text)
+        self.out.flush()
+        self.open = True
+
+    def close(self) -> None:
+        if self.open:
+            self.out.write("\n")
+            self.out.flush()
+            self.open = False
+
+    def __enter__(self) -> ProgressBar:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def _generate(args: argparse.Namespace) -> int:
@@ -36,10 +65,10 @@ def _generate(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     fmt = (args.format or scenario.output.format).upper()
-    dataset = generate(
-        scenario, args.seed, map_seed=args.map_seed, progress=None if args.quiet else progress_bar("generate")
-    )
-    path = save_dataset(dataset, args.output, format=fmt)
+    with ProgressBar("generate", stream=io.StringIO() if args.quiet else None) as bar:
+        dataset = generate(scenario, args.seed, map_seed=args.map_seed, progress=bar)
+        bar.note(f", writing {args.output}")
+        path = save_dataset(dataset, args.output, format=fmt)
     o = dataset.observations
     print(
         f"{path}: format {fmt}, {dataset.n_frames} frames, {dataset.n_landmarks} landmark columns, "

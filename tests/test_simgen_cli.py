@@ -34,7 +34,19 @@ def test_generate_writes_a_loadable_file_in_either_format(small, tmp_path, capsy
         assert d.scenario_toml == small.read_text()
     captured = capsys.readouterr()
     assert "100%" in captured.err  # the progress bar goes to stderr
+    assert captured.err.endswith("\n"), "the bar's line must end so later output starts a new line"
     assert "60 frames" in captured.out
+    assert main(["generate", str(small), "-o", str(tmp_path / "q.npz"), "-q"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_an_error_mid_generation_starts_its_own_line(tmp_path, capsys):
+    (tmp_path / "junk.stl").write_bytes(b"this is not a mesh")
+    (tmp_path / "s.toml").write_text('[landmarks]\nmesh_file = "junk.stl"\n[trajectory]\nn_frames = 5\n')
+    assert main(["generate", str(tmp_path / "s.toml"), "-o", str(tmp_path / "o.npz")]) == 2
+    lines = capsys.readouterr().err.split("\n")
+    assert "%" in lines[0] and lines[1].startswith("simgen: error: ") and "landmarks.mesh_file" in lines[1]
+    assert lines[2:] == [""] and not (tmp_path / "o.npz").exists()
 
 
 def test_errors_are_one_line_and_leave_existing_output_alone(tmp_path, capsys):
