@@ -11,7 +11,7 @@ import io
 import sys
 import time
 from collections.abc import Sequence
-from typing import TextIO
+from typing import Self, TextIO
 
 from visslam.errors import VisslamError
 
@@ -51,7 +51,7 @@ class ProgressBar:
             self.out.flush()
             self.open = False
 
-    def __enter__(self) -> ProgressBar:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:
