@@ -4,13 +4,22 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from simgen.scenario import Scenario
 from visslam.io.atomic import atomic_write
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
-def preview(scenario: Scenario, path: str | os.PathLike[str], seed: int | None = None) -> Path:
-    """Generate ``scenario`` and draw its top view to ``path`` (written atomically)."""
+
+def draw_preview(scenario: Scenario, seed: int | None = None) -> Figure:
+    """Generate ``scenario`` and draw its top view on a new figure (caller closes it).
+
+    Layers, bottom to top: observed-landmark density (hexbin of the true positions of all
+    observations, log colour scale), every physical landmark (small dots, observed or not),
+    building footprints, the trajectory and its start.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -26,18 +35,27 @@ def preview(scenario: Scenario, path: str | os.PathLike[str], seed: int | None =
     obs = d.observations
     p = gt.world_T_imu[:, :3, 3]
     fig, ax = plt.subplots(figsize=(9, 8), dpi=110)
-    ax.scatter(world.m_world[:, 0], world.m_world[:, 1], s=1, c="0.7", lw=0, label="landmarks")
     m_obs = gt.m_world[obs.landmark]
     hb = ax.hexbin(m_obs[:, 0], m_obs[:, 1], gridsize=60, bins="log", cmap="viridis", mincnt=1, alpha=0.8)
-    fig.colorbar(hb, ax=ax, label="observations (log)", shrink=0.7)
-    if world.footprints.shape[0]:  # outlines on top so the density underneath stays visible
+    fig.colorbar(hb, ax=ax, label="observations per cell (log)", shrink=0.7)
+    ax.scatter(
+        world.m_world[:, 0],
+        world.m_world[:, 1],
+        s=0.8,
+        c="0.15",
+        lw=0,
+        alpha=0.6,
+        zorder=2,
+        label="landmarks",
+    )
+    if world.footprints.shape[0]:  # outlines only, so the density underneath stays visible
         ax.add_collection(
             PolyCollection(
                 world.footprints, facecolor="none", edgecolor="0.2", lw=0.4, zorder=3, label="buildings"
             )
         )
-    ax.plot(p[:, 0], p[:, 1], "r-", lw=1.2, label="trajectory")
-    ax.plot(p[0, 0], p[0, 1], "ko", ms=4, label="start")
+    ax.plot(p[:, 0], p[:, 1], "r-", lw=1.2, zorder=4, label="trajectory")
+    ax.plot(p[0, 0], p[0, 1], "ko", ms=4, zorder=5, label="start")
     counts = obs.per_frame_counts()
     ax.set_title(
         f"{Path(scenario.source).name}: {d.n_frames} frames, {d.n_landmarks} columns, "
@@ -46,8 +64,16 @@ def preview(scenario: Scenario, path: str | os.PathLike[str], seed: int | None =
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal")
-    ax.legend(loc="upper right", fontsize=7, markerscale=2)
+    ax.legend(loc="best", fontsize=7, markerscale=2, framealpha=0.8)
+    return fig
+
+
+def preview(scenario: Scenario, path: str | os.PathLike[str], seed: int | None = None) -> Path:
+    """Draw the top view of ``scenario`` (see :func:`draw_preview`) to ``path`` (PNG, atomic)."""
+    import matplotlib.pyplot as plt
+
+    fig = draw_preview(scenario, seed)
     try:
-        return atomic_write(path, lambda fh: fig.savefig(fh, format="png"))
+        return atomic_write(path, lambda fh: fig.savefig(fh, format="png", bbox_inches="tight"))
     finally:
         plt.close(fig)

@@ -11,7 +11,8 @@ import pytest
 from simgen import plugin
 from simgen.cli import main
 from simgen.generate import generate
-from simgen.scenario import load_scenario
+from simgen.preview import draw_preview
+from simgen.scenario import load_scenario, override
 from visslam.io.npz import load_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -76,6 +77,29 @@ def test_preview_draws_a_png(small, tmp_path):
     out = tmp_path / "view.png"
     assert main(["preview", str(small), "-o", str(out)]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_preview_shows_trajectory_landmarks_buildings_and_observation_density():
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import PolyCollection
+
+    s = override(
+        load_scenario(ROOT / "scenarios/urban_canyon.toml"), trajectory__n_frames=40, landmarks__extend_m=20.0
+    )
+    fig = draw_preview(s)
+    try:
+        ax = fig.axes[0]
+        labels = {t.get_text() for t in ax.get_legend().get_texts()}
+        assert {"trajectory", "landmarks", "buildings", "start"} <= labels
+        d = generate(s)
+        hexbin = next(
+            c for c in ax.collections if isinstance(c, PolyCollection) and c.get_array() is not None
+        )
+        assert hexbin.get_array().sum() == len(d.observations)  # every observation lands in a cell
+        traj = next(line for line in ax.get_lines() if line.get_label() == "trajectory")
+        np.testing.assert_allclose(traj.get_xydata(), d.ground_truth.world_T_imu[:, :2, 3])
+    finally:
+        plt.close(fig)
 
 
 def test_plugin_matches_generate(small):
