@@ -11,9 +11,30 @@ import io
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Self, TextIO
 
+from visslam.cli.argtypes import positive_int
 from visslam.errors import VisslamError
+
+_SEED_MAX = 2**63 - 1  # seeds are stored as int64 in the file
+
+
+def seed_type(text: str) -> int:
+    """A seed: an integer in [0, 2**63 - 1] (argparse turns a bad one into one line, exit 2)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got '{text}'") from None
+    if not 0 <= v <= _SEED_MAX:
+        raise argparse.ArgumentTypeError(f"must be in [0, {_SEED_MAX}], got {v}")
+    return v
+
+
+def _check_output(path: str) -> None:
+    """Fail before any work when the output path cannot be a file."""
+    if Path(path).is_dir():
+        raise OSError(f"{path}: is a directory (expected an output file name)")
 
 
 class ProgressBar:
@@ -64,6 +85,7 @@ def _generate(args: argparse.Namespace) -> int:
     from visslam.io.npz import save_dataset
 
     scenario = load_scenario(args.scenario)
+    _check_output(args.output)
     fmt = (args.format or scenario.output.format).upper()
     with ProgressBar("generate", stream=io.StringIO() if args.quiet else None) as bar:
         dataset = generate(scenario, args.seed, map_seed=args.map_seed, progress=bar)
@@ -81,7 +103,9 @@ def _preview(args: argparse.Namespace) -> int:
     from simgen.preview import preview
     from simgen.scenario import load_scenario
 
-    path = preview(load_scenario(args.scenario), args.output, seed=args.seed)
+    scenario = load_scenario(args.scenario)
+    _check_output(args.output)
+    path = preview(scenario, args.output, seed=args.seed)
     print(path)
     return 0
 
@@ -116,10 +140,10 @@ def build_parser() -> argparse.ArgumentParser:
     g = sub.add_parser("generate", help="write the dataset of a scenario as a course npz file")
     g.add_argument("scenario", help="scenario TOML file")
     g.add_argument("-o", "--output", required=True, help="output .npz (written atomically)")
-    g.add_argument("--seed", type=int, default=None, help="seed (default: the scenario's)")
+    g.add_argument("--seed", type=seed_type, default=None, help="seed (default: the scenario's)")
     g.add_argument(
         "--map-seed",
-        type=int,
+        type=seed_type,
         default=None,
         help="seed of the map and trajectory only (noise and tracks follow --seed)",
     )
@@ -135,22 +159,18 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("preview", help="draw a top view (trajectory, landmarks, buildings, observations)")
     v.add_argument("scenario", help="scenario TOML file")
     v.add_argument("-o", "--output", required=True, help="output image (.png)")
-    v.add_argument("--seed", type=int, default=None, help="seed (default: the scenario's)")
+    v.add_argument("--seed", type=seed_type, default=None, help="seed (default: the scenario's)")
     v.set_defaults(handler=_preview)
     b = sub.add_parser("bench", help="time generation of a scenario (median wall time, peak memory)")
     b.add_argument("scenario", help="scenario TOML file")
-    b.add_argument("--repeat", type=int, default=3, help="number of runs (default 3)")
-    b.add_argument("--seed", type=int, default=None, help="seed (default: the scenario's)")
+    b.add_argument("--repeat", type=positive_int, default=3, help="number of runs (default 3)")
+    b.add_argument("--seed", type=seed_type, default=None, help="seed (default: the scenario's)")
     b.set_defaults(handler=_bench)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    for opt in ("seed", "map_seed"):
-        if (getattr(args, opt, None) or 0) < 0:
-            print(f"simgen: error: --{opt.replace('_', '-')} must be >= 0", file=sys.stderr)
-            return 2
     try:
         return int(args.handler(args))
     except VisslamError as exc:

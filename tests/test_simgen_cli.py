@@ -70,7 +70,38 @@ def test_map_seed_option_keeps_the_world(small, tmp_path):
     da, db = load_dataset(a), load_dataset(b)
     np.testing.assert_array_equal(da.ground_truth.world_T_imu, db.ground_truth.world_T_imu)
     assert not np.array_equal(da.twists_imu, db.twists_imu)
-    assert main(["generate", str(small), "-o", str(a), "--map-seed", "-1"]) == 2
+
+
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (
+            ["generate", "{s}", "-o", "{d}/x.npz", "--map-seed", "-1"],
+            "--map-seed: must be in [0, 9223372036854775807]",
+        ),
+        (
+            ["generate", "{s}", "-o", "{d}/x.npz", "--seed", str(2**64)],
+            "--seed: must be in [0, 9223372036854775807]",
+        ),
+        (["generate", "{s}", "-o", "{d}/x.npz", "--seed", "one"], "--seed: expected an integer"),
+        (["preview", "{s}", "-o", "{d}/x.png", "--seed", "-2"], "--seed: must be in"),
+        (["bench", "{s}", "--repeat", "0"], "--repeat: must be >= 1"),
+    ],
+)
+def test_bad_options_are_one_line_exit_2(small, tmp_path, capsys, argv, needle):
+    with pytest.raises(SystemExit) as info:
+        main([a.format(s=small, d=tmp_path) for a in argv])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err
+    assert not (tmp_path / "x.npz").exists()
+
+
+@pytest.mark.parametrize("command", ["generate", "preview"])
+def test_an_output_that_is_a_directory_fails_before_any_work(small, tmp_path, capsys, command):
+    assert main([command, str(small), "-o", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is a directory" in err and "%" not in err
 
 
 def test_preview_draws_a_png(small, tmp_path):
