@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -17,7 +19,8 @@ from visslam.io.results import save_result, save_tum
 N, M = 120, 40
 
 
-def _truth(rng: np.random.Generator) -> Dataset:
+def _truth(rng: np.random.Generator, n_frames: int = N) -> Dataset:
+    N = n_frames
     tau = 0.1
     v = np.tile([5.0, 0.0, 0.0], (N, 1))
     w = np.tile([0.0, 0.0, 0.05], (N, 1))
@@ -92,3 +95,40 @@ def test_eval_cli_bad_input_is_one_line(tmp_path, capsys):
     save_result(_result(rng, ds.ground_truth, 1.0), tmp_path / "run" / "results.npz")
     assert main(["eval", str(tmp_path / "run"), "--truth", str(tmp_path / "nothere.npz")]) == 2
     assert "nothere.npz" in capsys.readouterr().err
+
+
+def test_eval_cli_frame_deltas_option(tmp_path, capsys):
+    rng = np.random.default_rng(14)
+    ds = _truth(rng)
+    save_dataset(ds, tmp_path / "data.npz")
+    save_result(_result(rng, ds.ground_truth, 1.0), tmp_path / "run" / "results.npz")
+    assert main(["eval", str(tmp_path / "run"), "--truth", str(tmp_path / "data.npz"), "--deltas", "3,7",
+                 "--no-plots"]) == 0
+    rows = [line.split()[0] for line in capsys.readouterr().out.splitlines() if line.startswith("  ")]
+    assert "3f" in rows and "7f" in rows and "1f" not in rows
+
+
+@pytest.mark.parametrize("case", ["no_truth", "other_length", "bad_results", "plots_under_a_file"])
+def test_eval_cli_bad_inputs_are_one_line_exit_2(tmp_path, capsys, case):
+    rng = np.random.default_rng(15)
+    ds = _truth(rng)
+    save_dataset(ds, tmp_path / "data.npz")
+    save_result(_result(rng, ds.ground_truth, 1.0), tmp_path / "run" / "results.npz")
+    argv = ["eval", str(tmp_path / "run"), "--truth", str(tmp_path / "data.npz")]
+    needle = "data.npz"
+    if case == "no_truth":
+        save_dataset(replace(ds, ground_truth=None), tmp_path / "data.npz")
+        needle = "ground truth"
+    elif case == "other_length":
+        save_dataset(_truth(rng, n_frames=80), tmp_path / "data.npz")
+        needle = f"{N} frames but the truth has 80"
+    elif case == "bad_results":
+        (tmp_path / "run" / "results.npz").write_bytes(b"not an npz")
+        needle = "results.npz"
+    else:
+        (tmp_path / "afile").write_text("x")
+        argv += ["--plots", str(tmp_path / "afile" / "plots")]
+        needle = "cannot write plots"
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and needle in err and "Traceback" not in err

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -106,3 +107,56 @@ def test_a_failing_run_in_a_worker_is_one_line_naming_the_field(tmp_path, capsys
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "n_frames" in err and "run " in err
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_missing_dask_is_one_line(monkeypatch, tmp_path, capsys):
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # import fails as if not installed
+    assert main(["montecarlo", str(PREDICT), "--runs", "2", "--mode", "predict", "--dask", "local",
+                 "--no-progress", "--out", str(tmp_path / "x.npz")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "visslam[dask]" in err
+    assert not (tmp_path / "x.npz").exists()
+
+
+def test_failing_run_on_dask_is_one_line_without_worker_log(tmp_path, capfd):
+    pytest.importorskip("dask.distributed")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("seed = 1\n[trajectory]\nbogus = 5\n")
+    assert main(["montecarlo", str(bad), "--runs", "2", "--mode", "predict", "--dask", "local", "--workers", "1",
+                 "--no-progress", "--out", str(tmp_path / "x.npz")]) == 2
+    err = capfd.readouterr().err  # fd level: the worker processes' logging too
+    assert err.count("\n") == 1 and "bogus" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("where", ["out_is_dir", "out_under_a_file", "plots_under_a_file"])
+def test_unwritable_outputs_fail_before_the_study(tmp_path, capsys, monkeypatch, where):
+    def must_not_run(*args, **kwargs):
+        raise AssertionError("the study started although its outputs cannot be written")
+
+    monkeypatch.setattr(mcmod, "run_montecarlo", must_not_run)
+    (tmp_path / "afile").write_text("x")
+    argv = ["montecarlo", str(PREDICT), "--runs", "2", "--mode", "predict", "--workers", "1", "--no-progress"]
+    argv += {"out_is_dir": ["--out", str(tmp_path)],
+             "out_under_a_file": ["--out", str(tmp_path / "afile" / "x.npz")],
+             "plots_under_a_file": ["--out", str(tmp_path / "x.npz"), "--plots", str(tmp_path / "afile" / "p")]}[where]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and ("afile" in err or "is a directory" in err)
+
+
+def test_fixed_map_is_shared_by_runs_and_redrawn_map_is_not():
+    generate = mcmod.find_generator()
+    seeds = run_seeds(scenario_seed(PREDICT), 2)
+
+    def points(seed, map_seed):
+        ds = generate(str(PREDICT), seed=seed, map_seed=map_seed)
+        return ds, {tuple(np.round(m, 9)) for m in ds.ground_truth.m_world}
+
+    a, pa = points(seeds[0], 11)
+    b, pb = points(seeds[1], 11)
+    _, pc = points(seeds[1], None)
+    assert len(pa & pb) > 0.5 * min(len(pa), len(pb))  # same map, other tracks
+    assert not pa & pc  # a redrawn map shares no landmark
+    # noise streams differ per run although the map and the true trajectory are the same
+    np.testing.assert_array_equal(a.ground_truth.world_T_imu, b.ground_truth.world_T_imu)
+    assert not np.array_equal(a.linear_velocity_imu, b.linear_velocity_imu)

@@ -10,6 +10,11 @@ from visslam.cli import argtypes
 from visslam.errors import ConfigError, DatasetError
 
 
+def _frame_deltas(text: str) -> tuple[int, ...]:
+    """Comma-separated frame offsets, each >= 1."""
+    return tuple(argtypes.positive_int(x) for x in text.split(","))
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="evaluate a run against ground truth (ATE, RPE, NEES/NIS verdicts, plots)",
                        description=__doc__)
@@ -21,6 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="alignment for the second ATE row (the first is always unaligned)")
     p.add_argument("--segments", type=argtypes.positive_floats, default=(10.0, 20.0, 30.0, 40.0, 50.0), metavar="M,M,...",
                    help="RPE segment lengths in metres (default 10,20,30,40,50)")
+    p.add_argument("--deltas", type=_frame_deltas, default=(1, 10), metavar="K,K,...",
+                   help="RPE frame deltas (default 1,10)")
     p.add_argument("--alpha", type=argtypes.probability, default=0.01, help="significance of the chi-square tests (default 0.01)")
     p.add_argument("--checkpoints", type=argtypes.positive_int, default=10, metavar="K",
                    help="number of evenly spaced frames where pose NEES is tested (default 10, Bonferroni)")
@@ -40,7 +47,8 @@ def run(args: argparse.Namespace) -> int:
     if dataset.ground_truth is None:
         raise DatasetError(args.truth, None, "has no ground truth (gt_* keys); eval needs a generated file")
     ev = evaluate_run(result, dataset.ground_truth, alpha=args.alpha, alignment=args.align,
-                      segments_m=args.segments, checkpoints=default_checkpoints(result.n_frames, args.checkpoints))
+                      segments_m=args.segments, frame_deltas=args.deltas,
+                      checkpoints=default_checkpoints(result.n_frames, args.checkpoints))
     print(f"{args.results_dir / 'results.npz'}: mode {result.mode}, {result.n_frames} frames, "
           f"{int(result.landmark_initialized.sum())} landmarks mapped; truth {args.truth}")
     print(format_evaluation(ev), flush=True)
@@ -48,6 +56,9 @@ def run(args: argparse.Namespace) -> int:
         from visslam.plot.run_report import write_run_plots
 
         out = args.plots if args.plots is not None else args.results_dir
-        for path in write_run_plots(result, dataset.ground_truth, ev, out, args.alpha):
-            print(f"wrote {path}", file=sys.stderr)
+        try:
+            for path in write_run_plots(result, dataset.ground_truth, ev, out, args.alpha):
+                print(f"wrote {path}", file=sys.stderr)
+        except OSError as exc:  # the table is already printed; say which folder failed
+            raise ConfigError(f"{out}: cannot write plots ({exc.strerror or exc})") from None
     return 0

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
 from visslam.cli import argtypes
+from visslam.errors import ConfigError
 from visslam.filter.result import MODES
 
 
@@ -38,6 +40,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run)
 
 
+def _check_writable(folder: Path, what: str) -> None:
+    """Fail before a long study, not after it, when ``folder`` cannot take the outputs."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"{folder}: cannot create the folder for {what} ({exc.strerror or exc})") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ConfigError(f"{folder}: folder for {what} is not writable")
+
+
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
@@ -53,17 +65,25 @@ def run(args: argparse.Namespace) -> int:
         overrides = noise_overrides_from_toml(read_toml(args.config), args.config)  # on each run's own noise
     if args.poses is not None:
         config = replace(config, poses=args.poses)
+    out = args.out if args.out is not None else Path(f"montecarlo_{args.scenario.stem}_{args.mode}.npz")
+    if out.is_dir():
+        raise ConfigError(f"{out}: is a directory; --out names the results file (FILE.npz)")
+    _check_writable(out.resolve().parent, "--out")
+    if args.plots is not None:
+        _check_writable(args.plots, "--plots")
     mc = run_montecarlo(args.scenario, args.runs, args.mode, config, noise_overrides=overrides, workers=args.workers,
                         redraw_map=args.redraw_map, dask=args.dask, generator=args.generator,
                         w_scale=args.scale_w, v_scale=args.scale_v, progress=not args.no_progress)
     checks = consistency_checks(mc, args.alpha, default_checkpoints(mc.timestamps_s.shape[0], args.checkpoints))
-    out = args.out if args.out is not None else Path(f"montecarlo_{args.scenario.stem}_{args.mode}.npz")
     print(format_summary(mc, checks), flush=True)  # first: a failed write must not hide the results
-    save_montecarlo(mc, out, checks)
-    print(f"wrote {out}", file=sys.stderr)
-    if args.plots is not None:
-        from visslam.plot.montecarlo import write_montecarlo_plots
+    try:
+        save_montecarlo(mc, out, checks)
+        print(f"wrote {out}", file=sys.stderr)
+        if args.plots is not None:
+            from visslam.plot.montecarlo import write_montecarlo_plots
 
-        for p in write_montecarlo_plots(mc, args.plots, args.alpha):
-            print(f"wrote {p}", file=sys.stderr)
+            for p in write_montecarlo_plots(mc, args.plots, args.alpha):
+                print(f"wrote {p}", file=sys.stderr)
+    except OSError as exc:
+        raise ConfigError(f"cannot write the study's outputs: {exc.strerror or exc} ({exc.filename or out})") from None
     return 0

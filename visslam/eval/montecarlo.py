@@ -12,6 +12,7 @@ returns only small arrays (NEES series, NIS, error summaries), never datasets.
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import time
@@ -318,8 +319,11 @@ def _dask(tasks: list[RunTask], address: str, workers: int) -> Iterator[RunOutco
     cluster = None
     try:
         if address == "local":
+            # silence_logs: a failed run is reported once, as one line, not also as the
+            # worker's logged traceback
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, env={k: "1" for k in _THREAD_ENV})
+                                   dashboard_address=None, env={k: "1" for k in _THREAD_ENV},
+                                   silence_logs=logging.CRITICAL)
             client = Client(cluster)
         else:
             client = Client(address, timeout="20s")
