@@ -1,6 +1,7 @@
 """ATE/RPE agree with evo (APE/RPE translation and rotation-angle parts) on the same TUM files.
 
-evo is not a dependency; the test runs where it is installed (``pip install evo``).
+evo is in the ``test`` extra (``pip install -e .[test]``); without it the test skips, and
+test_eval_metrics.py checks the same definitions against direct formulas.
 """
 
 from __future__ import annotations

@@ -120,3 +120,14 @@ def test_bad_inputs_raise_config_error():
         metrics.ate(np.tile(np.eye(4), (3, 1, 1)), np.tile(np.eye(4), (3, 1, 1)), "sim3")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="poses"):
         metrics.ate(np.eye(4), np.eye(4))
+
+
+def test_align_trajectory_applies_the_ate_alignment():
+    rng = np.random.default_rng(7)
+    gt = _trajectory(rng)
+    est = se3.exp(np.array([2.0, -1.0, 0.5, 0.1, 0.0, 0.4])) @ gt @ se3.exp(rng.normal(0, 0.01, (gt.shape[0], 6)))
+    before = est.copy()
+    aligned = metrics.align_trajectory(est, gt, "se3")
+    np.testing.assert_array_equal(est, before)  # a new array; the input is untouched
+    np.testing.assert_allclose(aligned, metrics.ate(est, gt, "se3").align_T @ est)
+    assert np.sqrt(np.mean(np.sum((aligned[:, :3, 3] - gt[:, :3, 3]) ** 2, axis=1))) < 0.1

@@ -179,14 +179,19 @@ class ConsistencyCheck:
 
 
 def tail_fraction(samples: NDArray, dof: int) -> float:
-    """Fraction of finite samples above ``chi2.ppf(0.99, dof)`` (NaN when there are none)."""
+    """Fraction of finite samples (any shape) above ``chi2.ppf(0.99, dof)`` (NaN when there are none)."""
     x = np.asarray(samples, dtype=np.float64)
     x = x[np.isfinite(x)]
     return float(np.mean(x > chi2.ppf(0.99, dof))) if x.size else float("nan")
 
 
 def default_checkpoints(n_frames: int, count: int = 10) -> NDArray[np.int64]:
-    """``count`` frames evenly spread over ``(0, n_frames - 1]`` (frame 0 is often exact)."""
+    """``count`` frames evenly spread over ``(0, n_frames - 1]`` (frame 0 is often exact).
+
+    Returns
+    -------
+    (K,) sorted unique int64 frame indices, K <= count (empty when ``n_frames < 2``)
+    """
     if n_frames < 2:
         return np.zeros(0, dtype=np.int64)
     k = np.unique(np.round(np.linspace(0, n_frames - 1, count + 1)[1:]).astype(np.int64))
@@ -233,6 +238,10 @@ def checkpoint_test(nees_runs: NDArray, dof: int, quantity: str, alpha: float = 
     quantity : name for reports
     alpha : family-wise significance
     checkpoints : (K,) frame indices, default :func:`default_checkpoints`
+
+    Returns
+    -------
+    ConsistencyCheck
     """
     a = np.atleast_2d(np.asarray(nees_runs, dtype=np.float64))
     ks = default_checkpoints(a.shape[1]) if checkpoints is None else np.asarray(checkpoints, dtype=np.int64)
@@ -279,6 +288,10 @@ def pooled_test(samples: NDArray, dof: int, quantity: str, alpha: float = 0.01,
     quantity : name for reports
     alpha : significance
     gate_probability : None for untruncated samples
+
+    Returns
+    -------
+    ConsistencyCheck
     """
     x = np.asarray(samples, dtype=np.float64).ravel()
     x = x[np.isfinite(x)]

@@ -149,7 +149,16 @@ def ate(est_world_T_imu: NDArray, gt_world_T_imu: NDArray, alignment: Alignment 
 
 
 def path_length_m(world_T_imu: NDArray) -> NDArray[np.float64]:
-    """(N,) cumulative distance travelled along the positions, starting at 0."""
+    """Cumulative distance travelled along the positions.
+
+    Parameters
+    ----------
+    world_T_imu : (N, 4, 4)
+
+    Returns
+    -------
+    (N,) metres from frame 0 (starts at 0)
+    """
     p = np.asarray(world_T_imu, dtype=np.float64)[:, :3, 3]
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
 
@@ -157,6 +166,11 @@ def path_length_m(world_T_imu: NDArray) -> NDArray[np.float64]:
 def distance_pairs(gt_world_T_imu: NDArray, segment_m: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Frame pairs ``(i, j)``: for every start ``i``, the first ``j`` whose ground-truth
     path length from ``i`` reaches ``segment_m`` (KITTI odometry protocol).
+
+    Parameters
+    ----------
+    gt_world_T_imu : (N, 4, 4)
+    segment_m : segment length (m), > 0
 
     Returns
     -------
@@ -172,7 +186,12 @@ def distance_pairs(gt_world_T_imu: NDArray, segment_m: float) -> tuple[NDArray[n
 
 
 def frame_pairs(n_frames: int, delta: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """All pairs ``(i, i + delta)`` within ``n_frames``."""
+    """All pairs ``(i, i + delta)`` within ``n_frames``.
+
+    Returns
+    -------
+    i, j : (max(n_frames - delta, 0),) int64 arrays
+    """
     if delta < 1:
         raise ConfigError(f"RPE frame delta must be >= 1, got {delta}")
     i = np.arange(max(n_frames - delta, 0), dtype=np.int64)
@@ -286,6 +305,10 @@ def map_error(m_world_est: NDArray, m_world_true: NDArray,
     ----------
     m_world_est, m_world_true : (M, 3)
     initialized : (M,) bool, or None to use the finite estimates
+
+    Returns
+    -------
+    MapError with ``error_m`` (M,)
     """
     est = np.asarray(m_world_est, dtype=np.float64)
     true = np.asarray(m_world_true, dtype=np.float64)

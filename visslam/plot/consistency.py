@@ -44,7 +44,14 @@ def nees_figure(timestamps_s: NDArray, nees_by_quantity: dict[str, tuple[NDArray
 
 
 def nis_figure(nis: NDArray, dof: int = 4, gate_probability: float | None = None, title: str = "") -> Figure:
-    """Histogram (density) of NIS values against the chi-square pdf (truncated at the gate)."""
+    """Histogram (density) of NIS values against the chi-square pdf (truncated at the gate).
+
+    Parameters
+    ----------
+    nis : (Q,) NIS of the accepted updates (NaN ignored)
+    dof : dof of one NIS value (4 per stereo observation)
+    gate_probability : the filter's gate, None when it did not gate
+    """
     x = np.asarray(nis, dtype=np.float64)
     x = x[np.isfinite(x)]
     fig = Figure(figsize=(7, 4.5), layout="constrained")
