@@ -61,13 +61,55 @@ def test_run_mapping_with_true_poses_and_overrides(files, tmp_path, capsys):
     (["run", "{gen}", "--sigma-px", "0"], "sigma_pixel"),
     (["run", "{gen}", "--sigma-px", "1,2"], "sigma_pixel"),
     (["run", "{gen}", "--gate-probability", "1.5"], "gate_probability"),
+    (["run", "{tmp}/junk.npz"], "junk.npz"),
+    (["run", "{gen}", "--config", "{tmp}/syntax.toml"], "syntax.toml"),
+    (["run", "{gen}", "--config", "{tmp}/unknown_noise.toml"], "sigma_q"),
+    (["run", "{gen}", "--config", "{tmp}/unknown_option.toml"], "gate"),
+    (["run", "{gen}", "--config", "{tmp}/unknown_table.toml"], "extra"),
+    (["run", "{gen}", "--config", "{tmp}/quoted.toml"], "quoted.toml: gate_probability must be a number"),
+    (["run", "{gen}", "--config", "{tmp}/short_sigma.toml"], "short_sigma.toml"),
+    (["run", "{gen}", "--sigma-w", "1,2"], "sigma_angular_velocity"),
+    (["run", "{gen}", "--sigma-v", "x"], "--sigma-v"),
+    (["run", "{gen}", "--out", "{tmp}/junk.npz/sub"], "cannot write there"),
+    (["run", "{gen}", "--out", "{tmp}/junk.npz"], "not a directory"),
 ])
 def test_bad_input_is_one_line_exit_2(files, tmp_path, capsys, args, needle):
     gen, bare, _ = files
+    (tmp_path / "junk.npz").write_text("not an npz")
+    for name, text in [("syntax", "[noise\n"), ("unknown_noise", "[noise]\nsigma_q = 1\n"),
+                       ("unknown_option", "[filter]\ngate = 0.9\n"), ("unknown_table", "[extra]\n"),
+                       ("quoted", "[filter]\ngate_probability = '0.9'\n"),
+                       ("short_sigma", "[noise]\nsigma_pixel = [1, 2]\n")]:
+        (tmp_path / f"{name}.toml").write_text(text)
     argv = [a.format(tmp=tmp_path, gen=gen, bare=bare) for a in args] + ["--quiet"]
-    assert main(argv) == 2
+    if needle.startswith("--sigma-v"):  # argparse's own error: exit 2 as well
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 2
+    else:
+        assert main(argv) == 2
     err = capsys.readouterr().err.strip()
-    assert needle in err and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert needle in err and "Traceback" not in err
+    assert len(err.splitlines()) == 1 or needle.startswith("--")  # argparse adds its usage lines
+    assert (tmp_path / "junk.npz").read_text() == "not an npz"  # nothing overwritten
+
+
+def test_bad_config_leaves_previous_outputs_untouched(files, tmp_path, capsys):
+    gen, _, _ = files
+    out = tmp_path / "out"
+    assert main(["run", str(gen), "--mode", "predict", "--quiet", "--out", str(out)]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert main(["run", str(gen), "--quiet", "--out", str(out), "--sigma-px", "0"]) == 2
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_progress_on_a_non_terminal_is_a_few_plain_lines(files, capsys):
+    gen, _, _ = files
+    assert main(["run", str(gen), "--fix-extrinsic", "none"]) == 0
+    cap = capsys.readouterr()  # captured stderr is not a TTY
+    bar = [line for line in cap.err.splitlines() if line.startswith("slam [")]
+    assert 2 <= len(bar) <= 12 and "\r" not in cap.err and bar[-1].split()[2].startswith("120/120")
+    assert "slam [" not in cap.out and "frames/s" in cap.out  # the summary goes to stdout, the bar to stderr
 
 
 def test_bench_prints_figures(files, capsys):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 from dataclasses import replace
 from pathlib import Path
 
@@ -45,7 +46,7 @@ def build_config(args: argparse.Namespace, dataset: Dataset):
         toml_fix = read_toml(args.config).get("filter", {}).get("fix_extrinsic")
     flags = {k: v for k, v in (("sigma_linear_velocity", args.sigma_v), ("sigma_angular_velocity", args.sigma_w),
                                ("sigma_pixel", args.sigma_px)) if v is not None}
-    config = replace(config, noise=config.noise.with_overrides(flags, source="cli"))
+    config = replace(config, noise=config.noise.with_overrides(flags, source="cli", origin="command line"))
     options: dict[str, object] = {}
     if args.gate_probability is not None:
         options["gate_probability"] = args.gate_probability
@@ -100,6 +101,24 @@ def summary_lines(result: FilterResult, dataset: Dataset, dead_reckoning: np.nda
     return lines
 
 
+def prepare_out_dir(out: Path) -> None:
+    """Create ``out`` and check it is writable, before any work (so a run is never lost at the end).
+
+    Raises
+    ------
+    ConfigError
+        one line naming the folder when it cannot be created or written.
+    """
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+
+
 def handle(args: argparse.Namespace) -> int:
     from visslam.eval.progress import Progress
     from visslam.filter.predict import dead_reckoning
@@ -110,10 +129,10 @@ def handle(args: argparse.Namespace) -> int:
 
     if args.poses == "truth" and args.mode != "mapping":
         raise ConfigError("--poses applies to --mode mapping only")
-    if args.out is not None and args.out.exists() and not args.out.is_dir():
-        raise ConfigError(f"--out {args.out}: exists and is not a directory")
     dataset = load_dataset(args.file)
     config = build_config(args, dataset)
+    if args.out is not None:
+        prepare_out_dir(args.out)
     bar = Progress(dataset.n_frames, f"{args.mode}", enabled=not args.quiet)
     result = run_filter(dataset, args.mode, config, progress=lambda done, total: bar.advance(done - bar.done))
     bar.close()
@@ -122,11 +141,14 @@ def handle(args: argparse.Namespace) -> int:
     dr = dead_reckoning(initial_pose(dataset), dataset.twists_imu, dataset.tau_s)
     gt = dataset.ground_truth
     if args.out is not None:
-        save_result(result, args.out / "results.npz")
-        save_tum(args.out / "trajectory.tum", result.timestamps_s, result.world_T_imu)
-        save_topview(args.out / "topview.png", result, dead_reckoning_world_T_imu=dr,
-                     gt_world_T_imu=None if gt is None else gt.world_T_imu,
-                     gt_m_world=None if gt is None else gt.m_world, title=f"{Path(args.file).name}: {args.mode}")
+        try:  # each file is written atomically; a failure (e.g. disk full) is one line, never a traceback
+            save_result(result, args.out / "results.npz")
+            save_tum(args.out / "trajectory.tum", result.timestamps_s, result.world_T_imu)
+            save_topview(args.out / "topview.png", result, dead_reckoning_world_T_imu=dr,
+                         gt_world_T_imu=None if gt is None else gt.world_T_imu,
+                         gt_m_world=None if gt is None else gt.m_world, title=f"{Path(args.file).name}: {args.mode}")
+        except OSError as exc:
+            raise ConfigError(f"--out {args.out}: writing the results failed ({exc.strerror or exc})") from None
     lines = summary_lines(result, dataset, dr if args.mode != "predict" else None)
     if args.out is not None:
         lines.append(f"wrote {args.out}/results.npz, trajectory.tum, topview.png")

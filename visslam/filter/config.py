@@ -46,6 +46,13 @@ class FilterConfig:
     initial_pose_sigma: float = 1e-6
 
     def __post_init__(self) -> None:
+        for name in ("gate_probability", "min_disparity_px", "min_depth_m", "initial_pose_sigma"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):  # e.g. a quoted TOML value
+                raise ConfigError(f"{name} must be a number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        if not isinstance(self.noise, NoiseConfig):
+            raise ConfigError(f"noise must be a NoiseConfig, got {type(self.noise).__name__}")
         if not 0.0 < self.gate_probability <= 1.0:
             raise ConfigError(f"gate_probability must be in (0, 1], got {self.gate_probability}")
         if not self.min_disparity_px >= 0.0:
@@ -74,7 +81,7 @@ class FilterConfig:
             raise ConfigError(f"{source}: unknown filter option(s) {sorted(unknown)}; expected {sorted(known)}")
         try:
             return replace(self, **options)
-        except TypeError as exc:
+        except ConfigError as exc:  # name where the bad value came from
             raise ConfigError(f"{source}: {exc}") from None
 
 
@@ -95,7 +102,7 @@ def load_config(path: str | Path, base: FilterConfig) -> FilterConfig:
     unknown = set(doc) - {"noise", "filter"}
     if unknown:
         raise ConfigError(f"{path}: unknown table(s) {sorted(unknown)}; expected [noise] and [filter]")
-    noise = base.noise.with_overrides(noise_overrides_from_toml(doc, path), source="toml")
+    noise = base.noise.with_overrides(noise_overrides_from_toml(doc, path), source="toml", origin=f"{path}: [noise]")
     options = doc.get("filter", {})
     if not isinstance(options, Mapping):
         raise ConfigError(f"{path}: [filter] must be a table")

@@ -7,6 +7,14 @@ sigma_w^2)``. Pixel noise is independent per channel ``[uL, vL, uR, vR]``: ``V =
 
 Precedence (later wins): documented defaults (real files carry no noise parameters) <- the
 dataset's noise parameters <- a TOML file's ``[noise]`` table <- command-line flags.
+
+Measured on the real files (SLAM, every feature), the defaults give a mean NIS of 6.5 with
+27 % of observations gated on 0027.npz and 2.6 with 15 % on 03.npz; ``--sigma-w 0.05`` gives
+3.0 / 8 % and 1.4 / 8 %. Neither data-driven candidate earns a place as a default: ``vL - vR``
+is a per-track offset (lag-1 autocorrelation along tracks 0.91 and 0.96), not white pixel
+noise, and a v sigma from its spread (0.25 px) raises the NIS; the spread of vision-minus-gyro
+rotation rates is dominated by the vision error (0.07-0.43 rad/s on ``kitti03_like`` whose gyro
+sigma is 0.005), so it does not measure the gyro.
 """
 
 from __future__ import annotations
@@ -71,15 +79,23 @@ class NoiseConfig:
         """Observation noise ``V = diag(sigma_px^2)`` (4, 4)."""
         return np.diag(self.pixel_variance)
 
-    def with_overrides(self, overrides: Mapping[str, Any], source: str) -> NoiseConfig:
-        """A copy with the given fields replaced (scalars broadcast to every axis)."""
+    def with_overrides(self, overrides: Mapping[str, Any], source: str, origin: str | None = None) -> NoiseConfig:
+        """A copy with the given fields replaced (scalars broadcast to every axis).
+
+        ``source`` is recorded in :attr:`source`; ``origin`` (default ``source``) names where
+        the values came from in error messages (a file and table, or the command line).
+        """
         if not overrides:
             return self
+        origin = origin or source
         unknown = set(overrides) - set(_SIZES)
         if unknown:
-            raise ConfigError(f"{source}: unknown noise field(s) {sorted(unknown)}; expected {sorted(_SIZES)}")
-        values = {k: tuple(_as_vector(v, _SIZES[k], f"{source}: {k}")) for k, v in overrides.items()}
-        return replace(self, **values, source=f"{self.source}+{source}")
+            raise ConfigError(f"{origin}: unknown noise field(s) {sorted(unknown)}; expected {sorted(_SIZES)}")
+        try:
+            values = {k: tuple(_as_vector(v, _SIZES[k], k)) for k, v in overrides.items()}
+            return replace(self, **values, source=f"{self.source}+{source}")
+        except ConfigError as exc:
+            raise ConfigError(f"{origin}: {exc}") from None
 
     def describe(self) -> str:
         """One line for logs and the results' info."""
@@ -97,7 +113,7 @@ def _as_vector(value: Any, size: int, name: str) -> NDArray[np.float64]:
     if v.size == 1:
         v = np.repeat(v, size)
     if v.size != size or not np.all(np.isfinite(v)) or np.any(v < 0):
-        raise ConfigError(f"noise field '{name}' must be 1 or {size} finite numbers >= 0, got {np.asarray(value).tolist()}")
+        raise ConfigError(f"noise field '{name}' must be 1 or {size} finite numbers >= 0, got {v.tolist()}")
     return v
 
 
