@@ -50,7 +50,9 @@ def test_run_mapping_with_true_poses_and_overrides(files, tmp_path, capsys):
     r = load_result(tmp_path / "o" / "results.npz")
     assert "sigma_px=2 px" in r.info["noise"] and "sigma_v=0.1" in r.info["noise"]
     assert r.info["gate_probability"] == "0.99" and r.info["poses"] == "truth"
-    assert "auto" in capsys.readouterr().err  # the auto extrinsic decision is reported
+    cap = capsys.readouterr()
+    assert "auto" in cap.err  # the auto extrinsic decision is reported
+    assert float(r.info["fix_extrinsic_s"]) > 0 and "check took" in cap.out  # timed apart from the filter
 
 
 @pytest.mark.parametrize("args,needle", [

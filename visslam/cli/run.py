@@ -89,6 +89,8 @@ def summary_lines(result: FilterResult, dataset: Dataset, dead_reckoning: np.nda
     for key in ("noise", "fix_extrinsic"):
         if key in result.info:
             lines.append(f"{key}: {result.info[key]}")
+    if result.info.get("fix_extrinsic", "").startswith("auto") and "fix_extrinsic_s" in result.info:
+        lines[-1] += f"; check took {result.info['fix_extrinsic_s']} s (not in the time above)"
     p = result.world_T_imu[-1, :3, 3]
     lines.append(f"final position [{p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}] m")
     gt = dataset.ground_truth

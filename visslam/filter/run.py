@@ -70,20 +70,24 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
     Returns
     -------
     FilterResult
+        ``wall_time_s`` and ``frame_time_s`` time the filter alone; the extrinsic check of
+        ``fix_extrinsic="auto"`` is timed in ``info["fix_extrinsic_s"]``.
     """
     if mode not in MODES:
         raise ConfigError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
     if mode == "mapping" and config.poses == "truth" and dataset.ground_truth is None:
         raise DatasetError(dataset.path or "<dataset>", "gt_world_T_imu", "mapping with --poses truth needs ground truth")
-    t_start = time.perf_counter()
+    t_fix = time.perf_counter()
     dataset, fix_info = resolve_extrinsic(dataset, config.fix_extrinsic)
+    t_start = time.perf_counter()  # the filter's own time: the extrinsic check is reported apart
     N, M = dataset.n_frames, dataset.n_landmarks
     twists, tau = dataset.twists_imu, dataset.tau_s
     mu0 = initial_pose(dataset)
     frame_time = np.zeros(N)
     info = {"noise": config.noise.describe(), "fix_extrinsic": fix_info,
             "gate_probability": f"{config.gate_probability:g}", "min_disparity_px": f"{config.min_disparity_px:g}",
-            "initial_pose": "ground truth frame 0" if dataset.ground_truth is not None else "identity"}
+            "initial_pose": "ground truth frame 0" if dataset.ground_truth is not None else "identity",
+            "fix_extrinsic_s": f"{t_start - t_fix:.3f}"}
 
     if mode == "predict" or (mode == "mapping" and config.poses == "deadreckoning"):
         poses = dead_reckoning(mu0, twists, tau)
