@@ -44,7 +44,9 @@ def test_synthetic_fine_and_flipped_mirrored(synthetic):
 def test_straight_line_is_inconclusive(synthetic):
     """Without turns (gyro z constant) there is nothing to judge by: no verdict, no fix."""
     still = dataclasses.replace(synthetic, angular_velocity_imu=np.zeros_like(synthetic.angular_velocity_imu))
-    assert diagnose(still).verdict == "inconclusive"
+    report = diagnose(still)
+    assert report.verdict == "inconclusive" and report.fix == ""
+    assert "fix: cannot tell" in report.describe() and "nan" not in report.describe()
 
 
 def test_trimmed_kabsch_ignores_outliers():

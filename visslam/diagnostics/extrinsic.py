@@ -47,10 +47,15 @@ class ExtrinsicReport:
     fix: str
 
     def describe(self) -> str:
-        lines = [f"extrinsic: {self.verdict}",
-                 (f"slope of vision yaw rate vs gyro z: {self.slope:+.3f} "
-                  f"(95% CI {self.slope_low:+.3f} .. {self.slope_high:+.3f}; {self.n_pairs} frame pairs, "
-                  f"gyro z std {self.gyro_z_std:.3f} rad/s)")]
+        """Three lines: the verdict, the slope with its interval, and the fix."""
+        if np.isfinite(self.slope):
+            slope = (f"slope of vision yaw rate vs gyro z: {self.slope:+.3f} "
+                     f"(95% CI {self.slope_low:+.3f} .. {self.slope_high:+.3f}; {self.n_pairs} frame pairs, "
+                     f"gyro z std {self.gyro_z_std:.3f} rad/s)")
+        else:  # too little data for a regression: say why instead of printing nan
+            slope = (f"slope of vision yaw rate vs gyro z: not computed ({self.n_pairs} frame pairs with a "
+                     f"camera rotation, gyro z std {self.gyro_z_std:.3f} rad/s)")
+        lines = [f"extrinsic: {self.verdict}", slope]
         if self.verdict == "mirrored":
             lines.append(f"fix: {self.fix}   (visslam run --fix-extrinsic flip, or auto)")
         elif self.verdict == "fine":
