@@ -72,7 +72,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def summary_lines(result: FilterResult, dataset: Dataset, dead_reckoning: np.ndarray | None) -> list[str]:
-    """The one-screen summary printed at the end of a run."""
+    """The one-screen summary printed at the end of a run (frames/s, landmarks mapped, ATE).
+
+    Parameters
+    ----------
+    result : FilterResult
+    dataset : Dataset the run used (ground truth, when present, gives the ATE lines)
+    dead_reckoning : (N, 4, 4) dead-reckoned poses to compare with, or None
+    """
     N, M = result.n_frames, int(result.landmark_initialized.shape[0])
     duration = float(dataset.timestamps_s[-1] - dataset.timestamps_s[0]) if N > 1 else 0.0
     wall = result.wall_time_s

@@ -30,6 +30,7 @@ class MappingFilter:
         self._gate = config.gate_threshold
 
     def step(self, k: int) -> None:
+        """Process frame k: update the landmarks already mapped, then triangulate the new ones."""
         cfg, mu = self.cfg, self.poses[k]
         lm, z = self.ds.observations.at_frame(k)
         ok = usable(z, cfg.min_disparity_px)
@@ -57,4 +58,4 @@ class MappingFilter:
             self.counts.n_initialized[k] = j.size
 
     def finish(self) -> None:
-        pass
+        """Nothing left to store: every landmark's estimate lives in the map from the start."""

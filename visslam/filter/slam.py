@@ -40,11 +40,13 @@ class FrameCounts:
         self._nis_landmark: list[NDArray] = []
 
     def record_nis(self, k: int, landmarks: NDArray[np.int64], nis: NDArray[np.float64]) -> None:
+        """Keep the NIS (L,) of the accepted updates of frame k and their landmarks (L,)."""
         self._nis.append(nis)
         self._nis_frame.append(np.full(nis.shape[0], k, np.int64))
         self._nis_landmark.append(np.asarray(landmarks, np.int64))
 
     def nis_arrays(self) -> tuple[NDArray, NDArray, NDArray]:
+        """All recorded NIS values (Q,), their frames (Q,) and landmarks (Q,), in order."""
         if not self._nis:
             return np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64)
         return np.concatenate(self._nis), np.concatenate(self._nis_frame), np.concatenate(self._nis_landmark)

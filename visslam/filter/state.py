@@ -32,6 +32,7 @@ class JointState:
 
     @classmethod
     def initial(cls, world_T_imu: NDArray[np.float64], P_pose: NDArray[np.float64]) -> JointState:
+        """A state with no landmarks: pose (4, 4) and its covariance (6, 6), both copied."""
         return cls(np.array(world_T_imu, dtype=float), np.zeros(0, np.int64), np.zeros((0, 3)), np.array(P_pose, float))
 
     @property
