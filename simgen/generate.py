@@ -112,7 +112,7 @@ def generate(
         width=cam_cfg.width_px,
         height=cam_cfg.height_px,
         min_depth=cam_cfg.min_depth_m,
-        max_range=cam_cfg.max_range_m,
+        max_range=world.range_m,
         min_disparity=cam_cfg.min_disparity_px,
         mesh=world.mesh if scenario.landmarks.occlusion else None,
         progress=lambda f: report(0.15 + 0.4 * f),

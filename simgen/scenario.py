@@ -58,6 +58,7 @@ class TrajectoryConfig:
         "table",
         "drive: knots `[t_s, speed_mps, yaw_rate_rps]`, linearly "
         "interpolated; empty = a random profile of straights, turns and stops",
+        unit="s, m/s, rad/s",
         n=3,
         lo=-1e9,
         hi=1e9,
@@ -170,6 +171,40 @@ class LandmarksConfig:
         unit="m",
         lo=0.0,
         hi=1e5,
+    )
+    far_density_per_m: float = spec(
+        0.0,
+        "float",
+        "far scenery (distant trees, hills): random points per metre of path in a second, "
+        "wide band; they stay visible up to `far_max_range_m` (0 = none)",
+        unit="1/m",
+        lo=0.0,
+        hi=1e4,
+    )
+    far_lateral_m: tuple = spec(
+        (150.0, 400.0),
+        "interval",
+        "far scenery: distance from the path, left or right",
+        unit="m",
+        lo=0.0,
+        hi=1e5,
+    )
+    far_height_m: tuple = spec(
+        (0.0, 40.0),
+        "interval",
+        "far scenery: height band relative to the path (world z)",
+        unit="m",
+        lo=-1e5,
+        hi=1e5,
+    )
+    far_max_range_m: float = spec(
+        500.0,
+        "float",
+        "far scenery: visible within this distance from the left camera (instead of `camera.max_range_m`)",
+        unit="m",
+        lo=0.0,
+        hi=1e6,
+        open_lo=True,
     )
     urban_canyon: bool = spec(
         False,
@@ -371,6 +406,15 @@ class TracksConfig:
     dropout_probability: float = spec(
         0.0, "float", "per-frame probability that a running track is lost", lo=0.0, hi=1.0, open_hi=True
     )
+    dropout_variation: float = spec(
+        0.0,
+        "float",
+        "coefficient of variation of the drop-out probability between tracks: each new track "
+        "draws its own from a Gamma with mean `dropout_probability` (clipped below 1), so some "
+        "features track much longer than others, as in real data (0 = the same for all)",
+        lo=0.0,
+        hi=10.0,
+    )
     max_per_frame: int = spec(
         0,
         "int",
@@ -512,6 +556,12 @@ def _check_cross_fields(s: Scenario) -> None:
         R = np.array(c.imu_R_cam)
         if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0):
             raise ScenarioError(src, "camera.imu_R_cam", "must be a rotation matrix (orthonormal, det +1)")
+    if lm.far_density_per_m > 0 and lm.far_max_range_m <= c.min_depth_m:
+        raise ScenarioError(
+            src,
+            "landmarks.far_max_range_m",
+            f"must be > camera.min_depth_m = {c.min_depth_m}, got {lm.far_max_range_m}",
+        )
     if c.max_range_m <= c.min_depth_m:
         raise ScenarioError(
             src, "camera.max_range_m", f"must be > min_depth_m = {c.min_depth_m}, got {c.max_range_m}"

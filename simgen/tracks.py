@@ -1,8 +1,9 @@
 """Turn per-frame visibility into feature tracks the way a real front end would.
 
 A track (one landmark column of the course file) is one contiguous run of frames. It
-ends when the landmark leaves view, after ``max_length_frames``, by random drop-out, or
-when the per-frame cap pushes it out; a later re-detection of the same physical landmark
+ends when the landmark leaves view, after ``max_length_frames``, by random drop-out (with
+a per-track probability when ``dropout_variation > 0``), or when the per-frame cap pushes
+it out; a later re-detection of the same physical landmark
 starts a new column. Columns are numbered in order of their first frame.
 """
 
@@ -12,6 +13,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from simgen.scenario import TracksConfig
+
+_MAX_DROPOUT = 0.999  # a per-track draw above this is clipped (a Gamma draw can exceed 1)
 
 
 def form_tracks(
@@ -39,6 +42,7 @@ def form_tracks(
     start = np.searchsorted(frame, np.arange(n_frames + 1))
     col_of = np.full(n_landmarks, -1, dtype=np.int64)  # running column of each landmark, -1 = none
     length = np.zeros(n_landmarks, dtype=np.int64)
+    p_drop = np.full(n_landmarks, cfg.dropout_probability)  # of each landmark's running track
     active = np.zeros(0, dtype=np.int64)  # landmarks with a running track after the last frame
     keep_parts, col_parts = [], []
     next_col = 0
@@ -50,7 +54,7 @@ def form_tracks(
         if cfg.max_length_frames > 0:
             cont &= length[lms] < cfg.max_length_frames
         if cfg.dropout_probability > 0:
-            cont &= rng.random(lms.shape[0]) >= cfg.dropout_probability
+            cont &= rng.random(lms.shape[0]) >= p_drop[lms]
         cont_i = np.flatnonzero(cont)
         new_i = np.flatnonzero(~running)  # a track that just ended cannot restart in this frame
         if cfg.max_per_frame > 0:
@@ -70,6 +74,10 @@ def form_tracks(
         col_parts.append(np.concatenate([cont_cols, new_cols]))
         length[cont_l] += 1
         length[new_l] = 1
+        if cfg.dropout_variation > 0 and cfg.dropout_probability > 0 and new_l.size:
+            shape = 1.0 / cfg.dropout_variation**2  # Gamma(k, p/k): mean p, CV 1/sqrt(k)
+            p_new = rng.gamma(shape, cfg.dropout_probability / shape, new_l.size)
+            p_drop[new_l] = np.minimum(p_new, _MAX_DROPOUT)
         active = np.concatenate([cont_l, new_l])
     keep = np.concatenate(keep_parts) if keep_parts else np.zeros(0, np.int64)
     column = np.concatenate(col_parts) if col_parts else np.zeros(0, np.int64)

@@ -61,7 +61,7 @@ def visible_pairs(
     width: int,
     height: int,
     min_depth: float,
-    max_range: float,
+    max_range: float | NDArray,
     min_disparity: float,
     mesh: trimesh.Trimesh | None = None,
     use_embree: bool | None = None,
@@ -74,6 +74,8 @@ def visible_pairs(
     camera : the stereo rig
     world_T_imu : (N, 4, 4) poses
     m_world : (L, 3) landmarks
+    max_range : distance from the left camera within which a landmark is visible, one for
+        all or (L,) one per landmark
     mesh : occluder, or None for no occlusion
     use_embree : None = embree if available, True = require it, False = triangle intersector
     progress : called with the fraction of frames projected so far
@@ -87,12 +89,14 @@ def visible_pairs(
     cam_T_world = camera.cam_T_imu @ se3.inverse(world_T_imu)  # (N, 4, 4)
     centres = (world_T_imu @ camera.imu_T_cam)[:, :3, 3]
     M = camera.M
+    range_m = np.broadcast_to(np.asarray(max_range, dtype=np.float64), m_world.shape[:1])
+    per_landmark = m_world.shape[0] > 0 and range_m.min() < range_m.max()
     frames, lms, zs = [], [], []
     if m_world.shape[0] > 0:
         tree = cKDTree(m_world)
         for k0 in range(0, world_T_imu.shape[0], _FRAMES_PER_BLOCK):
             k1 = min(k0 + _FRAMES_PER_BLOCK, world_T_imu.shape[0])
-            near = tree.query_ball_point(centres[k0:k1], r=max_range)
+            near = tree.query_ball_point(centres[k0:k1], r=float(range_m.max()))
             counts = np.fromiter((len(n) for n in near), dtype=np.int64, count=k1 - k0)
             if counts.sum() == 0:
                 continue
@@ -100,6 +104,9 @@ def visible_pairs(
             j = np.concatenate([np.asarray(n, dtype=np.int64) for n in near])
             order = np.lexsort((j, f))
             f, j = f[order], j[order]
+            if per_landmark:  # the query used the largest range: apply each landmark's own
+                within = np.linalg.norm(m_world[j] - centres[f], axis=1) <= range_m[j]
+                f, j = f[within], j[within]
             q = np.einsum("pij,pj->pi", cam_T_world[f, :3, :3], m_world[j]) + cam_T_world[f, :3, 3]
             depth = q[:, 2]
             front = depth > min_depth

@@ -1,8 +1,9 @@
 """The static world: landmark positions and the scene mesh that can hide them.
 
-Landmarks are the union of (a) random points in a corridor along the path, (b) points
-sampled on the scene mesh surface (built-in urban canyon and/or a user mesh file) and
-(c) fixed points from the scenario. Only the map random stream is used here.
+Landmarks are the union of (a) random points in a corridor along the path, (a') optional
+far scenery in a wide band with its own visibility range, (b) points sampled on the scene
+mesh surface (built-in urban canyon and/or a user mesh file) and (c) fixed points from
+the scenario. Only the map random stream is used here.
 """
 
 from __future__ import annotations
@@ -29,11 +30,14 @@ class World:
     m_world : (L, 3) physical landmark positions
     mesh : the scene mesh (occluder and surface of sampled points), or None
     footprints : (B, 4, 2) corners of the urban-canyon buildings seen from above (for previews)
+    range_m : (L,) distance from the left camera within which each landmark can be seen
+        (``camera.max_range_m``, or ``landmarks.far_max_range_m`` for far scenery)
     """
 
     m_world: NDArray[np.float64]
     mesh: trimesh.Trimesh | None
     footprints: NDArray[np.float64]
+    range_m: NDArray[np.float64]
 
 
 def path_polyline(world_T_imu: NDArray, extend_m: float) -> NDArray[np.float64]:
@@ -75,20 +79,42 @@ def path_length(path: NDArray) -> float:
 def corridor_points(path: NDArray, cfg: LandmarksConfig, rng: np.random.Generator) -> NDArray[np.float64]:
     """(L, 3) points at uniform arc length within 20 m stretches (whose densities vary by
     ``density_variation``), random side, lateral distance and height."""
+    return band_points(
+        path, cfg.corridor_density_per_m, cfg.lateral_m, cfg.height_m, cfg.density_variation, rng
+    )
+
+
+def far_points(path: NDArray, cfg: LandmarksConfig, rng: np.random.Generator) -> NDArray[np.float64]:
+    """(L, 3) far-scenery points: the wide band ``far_lateral_m``, ``far_height_m``, uniform density."""
+    return band_points(path, cfg.far_density_per_m, cfg.far_lateral_m, cfg.far_height_m, 0.0, rng)
+
+
+def band_points(
+    path: NDArray,
+    density_per_m: float,
+    lateral_m: tuple[float, float],
+    height_m: tuple[float, float],
+    variation: float,
+    rng: np.random.Generator,
+) -> NDArray[np.float64]:
+    """(L, 3) random points along ``path`` (K, 3): ``density_per_m`` per metre on average, at
+    uniform arc length within 20 m stretches whose densities are Gamma(mean 1, CV
+    ``variation``) factors, random side, lateral distance in ``lateral_m`` and height in
+    ``height_m`` (both uniform)."""
     L = path_length(path)
-    if cfg.corridor_density_per_m <= 0 or L <= 0:
+    if density_per_m <= 0 or L <= 0:
         return np.zeros((0, 3))
     edges = np.linspace(0.0, L, max(1, int(np.ceil(L / _STRETCH_M))) + 1)
     factor = np.ones(len(edges) - 1)
-    if cfg.density_variation > 0:
-        shape = 1.0 / cfg.density_variation**2  # Gamma(k, 1/k): mean 1, CV 1/sqrt(k)
+    if variation > 0:
+        shape = 1.0 / variation**2  # Gamma(k, 1/k): mean 1, CV 1/sqrt(k)
         factor = rng.gamma(shape, 1.0 / shape, len(factor))
-    counts = rng.poisson(cfg.corridor_density_per_m * np.diff(edges) * factor)
+    counts = rng.poisson(density_per_m * np.diff(edges) * factor)
     n = int(counts.sum())
     s = rng.uniform(np.repeat(edges[:-1], counts), np.repeat(edges[1:], counts))
     side = rng.choice([-1.0, 1.0], n)
-    lateral = rng.uniform(*cfg.lateral_m, n) * side
-    height = rng.uniform(*cfg.height_m, n)
+    lateral = rng.uniform(*lateral_m, n) * side
+    height = rng.uniform(*height_m, n)
     point, _, left = _frames_along(path, s)
     return point + lateral[:, None] * left + height[:, None] * np.array([0.0, 0.0, 1.0])
 
@@ -184,7 +210,9 @@ def build_world(scenario: Scenario, world_T_imu: NDArray, rng: np.random.Generat
     """Landmarks and scene mesh of ``scenario`` around the trajectory (N, 4, 4)."""
     cfg = scenario.landmarks
     path = path_polyline(world_T_imu, cfg.extend_m)
-    parts = [corridor_points(path, cfg, rng)]
+    near = corridor_points(path, cfg, rng)
+    far = far_points(path, cfg, rng)
+    parts = [near, far]
     meshes, footprints = [], np.zeros((0, 4, 2))
     if cfg.urban_canyon:
         canyon, footprints = urban_canyon(path, cfg, rng)
@@ -197,4 +225,7 @@ def build_world(scenario: Scenario, world_T_imu: NDArray, rng: np.random.Generat
         parts.append(surface_points(mesh, cfg.surface_density_per_m2, rng))
     if cfg.points_m:
         parts.append(np.array(cfg.points_m, dtype=np.float64))
-    return World(m_world=np.concatenate(parts, axis=0), mesh=mesh, footprints=footprints)
+    m_world = np.concatenate(parts, axis=0)
+    range_m = np.full(m_world.shape[0], scenario.camera.max_range_m)
+    range_m[near.shape[0] : near.shape[0] + far.shape[0]] = cfg.far_max_range_m
+    return World(m_world=m_world, mesh=mesh, footprints=footprints, range_m=range_m)

@@ -24,6 +24,8 @@ def stats(d) -> dict[str, float]:
         "obs_per_frame": float(o.per_frame_counts().mean()),
         "track_mean": float(o.track_lengths().mean()),
         "track_median": float(np.median(o.track_lengths())),
+        "track_max": float(o.track_lengths().max()),
+        "disparity_nonpositive": float(np.mean(z[:, 0] - z[:, 2] <= 0)),
         "disparity_median": float(np.median(z[:, 0] - z[:, 2])),
         "dv_median": float(np.median(np.abs(z[:, 1] - z[:, 3]))),
         "dt_median": float(np.median(np.diff(d.timestamps_s))),
@@ -52,6 +54,11 @@ def test_kitti03_like_matches_the_real_03():
     ]:
         assert s[key] == pytest.approx(r[key], rel=rel), f"{key}: synthetic {s[key]:.4g} vs real {r[key]:.4g}"
     assert abs(s["track_median"] - r["track_median"]) <= 3
+    # the real tails: long tracks (far scenery) and ~1 % of disparities <= 0 (noise on far points)
+    assert s["track_max"] >= 0.8 * r["track_max"], f"longest track {s['track_max']} vs {r['track_max']}"
+    assert 0.5 < s["disparity_nonpositive"] / r["disparity_nonpositive"] < 2, (
+        f"disparity <= 0: {s['disparity_nonpositive']:.4f} vs {r['disparity_nonpositive']:.4f}"
+    )
 
 
 def test_kitti10_like_is_sized_like_the_real_10():

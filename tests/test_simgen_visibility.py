@@ -32,6 +32,10 @@ def assert_invariants(d, scenario) -> None:
     assert np.all(z[:, 0] - z[:, 2] >= cam.min_disparity_px)
     q_depth = camera_points(d.camera, gt.world_T_imu[o.frame], gt.m_world[o.landmark])[:, 2]
     assert np.all(q_depth > cam.min_depth_m)
+    centre = (gt.world_T_imu[o.frame] @ d.camera.imu_T_cam)[:, :3, 3]
+    dist = np.linalg.norm(gt.m_world[o.landmark] - centre, axis=1)
+    far_range = scenario.landmarks.far_max_range_m if scenario.landmarks.far_density_per_m > 0 else 0.0
+    assert np.all(dist <= max(cam.max_range_m, far_range))
     # each column: one contiguous run; columns sorted by first frame; no empty column
     M = d.n_landmarks
     counts = np.bincount(o.landmark, minlength=M)
@@ -69,11 +73,13 @@ def test_presets_satisfy_invariants_and_dense_minus_one_convention(tmp_path):
     dropout=st.floats(0.0, 0.5),
     max_len=st.integers(0, 40),
     cap=st.integers(0, 60),
+    dropout_cv=st.sampled_from([0.0, 1.0]),
     min_disp=st.floats(0.0, 5.0),
+    far=st.sampled_from([0.0, 0.1]),
     seed=st.integers(0, 2**32),
 )
 def test_invariants_hold_over_scenario_parameters(
-    kind, density, sigma, outliers, dropout, max_len, cap, min_disp, seed
+    kind, density, sigma, outliers, dropout, dropout_cv, max_len, cap, min_disp, far, seed
 ):
     s = override(
         LOOP,
@@ -84,7 +90,11 @@ def test_invariants_hold_over_scenario_parameters(
         camera__noise_sigma_px=sigma,
         camera__outlier_fraction=outliers,
         camera__min_disparity_px=min_disp,
+        landmarks__far_density_per_m=far,
+        landmarks__far_lateral_m=[40.0, 120.0],
+        landmarks__far_max_range_m=150.0,
         tracks__dropout_probability=dropout,
+        tracks__dropout_variation=dropout_cv,
         tracks__max_length_frames=max_len,
         tracks__max_per_frame=cap,
         seed=seed,
@@ -98,6 +108,41 @@ def test_noiseless_observations_satisfy_the_visibility_rules_themselves():
     z = d.observations.z_px
     assert np.all((z[:, [0, 2]] >= 0) & (z[:, [0, 2]] < s.camera.width_px))
     assert np.all(z[:, 0] - z[:, 2] >= s.camera.min_disparity_px)
+
+
+def test_each_landmark_has_its_own_range():
+    # two points straight ahead at 120 m; only the one whose range reaches it is seen
+    s = noiseless(override(LOOP, trajectory__n_frames=3))
+    cam = stereo_camera(s.camera)
+    T = np.repeat(np.eye(4)[None], 3, axis=0)
+    m = np.array([[120.0, 1.0, 0.0], [120.0, -1.0, 0.0], [30.0, 0.0, 0.0]])
+    kw = {"width": 1408, "height": 377, "min_depth": 1.0, "min_disparity": 0.5}
+    frame, landmark, _ = visible_pairs(cam, T, m, max_range=np.array([100.0, 150.0, 100.0]), **kw)
+    assert sorted(set(landmark.tolist())) == [1, 2] and len(frame) == 6
+    _, landmark, _ = visible_pairs(cam, T, m, max_range=100.0, **kw)
+    assert sorted(set(landmark.tolist())) == [2]
+
+
+def test_far_scenery_is_seen_beyond_the_camera_range_and_only_it():
+    s = override(
+        LOOP,
+        trajectory__n_frames=60,
+        landmarks__far_density_per_m=1.0,
+        landmarks__far_lateral_m=[60.0, 200.0],
+        tracks__max_per_frame=0,
+        landmarks__far_max_range_m=300.0,
+    )
+    worlds: list = []
+    d = generate(s, world_out=worlds)
+    o, gt = d.observations, d.ground_truth
+    centre = (gt.world_T_imu[o.frame] @ d.camera.imu_T_cam)[:, :3, 3]
+    dist = np.linalg.norm(gt.m_world[o.landmark] - centre, axis=1)
+    beyond = dist > s.camera.max_range_m
+    assert beyond.sum() > 50 and np.all(dist <= 300.0)
+    # only far-scenery points (at least 60 m from the path) are seen beyond the camera range
+    far = set(map(tuple, worlds[0].m_world[worlds[0].range_m == 300.0]))
+    assert all(tuple(p) in far for p in gt.m_world[o.landmark[beyond]])
+    assert_invariants(d, s)
 
 
 def _wall_scenario(tmp_path: Path, with_wall: bool, ext: str):
