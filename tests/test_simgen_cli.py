@@ -63,6 +63,30 @@ def test_errors_are_one_line_and_leave_existing_output_alone(tmp_path, capsys):
     assert "no such file" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    "text,needle",
+    [
+        ("[camera]\nfxx = 1.0\n", "field 'camera.fxx': unknown field (allowed in [camera]: fx, "),
+        ('[camera]\nfx = "big"\n', "field 'camera.fx': must be a number in (0, 1000000], got 'big'"),
+        (
+            "[camera]\noutlier_fraction = 2.0\n",
+            "field 'camera.outlier_fraction': must be a number in [0, 0.9]",
+        ),
+        ('[landmarks]\nmesh_file = "gone.ply"\n', "field 'landmarks.mesh_file': no such mesh file: "),
+        ("not toml at all\n", "not valid TOML (Expected '=' after a key in a key/value pair (at line 1"),
+    ],
+)
+@pytest.mark.parametrize("command", ["generate", "preview"])
+def test_bad_scenario_files_give_one_line_and_exit_2(tmp_path, capsys, text, needle, command):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text)
+    out = tmp_path / ("o.npz" if command == "generate" else "o.png")
+    assert main([command, str(bad), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"simgen: error: {bad}: ") and needle in err, err
+    assert err.count("\n") == 1 and not out.exists()
+
+
 def test_map_seed_option_keeps_the_world(small, tmp_path):
     a, b = tmp_path / "a.npz", tmp_path / "b.npz"
     assert main(["generate", str(small), "-o", str(a), "--seed", "1", "--map-seed", "6", "-q"]) == 0

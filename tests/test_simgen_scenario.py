@@ -80,6 +80,14 @@ BAD = [
     ('[output]\nformat = "C"\n', "output.format", "one of 'A', 'B'"),
     ("seed = -1\n", "seed", "[0, 9223372036854775807]"),
     ("seed = 1\nseed = 2\n", None, "not valid TOML"),
+    ("this is plain text, not a scenario\n", None, "not valid TOML (Expected '=' after a key"),
+    (
+        "[landmarks]\nfar_density_per_m = 0.1\nfar_max_range_m = 0.5\n",
+        "landmarks.far_max_range_m",
+        "> camera.min_depth_m = 1.0",
+    ),
+    ("[landmarks]\nfar_lateral_m = 100.0\n", "landmarks.far_lateral_m", "[min, max] with min <= max"),
+    ("[tracks]\ndropout_variation = -0.5\n", "tracks.dropout_variation", "[0, 10]"),
     ("trajectory = 3\n", "trajectory", "must be a table"),
 ]
 
