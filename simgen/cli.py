@@ -67,6 +67,7 @@ class ProgressBar:
         self.open = True
 
     def close(self) -> None:
+        """End the bar's line if one is drawn (idempotent)."""
         if self.open:
             self.out.write("\n")
             self.out.flush()
@@ -133,6 +134,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``simgen`` parser with its ``generate``, ``preview`` and ``bench`` commands."""
     p = argparse.ArgumentParser(
         prog="simgen", description="synthetic stereo + IMU datasets from scenario files"
     )
@@ -170,6 +172,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``simgen`` with ``argv`` (default: ``sys.argv[1:]``); returns the exit status."""
     args = build_parser().parse_args(argv)
     try:
         return int(args.handler(args))

@@ -38,6 +38,7 @@ class Spec:
     min_rows: int = 0
 
     def range_text(self) -> str:
+        """The allowed values as text, e.g. ``(0, 1000000]`` or ``one of 'A', 'B'``."""
         if self.kind == "str":
             return "one of " + ", ".join(repr(c) for c in self.choices) if self.choices else "text"
         if self.kind == "bool":

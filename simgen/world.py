@@ -73,6 +73,7 @@ def _frames_along(path: NDArray, s: NDArray) -> tuple[NDArray, NDArray, NDArray]
 
 
 def path_length(path: NDArray) -> float:
+    """Length in metres of the polyline ``path`` (K, 3)."""
     return float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
 
 
