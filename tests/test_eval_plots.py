@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from visslam.core import se3
 from visslam.plot.landmark_errors import ellipse_axes
+from visslam.plot.pose_errors import error_envelopes
 
 
 def test_ellipse_axes_of_known_covariances():
@@ -22,3 +24,19 @@ def test_ellipse_axes_of_known_covariances():
 def test_ellipse_axes_clip_tiny_negative_eigenvalues():
     w, h, _ = ellipse_axes(np.array([[[1.0, 0.0], [0.0, -1e-18]]]))
     assert np.isfinite(w).all() and h[0] == 0.0
+
+
+def test_error_envelopes_match_the_spread_of_sampled_errors():
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(6, 6))
+    P = (A @ A.T + np.eye(6)) * 1e-6  # small: first order holds
+    n = 20_000
+    mu = np.broadcast_to(se3.exp(np.array([3.0, -1.0, 2.0, 0.3, -0.5, 1.2])), (n, 4, 4))
+    xi = rng.normal(size=(n, 6)) @ np.linalg.cholesky(P).T
+    truth = mu @ se3.exp(xi)  # T_true = mu exp(xi^)
+    sig_p, sig_w = error_envelopes(mu, np.broadcast_to(P, (n, 6, 6)))
+    dp = truth[:, :3, 3] - mu[:, :3, 3]
+    np.testing.assert_allclose(dp.std(axis=0), sig_p[0], rtol=0.03)
+    np.testing.assert_allclose(xi[:, 3:].std(axis=0), sig_w[0], rtol=0.03)
+    # the world envelope is not the body one: the rotation of the estimate matters
+    assert not np.allclose(sig_p[0], np.sqrt(np.diag(P)[:3]), rtol=0.1)

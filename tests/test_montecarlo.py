@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
@@ -73,7 +74,11 @@ def test_cli_writes_npz_plots_and_table(tmp_path, capsys):
                  "--out", str(out), "--plots", str(tmp_path), "--no-progress"])
     assert code == 0
     text = capsys.readouterr().out
-    assert "ATE position" in text and "ANEES" in text and "pose" in text
+    assert "ATE position" in text and "ATE rotation" in text and "RPE 10 m trans" in text and "ANEES" in text
+    # predict: one row per pose block, each with its ANEES, interval and verdict
+    rows = re.findall(r"^(pose|position|rotation) +\d+ +3 +[\d.]+ +\[ *[\d.]+, *[\d.]+\] +\S+ +"
+                      r"(consistent|optimistic|pessimistic)", text, re.MULTILINE)
+    assert [r[0] for r in rows] == ["pose", "position", "rotation"]
     with np.load(out, allow_pickle=False) as z:
         assert z["pose_nees"].shape == (3, 3, 200)
         assert list(z["check_quantity"]) == ["pose", "position", "rotation"]
