@@ -41,6 +41,21 @@ def test_generate_writes_a_loadable_file_in_either_format(small, tmp_path, capsy
     assert capsys.readouterr().err == ""
 
 
+def test_visslam_info_reads_the_generated_file(small, tmp_path, capsys):
+    from visslam.cli.main import main as visslam_main
+
+    out = tmp_path / "x.npz"
+    assert main(["generate", str(small), "-o", str(out), "-q", "--format", "a"]) == 0
+    capsys.readouterr()
+    assert visslam_main(["info", str(out)]) == 0
+    text = capsys.readouterr().out
+    d = load_dataset(out)
+    fields = {line[:16].strip(): line[16:].strip() for line in text.splitlines()}  # "name    value"
+    assert fields["format"].startswith("A") and fields["frames N"] == "60"
+    assert fields["landmarks M"] == str(d.n_landmarks) and fields["observations"] == str(len(d.observations))
+    assert fields["ground truth"] == "yes"
+
+
 def test_an_error_mid_generation_starts_its_own_line(tmp_path, capsys):
     (tmp_path / "junk.stl").write_bytes(b"this is not a mesh")
     (tmp_path / "s.toml").write_text('[landmarks]\nmesh_file = "junk.stl"\n[trajectory]\nn_frames = 5\n')
