@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from visslam.filter.config import FilterConfig
+from visslam.filter.noise import NoiseConfig
 from visslam.filter.run import run_filter
 from visslam.io.npz import load_dataset
 
@@ -53,3 +54,22 @@ def test_flipped_extrinsic_makes_vision_agree_with_the_imu(real_data_dir):
 
 def rejection_rate(r) -> float:
     return float(r.n_rejected.sum() / (r.n_updates.sum() + r.n_rejected.sum()))
+
+
+# The gate is for outliers: with sensible defaults it rejects a minority of a real file's
+# observations (with sigma_w = 0.02 rad/s it rejected 27 % of 0027.npz's).
+MAX_DEFAULT_REJECTION = 0.15
+
+
+@pytest.mark.parametrize("name", ["03.npz", "0027.npz"])
+def test_default_noise_is_sensible_on_real_files(real_data_dir, name):
+    ds = dataset(real_data_dir, name)
+    r = _cache.get(f"slam-{name}") or run_filter(ds, "slam", FilterConfig(fix_extrinsic="auto"))
+    assert rejection_rate(r) < MAX_DEFAULT_REJECTION
+    assert 1.0 < float(np.mean(r.nis)) < 4.5  # neither far too cautious nor overconfident
+
+
+def test_companion_a_too_small_gyro_sigma_fails_the_default_check(real_data_dir):
+    ds = dataset(real_data_dir, "0027.npz")
+    r = run_filter(ds, "slam", FilterConfig(noise=NoiseConfig(sigma_angular_velocity=0.02)))
+    assert not rejection_rate(r) < MAX_DEFAULT_REJECTION

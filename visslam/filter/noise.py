@@ -8,13 +8,22 @@ sigma_w^2)``. Pixel noise is independent per channel ``[uL, vL, uR, vR]``: ``V =
 Precedence (later wins): documented defaults (real files carry no noise parameters) <- the
 dataset's noise parameters <- a TOML file's ``[noise]`` table <- command-line flags.
 
-Measured on the real files (SLAM, every feature), the defaults give a mean NIS of 6.5 with
-27 % of observations gated on 0027.npz and 2.6 with 15 % on 03.npz; ``--sigma-w 0.05`` gives
-3.0 / 8 % and 1.4 / 8 %. Neither data-driven candidate earns a place as a default: ``vL - vR``
-is a per-track offset (lag-1 autocorrelation along tracks 0.91 and 0.96), not white pixel
-noise, and a v sigma from its spread (0.25 px) raises the NIS; the spread of vision-minus-gyro
-rotation rates is dominated by the vision error (0.07-0.43 rad/s on ``kitti03_like`` whose gyro
-sigma is 0.005), so it does not measure the gyro.
+Measured on the real files (SLAM, every feature, pixel and velocity defaults), the mean NIS
+and the share of observations the gate rejects, by sigma_w (rad/s):
+
+    sigma_w   0027.npz        03.npz
+    0.02      6.5, 27 %       2.6, 15 %
+    0.03      5.1, 15 %       2.0, 12 %
+    0.04      4.0, 10 %       1.7,  9 %   <- default
+    0.05      3.0,  8 %       1.4,  8 %
+
+03.npz's innovations are heavy-tailed (median NIS 0.7 against 3.4 for chi-square 4), so no
+single Gaussian sigma fits both its mean and its median. Data-driven candidates were tried and
+not adopted: ``vL - vR`` is a per-track offset (lag-1 autocorrelation along tracks 0.91 and
+0.96), not white pixel noise, and a v sigma from its spread (0.25 px) raises the NIS (0027:
+7.9, 38 % rejected); the spread of vision-minus-gyro rotation rates is dominated by the vision
+error (0.07-0.43 rad/s on ``kitti03_like``, whose gyro sigma is 0.005), so it does not measure
+the gyro.
 """
 
 from __future__ import annotations
@@ -31,11 +40,12 @@ from numpy.typing import NDArray
 from visslam.errors import ConfigError
 from visslam.io.dataset import Dataset
 
-# Defaults for files without noise parameters (the real course files). Chosen for KITTI-like
-# driving at ~10 Hz: a twist noise of 0.3 m/s and 0.02 rad/s per sample, 1.5 px per pixel
-# channel (sub-pixel feature tracks plus the ~1 px vL/vR rectification spread measured).
+# Defaults for files without noise parameters (the real course files), KITTI-like driving at
+# ~10 Hz: a twist noise of 0.3 m/s per sample, 1.5 px per pixel channel (sub-pixel feature
+# tracks; |vL - vR| <= 1 px in the real files). sigma_w is the smallest value on a 0.01 rad/s
+# grid for which SLAM's mean NIS is at most 4 on both real files (see the module docstring).
 DEFAULT_SIGMA_LINEAR_VELOCITY = 0.3  # m/s, per axis
-DEFAULT_SIGMA_ANGULAR_VELOCITY = 0.02  # rad/s, per axis
+DEFAULT_SIGMA_ANGULAR_VELOCITY = 0.04  # rad/s, per axis
 DEFAULT_SIGMA_PIXEL = 1.5  # px, per channel
 
 _SIZES = {"sigma_linear_velocity": 3, "sigma_angular_velocity": 3, "sigma_pixel": 4}
