@@ -57,7 +57,7 @@ def test_run_mapping_with_true_poses_and_overrides(files, tmp_path, capsys):
 
 @pytest.mark.parametrize("args,needle", [
     (["run", "{tmp}/missing.npz"], "missing.npz"),
-    (["run", "{bare}", "--mode", "mapping", "--poses", "truth"], "ground truth"),
+    (["run", "{bare}", "--mode", "mapping", "--poses", "truth", "--out", "{tmp}/never"], "ground truth"),
     (["run", "{gen}", "--mode", "slam", "--poses", "truth"], "--poses"),
     (["run", "{gen}", "--config", "{tmp}/nope.toml"], "nope.toml"),
     (["run", "{gen}", "--sigma-px", "0"], "sigma_pixel"),
@@ -94,6 +94,7 @@ def test_bad_input_is_one_line_exit_2(files, tmp_path, capsys, args, needle):
     assert needle in err and "Traceback" not in err
     assert len(err.splitlines()) == 1 or needle.startswith("--")  # argparse adds its usage lines
     assert (tmp_path / "junk.npz").read_text() == "not an npz"  # nothing overwritten
+    assert not (tmp_path / "never").exists()  # no output folder for a run that cannot start
 
 
 def test_bad_config_leaves_previous_outputs_untouched(files, tmp_path, capsys):

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from visslam.cli import argtypes
-from visslam.errors import ConfigError
+from visslam.errors import ConfigError, DatasetError
 from visslam.filter.result import MODES, FilterResult
 from visslam.io.dataset import Dataset
 
@@ -140,7 +140,9 @@ def handle(args: argparse.Namespace) -> int:
         raise ConfigError("--poses applies to --mode mapping only")
     dataset = load_dataset(args.file)
     config = build_config(args, dataset)
-    if args.out is not None:
+    if args.mode == "mapping" and config.poses == "truth" and dataset.ground_truth is None:
+        raise DatasetError(args.file, "gt_world_T_imu", "mapping with --poses truth needs ground truth")
+    if args.out is not None:  # last check before the run: it creates the folder
         prepare_out_dir(args.out)
     bar = Progress(dataset.n_frames, f"{args.mode}", enabled=not args.quiet)
     result = run_filter(dataset, args.mode, config, progress=lambda done, total: bar.advance(done - bar.done))
