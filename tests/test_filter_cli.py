@@ -65,6 +65,7 @@ def test_run_mapping_with_true_poses_and_overrides(files, tmp_path, capsys):
     (["run", "{gen}", "--gate-probability", "1.5"], "gate_probability"),
     (["run", "{tmp}/junk.npz"], "junk.npz"),
     (["run", "{gen}", "--config", "{tmp}/syntax.toml"], "syntax.toml"),
+    (["run", "{gen}", "--config", "{tmp}/binary.toml"], "binary.toml: not a valid TOML file"),
     (["run", "{gen}", "--config", "{tmp}/unknown_noise.toml"], "sigma_q"),
     (["run", "{gen}", "--config", "{tmp}/unknown_option.toml"], "gate"),
     (["run", "{gen}", "--config", "{tmp}/unknown_table.toml"], "extra"),
@@ -78,6 +79,7 @@ def test_run_mapping_with_true_poses_and_overrides(files, tmp_path, capsys):
 def test_bad_input_is_one_line_exit_2(files, tmp_path, capsys, args, needle):
     gen, bare, _ = files
     (tmp_path / "junk.npz").write_text("not an npz")
+    (tmp_path / "binary.toml").write_bytes(b"\xff\xfe[noise]\n")
     for name, text in [("syntax", "[noise\n"), ("unknown_noise", "[noise]\nsigma_q = 1\n"),
                        ("unknown_option", "[filter]\ngate = 0.9\n"), ("unknown_table", "[extra]\n"),
                        ("quoted", "[filter]\ngate_probability = '0.9'\n"),
