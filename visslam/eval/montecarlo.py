@@ -436,10 +436,16 @@ def format_summary(mc: MonteCarloResult, checks: list[C.ConsistencyCheck]) -> st
         lines.append(f"{f'RPE {L:g} m trans [m]':<22} {stats(mc.rpe_translation_m[:, s])}")
         lines.append(f"{f'RPE {L:g} m rot [deg]':<22} {stats(mc.rpe_rotation_deg[:, s])}")
     lines += ["", f"consistency (alpha = {checks[0].alpha:g})" if checks else "consistency: nothing to test",
-              C.format_checks(checks),
-              "pose rows: ANEES over runs at checkpoints, worst shown, Bonferroni-corrected interval; "
-              "landmark/nis rows: pooled over runs" + (" (nis truncated at the gate)" if mc.gate_probability else "")
-              + "; >q99: share of single values above the chi-square 99% quantile (1% expected)"]
+              C.format_checks(checks)]
+    have = {c.quantity for c in checks}
+    notes = []
+    if have & set(POSE_BLOCKS):
+        notes.append("pose rows: ANEES over runs at checkpoints, worst shown, Bonferroni-corrected interval")
+    if have & {"landmark", "nis"}:
+        gated = "nis" in have and mc.gate_probability is not None
+        notes.append("landmark/nis rows: pooled over runs" + (" (nis truncated at the gate)" if gated else ""))
+    notes.append(">q99: share of single values above the chi-square 99% quantile (1% expected)")
+    lines.append("; ".join(notes))
     return "\n".join(lines)
 
 

@@ -105,8 +105,12 @@ def format_errors(ate: list[metrics.TrajectoryError], rpe: list[metrics.Relative
 def format_evaluation(ev: RunEvaluation) -> str:
     """The one-screen report of ``visslam eval``."""
     cons = C.format_checks(ev.checks)
-    note = ("pose rows: single-run NEES at checkpoints vs chi2(n) (Bonferroni), worst checkpoint shown;"
-            " landmark/nis rows: average of all samples (nis truncated at the gate);"
-            " >q99: share of single values above the chi-square 99% quantile (1% expected)")
+    have = {c.quantity for c in ev.checks}
+    notes = []
+    if have & set(POSE_DOF):
+        notes.append("pose rows: single-run NEES at checkpoints vs chi2(n) (Bonferroni), worst checkpoint shown")
+    if have & {"landmark", "nis"}:
+        notes.append("landmark/nis rows: average of all samples" + (" (nis truncated at the gate)" if "nis" in have else ""))
+    notes.append(">q99: share of single values above the chi-square 99% quantile (1% expected)")
     return "\n".join([format_errors([ev.ate, ev.ate_aligned], ev.rpe, ev.map), "", "consistency (alpha = "
-                      f"{ev.checks[0].alpha:g})" if ev.checks else "consistency", cons, note])
+                      f"{ev.checks[0].alpha:g})" if ev.checks else "consistency", cons, "; ".join(notes)])
