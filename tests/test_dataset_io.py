@@ -124,6 +124,11 @@ def test_missing_file(tmp_path):
         load_dataset(tmp_path / "absent.npz")
 
 
+def test_directory_is_not_a_file(tmp_path):
+    with pytest.raises(DatasetError, match="is a directory"):
+        load_dataset(tmp_path)
+
+
 def test_valid_files_of_both_formats_load(tmp_path):
     for fmt in "AB":
         ds = load_dataset(write(tmp_path / f"ok{fmt}.npz", valid_arrays(fmt)))

@@ -178,6 +178,8 @@ def load_dataset(path: str | os.PathLike[str]) -> Dataset:
         non-rigid extrinsic, or a member that would need pickle.
     """
     p = Path(path)
+    if p.is_dir():
+        raise DatasetError(p, None, "is a directory, not an npz file")
     if not p.is_file():
         raise DatasetError(p, None, "no such file")
     if not zipfile.is_zipfile(p):
