@@ -51,6 +51,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except VisslamError as exc:
         print(f"visslam {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except OSError as exc:  # an output path the user named cannot be created or written
+        print(f"visslam {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
         print(f"visslam {args.command}: interrupted", file=sys.stderr)
         return 130
