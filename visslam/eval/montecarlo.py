@@ -12,13 +12,11 @@ returns only small arrays (NEES series, NIS, error summaries), never datasets.
 
 from __future__ import annotations
 
-import logging
 import math
 import os
 import time
 import tomllib
-from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -30,6 +28,7 @@ from numpy.typing import NDArray
 from visslam.errors import ConfigError, VisslamError
 from visslam.eval import consistency as C
 from visslam.eval import metrics
+from visslam.eval.executors import map_dask, map_local
 from visslam.eval.progress import Progress
 from visslam.eval.run_eval import POSE_DOF, pose_nees_blocks
 from visslam.filter.config import FilterConfig
@@ -41,7 +40,6 @@ GENERATOR_GROUP = "visslam.generators"
 POSE_BLOCKS = tuple(POSE_DOF)  # ("pose", "position", "rotation")
 DEFAULT_SEGMENTS_M = (10.0, 20.0, 50.0)
 # BLAS threads per worker process: the runs are the parallelism; threads would oversubscribe.
-_THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 class MonteCarloError(VisslamError):
@@ -281,68 +279,6 @@ def _stack(outcomes: list[RunOutcome], task0: RunTask, scenario_seed_: int, wall
     )
 
 
-def _local(tasks: list[RunTask], workers: int) -> Iterator[RunOutcome]:
-    if workers == 1:  # in-process: no pickling, and test monkeypatches apply
-        for t in tasks:
-            yield simulate_and_filter(t)
-        return
-    import multiprocessing
-
-    saved = {k: os.environ.get(k) for k in _THREAD_ENV}
-    os.environ.update({k: "1" for k in _THREAD_ENV})  # inherited by the fresh interpreters
-    try:
-        # forkserver: workers start from a clean interpreter (single-threaded BLAS), not a
-        # copy of a parent that may hold threads or large arrays
-        ctx = multiprocessing.get_context("forkserver")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = [pool.submit(simulate_and_filter, t) for t in tasks]
-            try:
-                for fut in as_completed(futures):
-                    yield fut.result()
-            except BaseException:  # first failure (or Ctrl-C): do not start the remaining runs
-                pool.shutdown(wait=True, cancel_futures=True)
-                raise
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
-def _dask(tasks: list[RunTask], address: str, workers: int) -> Iterator[RunOutcome]:
-    try:
-        from dask.distributed import Client, LocalCluster
-        from dask.distributed import as_completed as dask_completed
-    except ImportError:
-        raise ConfigError("--dask needs dask.distributed, an optional extra: pip install 'visslam[dask]'") from None
-    cluster = None
-    try:
-        if address == "local":
-            # silence_logs: a failed run is reported once, as one line, not also as the
-            # worker's logged traceback
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, env={k: "1" for k in _THREAD_ENV},
-                                   silence_logs=logging.CRITICAL)
-            client = Client(cluster)
-        else:
-            client = Client(address, timeout="20s")
-    except OSError as exc:
-        raise ConfigError(f"--dask {address}: cannot connect ({exc})") from None
-    try:
-        futures = client.map(simulate_and_filter, tasks, pure=False)
-        try:
-            for fut in dask_completed(futures):
-                yield fut.result()
-        except BaseException:
-            client.cancel(futures)
-            raise
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-
-
 def run_montecarlo(scenario_path: str | os.PathLike[str], runs: int, mode: str,
                    config: FilterConfig | None = None, *, noise_overrides: dict[str, Any] | None = None,
                    workers: int | None = None,
@@ -386,7 +322,8 @@ def run_montecarlo(scenario_path: str | os.PathLike[str], runs: int, mode: str,
              for i, s in enumerate(run_seeds(seed0, runs))]
     bar = Progress(runs, f"montecarlo {mode}", enabled=progress)
     t0 = time.perf_counter()
-    source = _local(tasks, min(workers, runs)) if dask is None else _dask(tasks, dask, workers)
+    source = (map_local(simulate_and_filter, tasks, min(workers, runs)) if dask is None
+              else map_dask(simulate_and_filter, tasks, dask, workers))
     outcomes = []
     for outcome in source:
         outcomes.append(outcome)
