@@ -134,7 +134,6 @@ def handle(args: argparse.Namespace) -> int:
     from visslam.filter.run import initial_pose, run_filter
     from visslam.io.npz import load_dataset
     from visslam.io.results import save_result, save_tum
-    from visslam.plot.topview import save_topview
 
     if args.poses == "truth" and args.mode != "mapping":
         raise ConfigError("--poses applies to --mode mapping only")
@@ -152,6 +151,8 @@ def handle(args: argparse.Namespace) -> int:
     dr = dead_reckoning(initial_pose(dataset), dataset.twists_imu, dataset.tau_s)
     gt = dataset.ground_truth
     if args.out is not None:
+        from visslam.plot.topview import save_topview  # matplotlib only when a plot is wanted
+
         try:  # each file is written atomically; a failure (e.g. disk full) is one line, never a traceback
             save_result(result, args.out / "results.npz")
             save_tum(args.out / "trajectory.tum", result.timestamps_s, result.world_T_imu)

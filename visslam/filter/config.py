@@ -7,7 +7,7 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Literal
 
-from scipy.stats import chi2
+from scipy.special import chdtri  # chi-square quantile without importing scipy.stats (~1 s)
 
 from visslam.errors import ConfigError
 from visslam.filter.noise import NoiseConfig, noise_overrides_from_toml, read_toml
@@ -69,7 +69,8 @@ class FilterConfig:
     @property
     def gate_threshold(self) -> float:
         """NIS threshold: the chi-square (4 dof) quantile at ``gate_probability`` (inf at 1)."""
-        return float(chi2.ppf(self.gate_probability, 4)) if self.gate_probability < 1.0 else float("inf")
+        # chi2.ppf(g, 4) = chdtri(4, 1 - g), the upper-tail inverse
+        return float(chdtri(4, 1.0 - self.gate_probability)) if self.gate_probability < 1.0 else float("inf")
 
     def with_options(self, options: Mapping[str, Any], source: str) -> FilterConfig:
         """A copy with top-level options replaced, naming ``source`` on unknown fields."""
