@@ -7,15 +7,14 @@ stderr and exit status 2, never a traceback.
 from __future__ import annotations
 
 import argparse
-import io
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Self, TextIO
 
 from visslam.cli.argtypes import positive_int
 from visslam.errors import VisslamError
+from visslam.progress import Progress
 
 _SEED_MAX = 2**63 - 1  # seeds are stored as int64 in the file
 
@@ -37,49 +36,6 @@ def _check_output(path: str) -> None:
         raise OSError(f"{path}: is a directory (expected an output file name)")
 
 
-class ProgressBar:
-    """A progress callback drawing ``label [#####.....]  50%`` on one line of stderr.
-
-    Call it with the fraction done in [0, 1]; :meth:`close` (also on leaving a ``with``
-    block, even by an exception) ends the line, so an error message or the next command's
-    output never continues the bar's line.
-    """
-
-    def __init__(self, label: str, stream: TextIO | None = None, width: int = 30) -> None:
-        self.label, self.width = label, width
-        self.out = stream or sys.stderr
-        self.open = False  # a drawn line not yet ended by a newline
-        self.last = ""
-
-    def __call__(self, fraction: float) -> None:
-        f = min(max(fraction, 0.0), 1.0)
-        n = round(f * self.width)
-        text = f"{self.label} [{'#' * n}{'.' * (self.width - n)}] {100 * f:3.0f}%"
-        if text != self.last:  # redraw only on change: logs of a redirected stderr stay short
-            self.out.write("\r" + text)
-            self.out.flush()
-            self.open, self.last = True, text
-
-    def note(self, text: str) -> None:
-        """Append ``text`` to the current line (e.g. the step after the bar is full)."""
-        self.out.write(text)
-        self.out.flush()
-        self.open = True
-
-    def close(self) -> None:
-        """End the bar's line if one is drawn (idempotent)."""
-        if self.open:
-            self.out.write("\n")
-            self.out.flush()
-            self.open = False
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
 def _generate(args: argparse.Namespace) -> int:
     from simgen.generate import generate
     from simgen.scenario import load_scenario
@@ -88,9 +44,9 @@ def _generate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     _check_output(args.output)
     fmt = (args.format or scenario.output.format).upper()
-    with ProgressBar("generate", stream=io.StringIO() if args.quiet else None) as bar:
+    with Progress(100, "generate", enabled=not args.quiet, counts=False) as bar:
         dataset = generate(scenario, args.seed, map_seed=args.map_seed, progress=bar)
-        bar.note(f", writing {args.output}")
+        bar.note(f"writing {args.output}")
         path = save_dataset(dataset, args.output, format=fmt)
     o = dataset.observations
     print(

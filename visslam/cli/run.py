@@ -129,11 +129,11 @@ def prepare_out_dir(out: Path) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from visslam.eval.progress import Progress
     from visslam.filter.predict import dead_reckoning
     from visslam.filter.run import initial_pose, run_filter
     from visslam.io.npz import load_dataset
     from visslam.io.results import save_result, save_tum
+    from visslam.progress import Progress
 
     if args.poses == "truth" and args.mode != "mapping":
         raise ConfigError("--poses applies to --mode mapping only")
@@ -143,9 +143,8 @@ def handle(args: argparse.Namespace) -> int:
         raise DatasetError(args.file, "gt_world_T_imu", "mapping with --poses truth needs ground truth")
     if args.out is not None:  # last check before the run: it creates the folder
         prepare_out_dir(args.out)
-    bar = Progress(dataset.n_frames, f"{args.mode}", enabled=not args.quiet)
-    result = run_filter(dataset, args.mode, config, progress=lambda done, total: bar.advance(done - bar.done))
-    bar.close()
+    with Progress(dataset.n_frames, args.mode, enabled=not args.quiet) as bar:
+        result = run_filter(dataset, args.mode, config, progress=lambda done, total: bar.update(done))
     if config.fix_extrinsic == "auto":
         print(f"visslam run: extrinsic {result.info['fix_extrinsic']}", file=sys.stderr)
     dr = dead_reckoning(initial_pose(dataset), dataset.twists_imu, dataset.tau_s)

@@ -29,12 +29,12 @@ from visslam.errors import ConfigError, VisslamError
 from visslam.eval import consistency as C
 from visslam.eval import metrics
 from visslam.eval.executors import map_dask, map_local
-from visslam.eval.progress import Progress
 from visslam.eval.run_eval import POSE_DOF, pose_nees_blocks
 from visslam.filter.config import FilterConfig
 from visslam.filter.noise import NoiseConfig, from_dataset
 from visslam.filter.result import MODES
 from visslam.io.atomic import atomic_write
+from visslam.progress import Progress
 
 GENERATOR_GROUP = "visslam.generators"
 POSE_BLOCKS = tuple(POSE_DOF)  # ("pose", "position", "rotation")
@@ -320,15 +320,14 @@ def run_montecarlo(scenario_path: str | os.PathLike[str], runs: int, mode: str,
     overrides = tuple(sorted((noise_overrides or {}).items()))
     tasks = [RunTask(i, path, s, map_seed, mode, config, generator, overrides, w_scale, v_scale, tuple(segments_m))
              for i, s in enumerate(run_seeds(seed0, runs))]
-    bar = Progress(runs, f"montecarlo {mode}", enabled=progress)
     t0 = time.perf_counter()
     source = (map_local(simulate_and_filter, tasks, min(workers, runs)) if dask is None
               else map_dask(simulate_and_filter, tasks, dask, workers))
     outcomes = []
-    for outcome in source:
-        outcomes.append(outcome)
-        bar.advance()
-    bar.close()
+    with Progress(runs, f"montecarlo {mode}", enabled=progress) as bar:
+        for outcome in source:
+            outcomes.append(outcome)
+            bar.advance()
     wall = time.perf_counter() - t0
     gate = config.gate_probability if config.gate_probability < 1.0 else None
     info = {"workers": str(workers), "executor": "local" if dask is None else f"dask {dask}",

@@ -48,7 +48,7 @@ class Observations:
 
     @classmethod
     def from_arrays(cls, frame: NDArray, landmark: NDArray, z_px: NDArray,
-                    n_frames: int, n_landmarks: int) -> "Observations":
+                    n_frames: int, n_landmarks: int) -> Observations:
         """Build from unsorted (P,) frame, (P,) landmark and (P, 4) pixel arrays."""
         frame = np.asarray(frame, dtype=np.int64)
         landmark = np.asarray(landmark, dtype=np.int64)
@@ -65,7 +65,7 @@ class Observations:
         )
 
     @classmethod
-    def from_dense(cls, features: NDArray) -> "Observations":
+    def from_dense(cls, features: NDArray) -> Observations:
         """From the course's dense (4, M, N) array with ``-1`` where unobserved."""
         features = np.asarray(features, dtype=np.float64)
         observed = np.all(features != -1.0, axis=0)

@@ -18,8 +18,8 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from visslam.errors import DatasetError
-from visslam.io.atomic import atomic_write
 from visslam.filter.result import FilterResult
+from visslam.io.atomic import atomic_write
 
 # Fields stored with the stacking axis last, as in the course's (4, 4, N) pose arrays.
 _STACK_LAST = {"world_T_imu", "pose_covariance", "m_world", "landmark_covariance"}

@@ -66,8 +66,8 @@ def format_summary(s: DatasetSummary) -> str:
         f"observations    {s.n_observations}",
         f"obs per frame   mean {s.obs_per_frame[0]:.1f}, min {s.obs_per_frame[1]}, max {s.obs_per_frame[2]}",
         f"track length    mean {s.track_length[0]:.1f}, median {s.track_length[1]:.0f}, max {s.track_length[2]} frames",
-        f"disparity       median {s.disparity_px[0]:.2f} px, min {s.disparity_px[1]:.2f}, max {s.disparity_px[2]:.2f}; "
-        f"<= 0 in {100 * s.disparity_nonpositive_fraction:.1f} % of observations",
+        (f"disparity       median {s.disparity_px[0]:.2f} px, min {s.disparity_px[1]:.2f}, max {s.disparity_px[2]:.2f}; "
+        f"<= 0 in {100 * s.disparity_nonpositive_fraction:.1f} % of observations"),
         f"mean speed      {s.mean_speed_mps:.2f} m/s",
         f"ground truth    {'yes' if s.has_ground_truth else 'no'}",
     ]
