@@ -35,6 +35,10 @@ class FilterConfig:
     initial_pose_sigma : std of the initial pose error (m and rad) in predict and SLAM; the
         first pose defines the world frame, so the default is a tiny value that only keeps
         the covariance positive definite
+    variant : SLAM filter variant, "ekf", "fej" or "iekf" (:mod:`visslam.filter.variants`);
+        predict and mapping are the same for every variant
+    covariance_update : form of the joint update's covariance, "symmetric" (Cholesky,
+        ``P - (L^-1 C')'(L^-1 C')``) or "joseph"; equal in exact arithmetic
     """
 
     noise: NoiseConfig = field(default_factory=NoiseConfig)
@@ -44,6 +48,8 @@ class FilterConfig:
     fix_extrinsic: ExtrinsicFix = "none"
     poses: PoseSource = "deadreckoning"
     initial_pose_sigma: float = 1e-6
+    variant: str = "ekf"
+    covariance_update: str = "symmetric"
 
     def __post_init__(self) -> None:
         for name in ("gate_probability", "min_disparity_px", "min_depth_m", "initial_pose_sigma"):
@@ -63,6 +69,12 @@ class FilterConfig:
             raise ConfigError(f"fix_extrinsic must be none, flip or auto, got {self.fix_extrinsic!r}")
         if self.poses not in ("deadreckoning", "truth"):
             raise ConfigError(f"poses must be deadreckoning or truth, got {self.poses!r}")
+        from visslam.filter.variants import VARIANTS
+
+        if not isinstance(self.variant, str) or self.variant not in VARIANTS:
+            raise ConfigError(f"filter variant must be one of {', '.join(VARIANTS)}, got {self.variant!r}")
+        if not isinstance(self.covariance_update, str) or self.covariance_update not in ("symmetric", "joseph"):
+            raise ConfigError(f"covariance_update must be symmetric or joseph, got {self.covariance_update!r}")
         if not self.initial_pose_sigma >= 0.0:
             raise ConfigError(f"initial_pose_sigma must be >= 0, got {self.initial_pose_sigma}")
 
@@ -98,6 +110,7 @@ def load_config(path: str | Path, base: FilterConfig) -> FilterConfig:
         [filter]
         gate_probability = 0.999
         min_disparity_px = 1.0
+        variant = "iekf"                   # ekf, fej or iekf
     """
     doc = read_toml(path)
     unknown = set(doc) - {"noise", "filter"}

@@ -87,6 +87,7 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
     info = {"noise": config.noise.describe(), "fix_extrinsic": fix_info,
             "gate_probability": f"{config.gate_probability:g}", "min_disparity_px": f"{config.min_disparity_px:g}",
             "initial_pose": "ground truth frame 0" if dataset.ground_truth is not None else "identity",
+            "filter": config.variant, "covariance_update": config.covariance_update,
             "fix_extrinsic_s": f"{t_start - t_fix:.3f}"}
 
     if mode == "predict" or (mode == "mapping" and config.poses == "deadreckoning"):
@@ -138,7 +139,7 @@ def _loop(flt: MappingFilter | SlamFilter, mode: str, poses: NDArray, pose_cov: 
         flt.step(k)
         if mode == "slam":
             poses[k] = flt.state.world_T_imu
-            pose_cov[k] = flt.state.P[:6, :6]
+            pose_cov[k] = flt.pose_covariance()
         frame_time[k] = time.perf_counter() - t0
         if progress and (k % every == 0 or k == N - 1):
             progress(k + 1, N)

@@ -4,6 +4,10 @@ Per frame k: predict with twist k-1; marginalize landmarks whose track ended (th
 says when: a column's last observed frame); update with the observations of landmarks in
 the state (one batched, gated update); then initialize the newly seen landmarks from the
 updated pose. The observation that initializes a landmark is not used as an update.
+
+The loop is the same for every filter variant; the variant (a component, chosen by
+``config.variant`` or passed in) does the predict, update, initialize and marginalize steps
+and converts its covariance to the harness's convention.
 """
 
 from __future__ import annotations
@@ -12,10 +16,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visslam.filter.config import FilterConfig
-from visslam.filter.initialize import augment, triangulate_new
-from visslam.filter.predict import predict_joint_covariance, predict_mean
 from visslam.filter.state import JointState
-from visslam.filter.update import in_front, joint_update, usable
+from visslam.filter.update import in_front, usable
+from visslam.filter.variants import SlamVariant, get_variant
 from visslam.io.dataset import Dataset
 
 
@@ -62,12 +65,15 @@ class SlamFilter:
     landmark_covariance : (M, 3, 3) marginal covariances at marginalization
     initialized : (M,) bool
     counts : FrameCounts
+    variant : the SlamVariant component
     """
 
-    def __init__(self, dataset: Dataset, config: FilterConfig, world_T_imu0: NDArray[np.float64]) -> None:
+    def __init__(self, dataset: Dataset, config: FilterConfig, world_T_imu0: NDArray[np.float64],
+                 variant: SlamVariant | None = None) -> None:
         self.ds, self.cfg = dataset, config
+        self.variant = get_variant(config.variant) if variant is None else variant
         M = dataset.n_landmarks
-        self.state = JointState.initial(world_T_imu0, config.initial_pose_sigma**2 * np.eye(6))
+        self.state = self.variant.start(JointState.initial(world_T_imu0, config.initial_pose_sigma**2 * np.eye(6)))
         self.m_world = np.full((M, 3), np.nan)
         self.landmark_covariance = np.full((M, 3, 3), np.nan)
         self.initialized = np.zeros(M, bool)
@@ -88,20 +94,23 @@ class SlamFilter:
         s = self.state
         ids = s.ids[mask]
         self.m_world[ids] = s.m_world[mask]
-        self.landmark_covariance[ids] = s.landmark_covariances()[mask]
+        self.landmark_covariance[ids] = self.variant.landmark_covariances(s)[mask]
+
+    def pose_covariance(self) -> NDArray[np.float64]:
+        """(6, 6) current pose covariance in the harness's convention ``T_true = mu exp(xi^)``."""
+        return self.variant.pose_covariance(self.state)
 
     def step(self, k: int) -> None:
         """Process frame k (prediction from frame k-1 first when k > 0)."""
-        cfg, s = self.cfg, self.state
+        cfg, s, var = self.cfg, self.state, self.variant
         if k > 0:
             u, tau = self._twists[k - 1], float(self._tau[k - 1])
-            s = JointState(predict_mean(s.world_T_imu, u, tau), s.ids, s.m_world,
-                           predict_joint_covariance(s.P, u, tau, cfg.noise.process_noise(tau)))
+            s = var.predict(s, u, tau, cfg.noise.process_noise(tau))
             self.state = s
         ended = self._last[s.ids] < k
         if np.any(ended):
             self._store(ended)
-            self._set_state(s.keep(~ended))
+            self._set_state(var.marginalize(s, ~ended))
             s = self.state
 
         lm, z = self.ds.observations.at_frame(k)
@@ -113,9 +122,7 @@ class SlamFilter:
         self.counts.n_skipped[k] = int(np.count_nonzero(~ok) + np.count_nonzero(~front))
 
         if upd.size:
-            mu, m, P, out = joint_update(self.ds.camera, s.world_T_imu, s.m_world, s.P, slot[upd], z[upd],
-                                         self._v, self._gate)
-            s = JointState(mu, s.ids, m, P)
+            s, out = var.update(self.ds.camera, s, slot[upd], z[upd], self._v, self._gate, cfg.covariance_update)
             self.state = s
             self.counts.n_updates[k] = int(np.count_nonzero(out.accepted))
             self.counts.n_rejected[k] = upd.size - self.counts.n_updates[k]
@@ -126,13 +133,11 @@ class SlamFilter:
         self.counts.n_skipped[k] += int(np.count_nonzero(ok & (slot < 0) & known))
         new = np.flatnonzero(ok & (slot < 0) & ~known)
         if new.size:
-            m_new, G_pose, G_z, valid = triangulate_new(self.ds.camera, s.world_T_imu, z[new], cfg.min_disparity_px)
+            s_new, valid = var.initialize(self.ds.camera, s, lm[new], z[new], self._v, cfg.min_disparity_px)
             self.counts.n_skipped[k] += int(np.count_nonzero(~valid))
-            new, m_new, G_pose, G_z = new[valid], m_new[valid], G_pose[valid], G_z[valid]
-            P = augment(s.P, G_pose, G_z, self._v)
-            self._set_state(s.append(lm[new], m_new, P))
-            self.initialized[lm[new]] = True
-            self.counts.n_initialized[k] = new.size
+            self._set_state(s_new)
+            self.initialized[lm[new[valid]]] = True
+            self.counts.n_initialized[k] = int(np.count_nonzero(valid))
 
     def finish(self) -> None:
         """Store the landmarks still active at the end into the map."""

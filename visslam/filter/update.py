@@ -1,9 +1,11 @@
-"""Stereo EKF updates: batched innovations, per-landmark chi-square gate, Joseph form.
+"""Stereo EKF updates: batched innovations, per-landmark chi-square gate, covariance forms.
 
-Two variants share the gate: the joint update of pose + active landmarks (SLAM) and the
-independent 3x3 landmark updates with the pose held fixed (mapping). The Joseph form
-``P = (I - K H) P (I - K H)' + K V K'`` is used because it stays symmetric positive
-semi-definite under round-off and for any gain, which the short form ``(I - K H) P`` does not.
+Two updates share the gate: the joint update of pose + active landmarks (SLAM; every filter
+variant calls :func:`gated_joint_update` with its own Jacobians) and the independent 3x3
+landmark updates with the pose held fixed (mapping). Mapping uses the Joseph form
+``P = (I - K H) P (I - K H)' + K V K'`` because it stays symmetric positive semi-definite under
+round-off and for any gain, which the short form ``(I - K H) P`` does not; the joint update
+offers it as an option beside the cheaper symmetric Cholesky form.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from visslam.core import se3
-from visslam.core.stereo import StereoCamera, camera_points, observation_jacobians
+from visslam.core.stereo import StereoCamera, camera_points, observation_jacobians, observe
 
 
 def usable(z: NDArray[np.float64], min_disparity_px: float) -> NDArray[np.bool_]:
@@ -99,42 +101,68 @@ class UpdateOutcome:
     nis: NDArray[np.float64]
 
 
-def joint_update(
-    camera: StereoCamera,
-    mu: NDArray[np.float64],
-    m_world: NDArray[np.float64],
-    P: NDArray[np.float64],
-    slots: NDArray[np.int64],
-    z: NDArray[np.float64],
-    pixel_variance: NDArray[np.float64],
-    gate_threshold: float,
-) -> tuple[NDArray, NDArray, NDArray, UpdateOutcome]:
-    """One batched EKF update of the joint state ``[pose; landmarks]`` with L observations.
+COVARIANCE_FORMS = ("symmetric", "joseph")
 
-    The vL and vR rows are first fused into one (exact, see :func:`fuse_rows`). ``H`` is block
-    sparse (each row block touches the pose and one landmark), so ``P H'`` and ``H P H'`` are
-    formed block-wise; only the gain and the Joseph form are dense.
+
+def fused_innovation(
+    z: NDArray[np.float64], z_hat: NDArray[np.float64], H_pose: NDArray[np.float64], H_lm: NDArray[np.float64],
+    pixel_variance: NDArray[np.float64],
+) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
+    """Innovations and Jacobians of ``[uL, v, uR]`` after fusing the rows (see :func:`fuse_rows`).
 
     Parameters
     ----------
-    camera : StereoCamera
-    mu : (4, 4) pose mean
-    m_world : (A, 3) active landmark means
-    P : (6 + 3A, 6 + 3A) joint covariance
-    slots : (L,) distinct indices into the active landmarks, one per observation
-    z : (L, 4) observations
-    pixel_variance : (4,) diagonal of V
-    gate_threshold : NIS bound of the per-landmark gate
+    z, z_hat : (L, 4) observed and predicted ``[uL, vL, uR, vR]``
+    H_pose : (L, 4, 6), H_lm : (L, 4, 3) Jacobians of z_hat; rows vL and vR are identical
+    pixel_variance : (4,)
 
     Returns
     -------
-    mu : (4, 4), m_world : (A, 3), P : (6 + 3A, 6 + 3A) new arrays, and an UpdateOutcome
+    r : (L, 3), H_pose : (L, 3, 6), H_lm : (L, 3, 3), var3 : (3,), nis_row : (L,)
+    """
+    z3, var3, nis_row = fuse_rows(z, pixel_variance)
+    return z3 - z_hat[:, :3], H_pose[:, :3], H_lm[:, :3], var3, nis_row
+
+
+def gated_joint_update(
+    P: NDArray[np.float64],
+    r: NDArray[np.float64],
+    H_pose: NDArray[np.float64],
+    H_lm: NDArray[np.float64],
+    slots: NDArray[np.int64],
+    var3: NDArray[np.float64],
+    nis_row: NDArray[np.float64],
+    gate_threshold: float,
+    covariance_form: str = "symmetric",
+) -> tuple[NDArray | None, NDArray, UpdateOutcome]:
+    """The gated, batched Kalman update of a joint state ``[pose (6); landmarks (3A)]``.
+
+    ``H`` is block sparse (each 3-row block touches the pose and one landmark), so ``C = P H'``
+    and ``S = H P H' + V`` are formed block-wise. Each landmark is gated on its 4-dof NIS (the
+    fused 3-row part plus ``nis_row``); the accepted ones form one update.
+
+    Two covariance forms, equal in exact arithmetic:
+
+    - "symmetric": ``P - (L^-1 C')' (L^-1 C')`` with ``S = L L'`` (Cholesky): symmetric by
+      construction and about a quarter of the flops of Joseph (no dense n x n products);
+    - "joseph": ``(I - K H) P (I - K H)' + K V K'``, which stays positive semi-definite under
+      round-off for any gain; the reference form.
+
+    Parameters
+    ----------
+    P : (n, n) joint covariance, n = 6 + 3A
+    r : (L, 3) innovations, H_pose : (L, 3, 6), H_lm : (L, 3, 3)
+    slots : (L,) distinct landmark positions in the state
+    var3 : (3,) variances of the rows, nis_row : (L,) the row-difference NIS part
+    gate_threshold : 4-dof NIS bound
+    covariance_form : "symmetric" or "joseph"
+
+    Returns
+    -------
+    dx : (n,) correction ``K r`` (None when nothing was accepted or the update failed),
+    P : (n, n) new array (the input when dx is None), UpdateOutcome
     """
     n, L = P.shape[0], slots.shape[0]
-    z_hat, H4_pose, H4_lm = observation_jacobians(camera, mu, m_world[slots])
-    z3, var3, nis_row = fuse_rows(z, pixel_variance)
-    r = z3 - z_hat[:, :3]  # (L, 3) innovations of [uL, v, uR]
-    H_pose, H_lm = H4_pose[:, :3], H4_lm[:, :3]  # rows of vL and vR are identical: keep one
     cols = 6 + 3 * slots[:, None] + np.arange(3)  # (L, 3) state columns of each landmark
     d = 3  # rows per observation
 
@@ -152,34 +180,83 @@ def joint_update(
     accept = np.isfinite(nis) & (nis <= gate_threshold)
     a = np.flatnonzero(accept)
     if a.size == 0:
-        return mu, m_world, P, UpdateOutcome(accept, nis)
+        return None, P, UpdateOutcome(accept, nis)
     if a.size == L:  # the usual case: no copies
         S_a, C_a = S, C
     else:
         rows = (d * a[:, None] + np.arange(d)).ravel()
         S_a, C_a = S[np.ix_(rows, rows)], C[:, rows]
-    try:
-        factor = scipy.linalg.cho_factor(S_a, overwrite_a=True, check_finite=False)  # S_a is ours
+    rejected = UpdateOutcome(np.zeros(L, bool), nis)
+    try:  # S = L L'; S_a is ours to overwrite
+        L_S = scipy.linalg.cholesky(S_a, lower=True, overwrite_a=True, check_finite=False)
     except (np.linalg.LinAlgError, ValueError):  # numerically indefinite S: skip the update
-        return mu, m_world, P, UpdateOutcome(np.zeros(L, bool), nis)
-    K = scipy.linalg.cho_solve(factor, C_a.T, check_finite=False).T  # K = P H' S^-1 (n, 3La)
-    dx = K @ r[a].ravel()
+        return None, P, rejected
+    if not np.all(np.isfinite(L_S)):
+        return None, P, rejected
+    B = scipy.linalg.solve_triangular(L_S, C_a.T, lower=True, check_finite=False)  # B = L^-1 C' (3La, n)
+    dx = B.T @ scipy.linalg.solve_triangular(L_S, r[a].ravel(), lower=True, check_finite=False)  # K r = C S^-1 r
 
-    La = a.size
-    KH = np.zeros((n, n))
-    KH[:, :6] = K @ H_pose[a].reshape(d * La, 6)
-    KH[:, cols[a].ravel()] = np.matmul(K.reshape(n, La, d).transpose(1, 0, 2), H_lm[a]).transpose(1, 0, 2).reshape(n, 3 * La)
-    A = np.negative(KH, out=KH)
-    A[np.diag_indices(n)] += 1.0  # A = I - K H, in place
-    K_w = K * np.sqrt(np.tile(var3, La))  # K V^(1/2): K V K' = K_w K_w' (a symmetric product)
-    P_new = (A @ P) @ A.T + K_w @ K_w.T  # P = (I-KH) P (I-KH)' + K V K' (Joseph)
+    if covariance_form == "symmetric":
+        P_new = P - B.T @ B  # P = P - K S K' = P - (L^-1 C')' (L^-1 C')
+    elif covariance_form == "joseph":
+        La = a.size
+        K = scipy.linalg.solve_triangular(L_S, B, lower=True, trans="T", check_finite=False).T  # K = C S^-1
+        KH = np.zeros((n, n))
+        KH[:, :6] = K @ H_pose[a].reshape(d * La, 6)
+        KH[:, cols[a].ravel()] = np.matmul(K.reshape(n, La, d).transpose(1, 0, 2), H_lm[a]).transpose(1, 0, 2).reshape(n, 3 * La)
+        A = np.negative(KH, out=KH)
+        A[np.diag_indices(n)] += 1.0  # A = I - K H, in place
+        K_w = K * np.sqrt(np.tile(var3, La))  # K V^(1/2): K V K' = K_w K_w' (a symmetric product)
+        P_new = (A @ P) @ A.T + K_w @ K_w.T  # P = (I-KH) P (I-KH)' + K V K' (Joseph)
+    else:
+        raise ValueError(f"covariance_form must be one of {COVARIANCE_FORMS}, got {covariance_form!r}")
     P_new = 0.5 * (P_new + P_new.T)
 
     if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(P_new))):  # never let NaN/Inf in
-        return mu, m_world, P, UpdateOutcome(np.zeros(L, bool), nis)
+        return None, P, rejected
+    return dx, P_new, UpdateOutcome(accept, nis)
+
+
+def joint_update(
+    camera: StereoCamera,
+    mu: NDArray[np.float64],
+    m_world: NDArray[np.float64],
+    P: NDArray[np.float64],
+    slots: NDArray[np.int64],
+    z: NDArray[np.float64],
+    pixel_variance: NDArray[np.float64],
+    gate_threshold: float,
+    covariance_form: str = "symmetric",
+) -> tuple[NDArray, NDArray, NDArray, UpdateOutcome]:
+    """One batched update of the standard EKF's joint state ``[pose; landmarks]`` with L observations.
+
+    Jacobians at the current means, right-perturbation pose error; the vL and vR rows are
+    fused first (exact, see :func:`fuse_rows`); see :func:`gated_joint_update`.
+
+    Parameters
+    ----------
+    camera : StereoCamera
+    mu : (4, 4) pose mean
+    m_world : (A, 3) active landmark means
+    P : (6 + 3A, 6 + 3A) joint covariance
+    slots : (L,) distinct indices into the active landmarks, one per observation
+    z : (L, 4) observations
+    pixel_variance : (4,) diagonal of V
+    gate_threshold : NIS bound of the per-landmark gate
+    covariance_form : "symmetric" (default) or "joseph"
+
+    Returns
+    -------
+    mu : (4, 4), m_world : (A, 3), P : (6 + 3A, 6 + 3A) new arrays, and an UpdateOutcome
+    """
+    z_hat, H4_pose, H4_lm = observation_jacobians(camera, mu, m_world[slots])
+    r, H_pose, H_lm, var3, nis_row = fused_innovation(z, z_hat, H4_pose, H4_lm, pixel_variance)
+    dx, P_new, out = gated_joint_update(P, r, H_pose, H_lm, slots, var3, nis_row, gate_threshold, covariance_form)
+    if dx is None:
+        return mu, m_world, P, out
     mu_new = mu @ se3.exp(dx[:6])  # mu = mu exp((K r)^)
     m_new = m_world + dx[6:].reshape(-1, 3)  # landmarks are additive
-    return mu_new, m_new, P_new, UpdateOutcome(accept, nis)
+    return mu_new, m_new, P_new, out
 
 
 def landmark_update(

@@ -1,0 +1,37 @@
+"""SLAM filter variants: one interface, chosen by name (``--filter``, ``[filter] variant``).
+
+==========  ===============================================================================
+``ekf``     the standard EKF of the course: right-perturbation pose error, Jacobians at the
+            current estimates (:mod:`.ekf`)
+``fej``     the same chart with first-estimate Jacobians: every Jacobian of a landmark at its
+            first estimate, propagation at the predicted (pre-update) poses (:mod:`.fej`)
+``iekf``    the right-invariant EKF on SE_{1+K}(3): error ``eta = X X_hat^-1`` over the pose and
+            the active landmarks (:mod:`.iekf`)
+==========  ===============================================================================
+
+Every variant reports covariances in the harness's convention (pose: ``T_true = mu exp(xi^)``;
+landmarks: ``m_true = m + e``), so NEES, plots and Monte Carlo treat them alike. Predict and
+mapping modes are the same for every variant: they differ only in SLAM.
+"""
+
+from __future__ import annotations
+
+from visslam.errors import ConfigError
+from visslam.filter.variants.base import SlamVariant
+from visslam.filter.variants.ekf import StandardEKF
+from visslam.filter.variants.fej import FirstEstimateEKF
+from visslam.filter.variants.iekf import RightInvariantEKF
+
+VARIANTS: dict[str, type[SlamVariant]] = {"ekf": StandardEKF, "fej": FirstEstimateEKF, "iekf": RightInvariantEKF}
+DEFAULT_VARIANT = "ekf"
+
+
+def get_variant(name: str) -> SlamVariant:
+    """A new variant component by name ("ekf", "fej", "iekf")."""
+    try:
+        return VARIANTS[name]()
+    except (KeyError, TypeError):
+        raise ConfigError(f"filter must be one of {', '.join(VARIANTS)}, got {name!r}") from None
+
+
+__all__ = ["VARIANTS", "DEFAULT_VARIANT", "SlamVariant", "get_variant"]

@@ -1,0 +1,111 @@
+"""The interface every SLAM filter variant implements, and the update loop they share.
+
+A variant owns the meaning of the error (its chart): how the covariance propagates, which
+Jacobians the update uses, how a correction is applied to the mean, how a new landmark's
+covariance is attached, and how its covariance converts to the harness's convention. The
+frame loop (:class:`visslam.filter.slam.SlamFilter`), the gate and the covariance algebra
+(:func:`visslam.filter.update.gated_joint_update`) are shared.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+from numpy.typing import NDArray
+
+from visslam.core.stereo import StereoCamera
+from visslam.filter import update as _update
+from visslam.filter.initialize import augment
+from visslam.filter.state import JointState
+
+
+class SlamVariant(ABC):
+    """A filter variant: predict, update, initialize, marginalize, covariance conversion.
+
+    All methods are pure: they return new states and never modify their arguments.
+    """
+
+    name: str = ""
+
+    # --- per variant -------------------------------------------------------------------
+    @abstractmethod
+    def predict(self, state: JointState, u: NDArray[np.float64], tau: float, W: NDArray[np.float64]) -> JointState:
+        """Propagate with twist ``u`` (6,) over ``tau`` s; mean ``mu exp(tau u^)``; W (6, 6) the
+        covariance of the body-frame twist noise ``T_{k+1} = T_k exp(tau u^) exp(w^)``."""
+
+    @abstractmethod
+    def pose_transition(self, state: JointState, u: NDArray[np.float64], tau: float) -> NDArray[np.float64]:
+        """(6, 6) error transition of the pose block that :meth:`predict` applies (landmark
+        blocks are the identity for every variant here); for the observability analysis."""
+
+    @abstractmethod
+    def observation_model(
+        self, camera: StereoCamera, state: JointState, slots: NDArray[np.int64]
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """Predicted observations at the current means and the Jacobians the update uses.
+
+        Returns
+        -------
+        z_hat : (L, 4), H_pose : (L, 4, 6), H_lm : (L, 4, 3) (w.r.t. each landmark's own error)
+        """
+
+    @abstractmethod
+    def correct(self, state: JointState, dx: NDArray[np.float64], P: NDArray[np.float64]) -> JointState:
+        """Apply the correction ``dx`` (6 + 3A,) to the mean, with the new covariance P."""
+
+    @abstractmethod
+    def initialization_jacobians(
+        self, camera: StereoCamera, state: JointState, z: NDArray[np.float64], min_disparity_px: float
+    ) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray | None]:
+        """Triangulate L new landmarks from the current pose.
+
+        Returns
+        -------
+        m_world : (L, 3) means, G_pose : (L, 3, 6) new landmark error w.r.t. the pose error,
+        G_z : (L, 3, 4) w.r.t. the observation, valid : (L,) bool, m_lin : (L, 3) linearization
+        points to store (None when the variant keeps none)
+        """
+
+    @abstractmethod
+    def pose_covariance(self, state: JointState) -> NDArray[np.float64]:
+        """(6, 6) pose covariance in the harness's convention ``T_true = mu exp(xi^)``."""
+
+    @abstractmethod
+    def landmark_covariances(self, state: JointState) -> NDArray[np.float64]:
+        """(A, 3, 3) landmark covariances in the harness's convention ``m_true = m + e``."""
+
+    # --- shared ------------------------------------------------------------------------
+    def start(self, state: JointState) -> JointState:
+        """Prepare the initial state (variants with linearization points set them here)."""
+        return state
+
+    def update(
+        self, camera: StereoCamera, state: JointState, slots: NDArray[np.int64], z: NDArray[np.float64],
+        pixel_variance: NDArray[np.float64], gate_threshold: float, covariance_form: str,
+    ) -> tuple[JointState, _update.UpdateOutcome]:
+        """One gated, batched update with the observations z (L, 4) of the landmarks at ``slots``."""
+        z_hat, H4_pose, H4_lm = self.observation_model(camera, state, slots)
+        r, H_pose, H_lm, var3, nis_row = _update.fused_innovation(z, z_hat, H4_pose, H4_lm, pixel_variance)
+        dx, P, out = _update.gated_joint_update(state.P, r, H_pose, H_lm, slots, var3, nis_row,
+                                                gate_threshold, covariance_form)
+        if dx is None:
+            return state, out
+        return self.correct(state, dx, P), out
+
+    def initialize(
+        self, camera: StereoCamera, state: JointState, ids: NDArray[np.int64], z: NDArray[np.float64],
+        pixel_variance: NDArray[np.float64], min_disparity_px: float,
+    ) -> tuple[JointState, NDArray[np.bool_]]:
+        """Append the landmarks ``ids`` (L,) triangulated from z (L, 4); returns the state and
+        which of them were valid (the others are not added)."""
+        m, G_pose, G_z, valid, m_lin = self.initialization_jacobians(camera, state, z, min_disparity_px)
+        if not np.any(valid):
+            return state, valid
+        P = augment(state.P, G_pose[valid], G_z[valid], pixel_variance)
+        return state.append(ids[valid], m[valid], P, None if m_lin is None else m_lin[valid]), valid
+
+    def marginalize(self, state: JointState, keep: NDArray[np.bool_]) -> JointState:
+        """Drop the landmarks where ``keep`` is False (marginalizing a Gaussian in any chart)."""
+        return state.keep(keep)
+

@@ -1,0 +1,70 @@
+"""First-estimate Jacobians (Huang, Mourikis and Roumeliotis 2008; as in OpenVINS) in the
+standard EKF's chart (right-perturbation pose error, additive landmarks).
+
+Every Jacobian of a landmark is evaluated at its first estimate ``m_lin`` (the triangulation
+from the predicted pose of its first frame), and the pose Jacobians at the predicted,
+pre-update pose of each frame, ``T_{k|k-1}``. Propagation uses the transition between the
+linearization points, ``F_k = Ad(T_{k+1|k}^-1 T_{k|k-1})``, so the transitions telescope:
+``F_{k-1} .. F_0 = Ad(T_{k|k-1}^-1 T_0)``. The unobservable directions at frame k,
+``N_k = [Ad(T_{k|k-1}^-1); (I, -m_lin^)]``, are then exactly the propagated ``N_0``, and every
+``H_k`` annihilates them: the linearized system keeps its 6 unobservable directions.
+Innovations use the current means; only the Jacobians are frozen.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from visslam.core import se3
+from visslam.core.stereo import StereoCamera
+from visslam.filter import update as _update
+from visslam.filter.predict import predict_mean
+from visslam.filter.initialize import triangulate_new
+from visslam.filter.state import JointState
+from visslam.filter.variants.ekf import StandardEKF
+
+
+def propagate_pose_rows(P: NDArray, F: NDArray, W: NDArray) -> NDArray:
+    """``P_pp <- F P_pp F' + W``, ``P_pl <- F P_pl`` (new array) for any pose transition F (6, 6)."""
+    out = P.copy()
+    FP = F @ P[:6]
+    out[:6] = FP
+    out[:, :6] = FP.T
+    out[:6, :6] = FP[:, :6] @ F.T + W  # P_pp = F P_pp F' + W
+    out[:6, :6] = 0.5 * (out[:6, :6] + out[:6, :6].T)
+    return out
+
+
+class FirstEstimateEKF(StandardEKF):
+    """``fej``: the standard EKF's chart with first-estimate Jacobians.
+
+    ``state.world_T_imu_lin`` is the predicted pose of the current frame, ``state.m_lin`` the
+    landmarks' first estimates.
+    """
+
+    name = "fej"
+
+    def start(self, state: JointState) -> JointState:
+        return JointState(state.world_T_imu, state.ids, state.m_world, state.P, state.world_T_imu.copy(),
+                          state.m_world.copy())
+
+    def pose_transition(self, state: JointState, u: NDArray, tau: float) -> NDArray:
+        mu_next = predict_mean(state.world_T_imu, u, tau)
+        return se3.adjoint(se3.inverse(mu_next) @ state.world_T_imu_lin)  # Ad(T_{k+1|k}^-1 T_{k|k-1})
+
+    def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray) -> JointState:
+        mu_next = predict_mean(state.world_T_imu, u, tau)
+        F = se3.adjoint(se3.inverse(mu_next) @ state.world_T_imu_lin)
+        return JointState(mu_next, state.ids, state.m_world, propagate_pose_rows(state.P, F, W), mu_next.copy(),
+                          state.m_lin)
+
+    def observation_model(self, camera: StereoCamera, state: JointState, slots: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        z_hat = _update.observe(camera, state.world_T_imu, state.m_world[slots])  # innovation at the means
+        _, H_pose, H_lm = _update.observation_jacobians(camera, state.world_T_imu_lin, state.m_lin[slots])
+        return z_hat, H_pose, H_lm
+
+    def initialization_jacobians(self, camera: StereoCamera, state: JointState, z: NDArray, min_disparity_px: float):
+        m, _, _, valid = triangulate_new(camera, state.world_T_imu, z, min_disparity_px)
+        m_lin, G_pose, G_z, valid_lin = triangulate_new(camera, state.world_T_imu_lin, z, min_disparity_px)
+        return m, G_pose, G_z, valid & valid_lin, m_lin

@@ -1,0 +1,85 @@
+"""The right-invariant EKF on SE_{1+K}(3) (Barrau and Bonnabel 2015, 2017) for stereo SLAM.
+
+The state ``X = (R, p, m_1..m_A)`` is one group element (:mod:`visslam.core.sek3`) and the
+error is right-invariant, ``eta = X_true X_hat^-1 = exp(xi^)`` with ``xi = [rho; phi; rho_j]``.
+Why this choice: the body-frame twist acts on the right (``X <- X Gamma``), which leaves a
+right-invariant error unchanged, and the observation ``y = R' (m - p)`` depends on ``eta`` only
+through differences of translations.
+
+- Prediction: mean ``mu exp(tau u^)`` (the course's), error ``xi_{k+1} = xi_k + Ad(X_{k+1}) w``:
+  ``F = I`` and ``P <- P + G W G'`` with ``G`` the pose columns of ``Ad(X_{k+1})``.
+- Observation: ``dy = R_hat' (rho_j - rho)``, independent of ``phi`` and of the estimates
+  except through the projection: ``H_pose = [-H_m, 0]``, ``H_m = M dpi(q) cam_R_imu R_hat'``.
+- Update: ``X <- exp((K r)^) X`` (left multiplication, the invariant filter's retraction).
+- A new landmark ``m = p + R c(z)`` has error ``rho_m = rho - R_hat dc/dz n``: pose Jacobian
+  ``[I, 0]``, cross-covariance ``P_{rho, .}``.
+
+The unobservable subspace is then the same at every estimate: global translation
+``(rho, phi, rho_j) = (t, 0, t)`` and global rotation ``(0, phi, 0)``; no linearization point can
+make the filter gain information along it.
+
+Conversion to the harness's convention (first order, exact for the pose):
+``T_true = exp(xi_p^) mu = mu exp((Ad(mu^-1) xi_p)^)``, so ``P_pose = Ad(mu^-1) P_pp Ad(mu^-1)'``;
+``m_true = m + rho_j - m^ phi`` to first order, so ``P_m = J P J'`` with ``J = [0, -m^, I]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from visslam.core import se3, sek3, so3
+from visslam.core.stereo import StereoCamera
+from visslam.filter import update as _update
+from visslam.filter.predict import predict_mean
+from visslam.filter.initialize import triangulate_new
+from visslam.filter.state import JointState
+from visslam.filter.variants.base import SlamVariant
+
+
+class RightInvariantEKF(SlamVariant):
+    """``iekf``: ``P`` is the covariance of the right-invariant error ``[rho; phi; rho_1..rho_A]``."""
+
+    name = "iekf"
+
+    def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray) -> JointState:
+        mu = predict_mean(state.world_T_imu, u, tau)
+        G = sek3.adjoint_pose_columns(mu, state.m_world)  # (n, 6)
+        P = state.P + (G @ W) @ G.T  # P = F P F' + G W G' with F = I
+        return state.with_mean(mu, state.m_world, 0.5 * (P + P.T))
+
+    def pose_transition(self, state: JointState, u: NDArray, tau: float) -> NDArray:
+        return np.eye(6)
+
+    def observation_model(self, camera: StereoCamera, state: JointState, slots: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        z_hat, _, H_lm = _update.observation_jacobians(camera, state.world_T_imu, state.m_world[slots])
+        H_pose = np.zeros(H_lm.shape[:-1] + (6,))
+        H_pose[..., :3] = -H_lm  # dz/drho = -H_m, dz/dphi = 0
+        return z_hat, H_pose, H_lm
+
+    def correct(self, state: JointState, dx: NDArray, P: NDArray) -> JointState:
+        mu, m = sek3.retract_left(state.world_T_imu, state.m_world, dx)  # X = exp((K r)^) X
+        return state.with_mean(mu, m, P)
+
+    def initialization_jacobians(self, camera: StereoCamera, state: JointState, z: NDArray, min_disparity_px: float):
+        m, _, G_z, valid = triangulate_new(camera, state.world_T_imu, z, min_disparity_px)
+        G_pose = np.zeros((m.shape[0], 3, 6))
+        G_pose[:, :, :3] = np.eye(3)  # rho_m = rho - R dc/dz n
+        return m, G_pose, G_z, valid, None
+
+    def pose_covariance(self, state: JointState) -> NDArray:
+        A = se3.adjoint(se3.inverse(state.world_T_imu))
+        return A @ state.P[:6, :6] @ A.T  # Ad(mu^-1) P_pp Ad(mu^-1)'
+
+    def landmark_covariances(self, state: JointState) -> NDArray:
+        A = state.n_active
+        if A == 0:
+            return np.zeros((0, 3, 3))
+        P = state.P
+        Mh = so3.hat(state.m_world)  # (A, 3, 3)
+        P_ff = P[3:6, 3:6]
+        P_fj = P[3:6, 6:].reshape(3, A, 3).transpose(1, 0, 2)  # (A, 3, 3): cov(phi, rho_j)
+        X = Mh @ P_fj  # m^ P_phi,j
+        # J P J' with J = [-m^, I] over (phi, rho_j); m^' = -m^
+        cov = state.landmark_blocks() - X - np.swapaxes(X, 1, 2) - Mh @ P_ff @ Mh
+        return 0.5 * (cov + np.swapaxes(cov, 1, 2))
