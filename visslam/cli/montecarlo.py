@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from visslam.cli import argtypes
+from visslam.cli.run import add_variant_options
 from visslam.errors import ConfigError
 from visslam.filter.result import MODES
 
@@ -26,6 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", type=Path, default=None, metavar="TOML", help="filter config ([noise], [filter])")
     p.add_argument("--poses", choices=("deadreckoning", "truth"), default=None,
                    help="pose source in mapping mode")
+    add_variant_options(p)
     p.add_argument("--scale-w", type=argtypes.positive_float, default=1.0, metavar="S",
                    help="multiply the dataset's matched process noise W (to see the harness catch it)")
     p.add_argument("--scale-v", type=argtypes.positive_float, default=1.0, metavar="S",
@@ -53,6 +55,7 @@ def _check_writable(folder: Path, what: str) -> None:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
+    from visslam.cli.run import variant_options
     from visslam.eval.consistency import default_checkpoints
     from visslam.eval.montecarlo import consistency_checks, format_summary, run_montecarlo, save_montecarlo
     from visslam.filter.config import FilterConfig, load_config
@@ -65,7 +68,9 @@ def run(args: argparse.Namespace) -> int:
         overrides = noise_overrides_from_toml(read_toml(args.config), args.config)  # on each run's own noise
     if args.poses is not None:
         config = replace(config, poses=args.poses)
-    out = args.out if args.out is not None else Path(f"montecarlo_{args.scenario.stem}_{args.mode}.npz")
+    config = config.with_options(variant_options(args), source="command line")
+    stem = f"montecarlo_{args.scenario.stem}_{args.mode}" + (f"_{config.variant}" if args.mode == "slam" else "")
+    out = args.out if args.out is not None else Path(f"{stem}.npz")
     if out.is_dir():
         raise ConfigError(f"{out}: is a directory; --out names the results file (FILE.npz)")
     _check_writable(out.resolve().parent, "--out")

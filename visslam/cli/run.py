@@ -32,6 +32,23 @@ def add_filter_options(p: argparse.ArgumentParser) -> None:
                    help="skip observations with disparity at or below this (default 1 px)")
     p.add_argument("--fix-extrinsic", choices=("auto", "none", "flip"), default=None,
                    help="mirrored-extrinsic fix: auto (doctor decides; default), none, or flip")
+    add_variant_options(p)
+
+
+def add_variant_options(p: argparse.ArgumentParser) -> None:
+    """``--filter`` and ``--covariance-update``: shared by run, bench and montecarlo."""
+    from visslam.filter.variants import DEFAULT_VARIANT, VARIANTS
+
+    p.add_argument("--filter", dest="variant", choices=tuple(VARIANTS), default=None,
+                   help=f"SLAM filter variant: ekf (standard), fej (first-estimate Jacobians), iekf "
+                        f"(right-invariant EKF); default {DEFAULT_VARIANT} or the config file's [filter] variant")
+    p.add_argument("--covariance-update", choices=("symmetric", "joseph"), default=None,
+                   help="covariance form of the SLAM update (default symmetric; joseph is the reference form)")
+
+
+def variant_options(args: argparse.Namespace) -> dict[str, object]:
+    """The variant flags that were given, as FilterConfig options."""
+    return {k: v for k in ("variant", "covariance_update") if (v := getattr(args, k, None)) is not None}
 
 
 def build_config(args: argparse.Namespace, dataset: Dataset):
@@ -53,6 +70,7 @@ def build_config(args: argparse.Namespace, dataset: Dataset):
     if args.min_disparity is not None:
         options["min_disparity_px"] = args.min_disparity
     options["fix_extrinsic"] = args.fix_extrinsic or toml_fix or "auto"
+    options.update(variant_options(args))
     if getattr(args, "poses", None):
         options["poses"] = args.poses
     return config.with_options(options, source="command line")
@@ -83,8 +101,9 @@ def summary_lines(result: FilterResult, dataset: Dataset, dead_reckoning: np.nda
     N, M = result.n_frames, int(result.landmark_initialized.shape[0])
     duration = float(dataset.timestamps_s[-1] - dataset.timestamps_s[0]) if N > 1 else 0.0
     wall = result.wall_time_s
+    variant = f", filter {result.info['filter']}" if result.mode == "slam" and "filter" in result.info else ""
     lines = [
-        f"mode {result.mode}: {N} frames, {len(dataset.observations)} observations, {M} landmarks",
+        f"mode {result.mode}{variant}: {N} frames, {len(dataset.observations)} observations, {M} landmarks",
         (f"time {wall:.2f} s: {1e3 * wall / max(N, 1):.2f} ms/frame, {N / max(wall, 1e-9):.0f} frames/s, "
          f"real-time factor {duration / max(wall, 1e-9):.1f}x"),
         (f"landmarks mapped {int(result.landmark_initialized.sum())}/{M}; observations: "
@@ -147,6 +166,9 @@ def handle(args: argparse.Namespace) -> int:
         result = run_filter(dataset, args.mode, config, progress=lambda done, total: bar.update(done))
     if config.fix_extrinsic == "auto":
         print(f"visslam run: extrinsic {result.info['fix_extrinsic']}", file=sys.stderr)
+    if args.mode != "slam" and config.variant != "ekf":
+        print(f"visslam run: note: --filter {config.variant} has no effect in {args.mode} mode "
+              "(every variant predicts and maps alike)", file=sys.stderr)
     dr = dead_reckoning(initial_pose(dataset), dataset.twists_imu, dataset.tau_s)
     gt = dataset.ground_truth
     if args.out is not None:
