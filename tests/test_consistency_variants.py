@@ -1,0 +1,56 @@
+"""Monte Carlo consistency of the SLAM filter variants on the same seeds: the harness flags the
+standard EKF optimistic and passes the right-invariant EKF.
+
+Fixed seeds (run seeds derive from the scenario's seed), so the verdicts are deterministic.
+The figures in the docstrings were measured with ``visslam montecarlo
+tests/data/mc_near_field.toml --runs N --mode slam --filter NAME``; the study is sized so
+that every asserted verdict also holds at twice the runs, with margin.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from visslam.eval.montecarlo import consistency_checks, run_montecarlo
+from visslam.filter.config import FilterConfig
+
+NEAR_FIELD = Path(__file__).resolve().parent / "data" / "mc_near_field.toml"
+RUNS = 60
+
+pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
+
+
+def checks(variant: str, runs: int = RUNS):
+    mc = run_montecarlo(NEAR_FIELD, runs, "slam", FilterConfig(variant=variant), workers=1, progress=False)
+    return {c.quantity: c for c in consistency_checks(mc, 0.01)}
+
+
+def test_invariant_ekf_is_consistent_where_the_standard_ekf_is_optimistic():
+    """Near field (landmarks within 20 m), 120 frames, 60 runs, same seeds for both filters.
+
+    Worst-checkpoint pose ANEES, 99 % Bonferroni interval (10 checkpoints):
+
+    ======  ==========================  ==============================  ==============================
+    runs    quantity                    ekf                             iekf
+    ======  ==========================  ==============================  ==============================
+    60      pose (6)  [4.637, 7.582]    8.485 optimistic                5.373 consistent
+    60      position  [2.067, 4.151]    4.865 optimistic                2.713 consistent
+    60      rotation  [2.067, 4.151]    4.201 optimistic (2 % margin)   2.592 consistent
+    120     pose (6)  [5.014, 7.095]    8.823 optimistic                5.488 consistent
+    120     position  [2.318, 3.791]    4.845 optimistic                2.625 consistent
+    120     rotation  [2.318, 3.791]    5.109 optimistic                2.644 consistent
+    ======  ==========================  ==============================  ==============================
+
+    The EKF's pose and position are asserted (margins 31 % and 34 % of the interval width at
+    60 runs); its rotation, 2 % over the bound at 60 runs, is not. The invariant filter's
+    margins are 25-31 % of the width at 60 runs and 21-23 % at 120. Not asserted: landmarks
+    (iekf 2.949 in [2.889, 3.113] at 60 runs but 2.895, just pessimistic, at 120; pooled
+    landmark samples of a run share its pose error, so the pooled interval is too narrow)
+    and NIS (4.012 against the upper bound 4.015 at 60 runs).
+    """
+    ekf, iekf = checks("ekf"), checks("iekf")
+    assert ekf["pose"].verdict == "optimistic" and ekf["position"].verdict == "optimistic"
+    for q in ("pose", "position", "rotation"):
+        assert iekf[q].verdict == "consistent", (q, iekf[q].anees)
