@@ -410,3 +410,38 @@ def save_montecarlo(mc: MonteCarloResult, path: str | os.PathLike[str],
         arrays["check_interval"] = np.array([[c.lo, c.hi] for c in checks])
         arrays["check_n"] = np.array([c.n for c in checks], dtype=np.int64)
     return atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
+
+
+def load_montecarlo(path: str | os.PathLike[str]) -> MonteCarloResult:
+    """Read a study written by :func:`save_montecarlo` (no pickles).
+
+    Raises
+    ------
+    ConfigError
+        one line naming the file and the missing or malformed key.
+    """
+    p = Path(path)
+    try:
+        with np.load(p, allow_pickle=False) as f:
+            data = {k: f[k] for k in f.files}
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such file") from None
+    except (OSError, ValueError, EOFError) as exc:
+        raise ConfigError(f"{p}: not a Monte Carlo results file ({exc})") from None
+    need = ("scenario", "mode", "scenario_seed", "map_seed", "gate_probability", "wall_time_s", "timestamps_s",
+            "seeds", "pose_nees", "landmark_nees", "landmark_run", "nis", "nis_run", "ate_position_m",
+            "ate_rotation_deg", "segments_m", "rpe_translation_m", "rpe_rotation_deg", "n_rejected", "n_skipped",
+            "filter_time_s", "total_time_s")
+    missing = [k for k in need if k not in data]
+    if missing:
+        raise ConfigError(f"{p}: not a visslam montecarlo file (missing key '{missing[0]}')")
+    R = data["seeds"].shape[0]
+    if data["pose_nees"].ndim != 3 or data["pose_nees"].shape[:2] != (R, 3):
+        raise ConfigError(f"{p}: key 'pose_nees' must have shape (runs, 3, frames), got {data['pose_nees'].shape}")
+    map_seed, gate = int(data["map_seed"]), float(data["gate_probability"])
+    info = dict(zip(data.get("info_keys", np.zeros(0, str)).tolist(), data.get("info_values", np.zeros(0, str)).tolist()))
+    return MonteCarloResult(
+        scenario=str(data["scenario"]), mode=str(data["mode"]), scenario_seed=int(data["scenario_seed"]),
+        map_seed=None if map_seed < 0 else map_seed, wall_time_s=float(data["wall_time_s"]),
+        gate_probability=None if not np.isfinite(gate) else gate, info=info,
+        **{k: data[k] for k in need[6:]})
