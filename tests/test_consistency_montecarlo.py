@@ -57,7 +57,7 @@ def test_too_small_pixel_noise_is_caught():
 
 def test_slam_with_matched_noise_pose_consistent_on_short_near_field_run():
     # Short horizon: the pose has not yet drifted along unobservable directions.
-    assert verdicts(study(NEAR_FIELD, "slam", 30))["pose"] == "consistent"
+    assert verdicts(study(NEAR_FIELD, "slam", 30, FilterConfig(variant="ekf")))["pose"] == "consistent"
 
 
 @pytest.mark.parametrize("block", [slice(3, 6), slice(0, 3)], ids=["rotation", "translation"])
@@ -71,7 +71,7 @@ def test_sign_error_in_a_pose_jacobian_block_is_caught(monkeypatch, block):
         return z_hat, H_pose, H_lm
 
     monkeypatch.setattr(filter_update, "observation_jacobians", broken)
-    v = verdicts(study(NEAR_FIELD, "slam", 10))
+    v = verdicts(study(NEAR_FIELD, "slam", 10, FilterConfig(variant="ekf")))  # the EKF uses H_pose as patched
     assert v["pose"] == "optimistic" and v["nis"] == "optimistic"
 
 
@@ -85,3 +85,18 @@ def test_sign_error_in_the_landmark_jacobian_is_caught_in_mapping(monkeypatch):
     monkeypatch.setattr(filter_update, "observation_jacobians", broken)
     v = verdicts(study(NEAR_FIELD, "mapping", 10, FilterConfig(poses="truth")))
     assert v["landmark"] == "optimistic"
+
+
+def test_sign_error_in_the_invariant_filter_jacobian_is_caught(monkeypatch):
+    """The invariant filter's own pose Jacobian (``H_pose = [-H_m, 0]``) with the wrong sign."""
+    from visslam.filter.variants.iekf import RightInvariantEKF
+
+    original = RightInvariantEKF.observation_model
+
+    def broken(self, camera, state, slots):
+        z_hat, H_pose, H_lm = original(self, camera, state, slots)
+        return z_hat, -H_pose, H_lm
+
+    monkeypatch.setattr(RightInvariantEKF, "observation_model", broken)
+    v = verdicts(study(NEAR_FIELD, "slam", 10, FilterConfig(variant="iekf")))
+    assert v["pose"] == "optimistic" and v["nis"] == "optimistic"

@@ -48,7 +48,7 @@ class FilterConfig:
     fix_extrinsic: ExtrinsicFix = "none"
     poses: PoseSource = "deadreckoning"
     initial_pose_sigma: float = 1e-6
-    variant: str = "ekf"
+    variant: str = "iekf"
     covariance_update: str = "symmetric"
 
     def __post_init__(self) -> None:

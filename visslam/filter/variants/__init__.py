@@ -23,7 +23,7 @@ from visslam.filter.variants.fej import FirstEstimateEKF
 from visslam.filter.variants.iekf import RightInvariantEKF
 
 VARIANTS: dict[str, type[SlamVariant]] = {"ekf": StandardEKF, "fej": FirstEstimateEKF, "iekf": RightInvariantEKF}
-DEFAULT_VARIANT = "ekf"
+DEFAULT_VARIANT = "iekf"
 
 
 def get_variant(name: str) -> SlamVariant:
