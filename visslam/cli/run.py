@@ -166,7 +166,7 @@ def handle(args: argparse.Namespace) -> int:
         result = run_filter(dataset, args.mode, config, progress=lambda done, total: bar.update(done))
     if config.fix_extrinsic == "auto":
         print(f"visslam run: extrinsic {result.info['fix_extrinsic']}", file=sys.stderr)
-    if args.mode != "slam" and config.variant != "ekf":
+    if args.mode != "slam" and args.variant is not None:
         print(f"visslam run: note: --filter {config.variant} has no effect in {args.mode} mode "
               "(every variant predicts and maps alike)", file=sys.stderr)
     dr = dead_reckoning(initial_pose(dataset), dataset.twists_imu, dataset.tau_s)

@@ -1,0 +1,68 @@
+"""``--filter`` on the command line and in config files: run, eval and bench name the variant,
+and a results file remembers it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from simgen.generate import generate
+from simgen.scenario import load_scenario, override
+from visslam.cli.main import main
+from visslam.io.npz import save_dataset
+from visslam.io.results import load_result
+
+SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "loop_small.toml"
+
+
+@pytest.fixture(scope="module")
+def gen(tmp_path_factory):
+    d = tmp_path_factory.mktemp("data")
+    return save_dataset(generate(override(load_scenario(SCENARIO), trajectory__n_frames=60), seed=4), d / "gen.npz")
+
+
+@pytest.mark.parametrize("name", ["ekf", "fej", "iekf"])
+def test_run_and_eval_name_the_filter(gen, tmp_path, capsys, name):
+    out = tmp_path / name
+    assert main(["run", str(gen), "--filter", name, "--out", str(out), "--fix-extrinsic", "none", "--quiet"]) == 0
+    assert f"filter {name}:" in capsys.readouterr().out
+    r = load_result(out / "results.npz")
+    assert r.info["filter"] == name and r.info["covariance_update"] == "symmetric"
+    assert main(["eval", str(out), "--truth", str(gen), "--no-plots"]) == 0
+    assert f"mode slam, filter {name}," in capsys.readouterr().out
+
+
+def test_default_filter_is_the_invariant_ekf(gen, tmp_path, capsys):
+    assert main(["run", str(gen), "--out", str(tmp_path / "d"), "--fix-extrinsic", "none", "--quiet"]) == 0
+    assert load_result(tmp_path / "d" / "results.npz").info["filter"] == "iekf"
+
+
+def test_config_file_chooses_the_filter_and_the_flag_wins(gen, tmp_path, capsys):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[filter]\nvariant = "fej"\ncovariance_update = "joseph"\n')
+    assert main(["run", str(gen), "--config", str(cfg), "--out", str(tmp_path / "a"), "--quiet"]) == 0
+    info = load_result(tmp_path / "a" / "results.npz").info
+    assert info["filter"] == "fej" and info["covariance_update"] == "joseph"
+    assert main(["run", str(gen), "--config", str(cfg), "--filter", "ekf", "--out", str(tmp_path / "b"), "--quiet"]) == 0
+    assert load_result(tmp_path / "b" / "results.npz").info["filter"] == "ekf"
+
+
+def test_bad_variant_in_config_is_one_line(gen, tmp_path, capsys):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[filter]\nvariant = "ukf"\n')
+    assert main(["run", str(gen), "--config", str(cfg), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "c.toml" in err and "ukf" in err
+
+
+def test_bench_and_non_slam_note(gen, capsys):
+    assert main(["bench", str(gen), "--filter", "fej", "--repeats", "1", "--fix-extrinsic", "none"]) == 0
+    assert "gen.npz" in capsys.readouterr().out
+    assert main(["run", str(gen), "--mode", "predict", "--filter", "fej", "--quiet", "--fix-extrinsic", "none"]) == 0
+    assert "no effect in predict mode" in capsys.readouterr().err
+
+
+def test_no_note_when_no_filter_was_asked_for(gen, capsys):
+    assert main(["run", str(gen), "--mode", "predict", "--quiet", "--fix-extrinsic", "none"]) == 0
+    assert "no effect" not in capsys.readouterr().err
