@@ -123,14 +123,29 @@ def observation_jacobians(
     H_landmark : (L, 4, 3) ``dz/dm = M dpi(q) cam_T_imu inv(mu) P^T``
     """
     m = np.asarray(m_world, dtype=np.float64)
+    z, H_pose, H_s = observation_jacobians_homogeneous(camera, world_T_imu, _homogeneous(m))
+    return z, H_pose, H_s[..., :3]
+
+
+def observation_jacobians_homogeneous(
+    camera: StereoCamera, world_T_imu: ArrayLike, s_world: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """As :func:`observation_jacobians` for homogeneous world points ``s = [w m; w]`` (any scale
+    ``w``, including points at infinity, ``w = 0``): the projection is scale invariant.
+
+    Returns
+    -------
+    z : (L, 4), H_pose : (L, 4, 6), H_s : (L, 4, 4) ``dz/ds``
+    """
+    s = np.asarray(s_world, dtype=np.float64)
     imu_T_world = se3.inverse(world_T_imu)
-    s_imu = np.einsum("ij,...j->...i", imu_T_world, _homogeneous(m))
+    s_imu = np.einsum("ij,...j->...i", imu_T_world, s)
     q = np.einsum("ij,...j->...i", camera.cam_T_imu, s_imu)
     MJ = camera.M @ dpi_dq(q)  # (L, 4, 4)
     z = np.einsum("ij,...j->...i", camera.M, pi(q))
     H_pose = -MJ @ camera.cam_T_imu @ se3.odot(s_imu)
-    H_landmark = MJ @ (camera.cam_T_imu @ imu_T_world)[:, :3]
-    return z, H_pose, H_landmark
+    H_s = MJ @ (camera.cam_T_imu @ imu_T_world)
+    return z, H_pose, H_s
 
 
 @dataclass(frozen=True)

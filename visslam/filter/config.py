@@ -37,6 +37,8 @@ class FilterConfig:
         the covariance positive definite
     variant : SLAM filter variant, "ekf", "fej" or "iekf" (:mod:`visslam.filter.variants`);
         predict and mapping are the same for every variant
+    landmark_chart : SLAM landmark coordinates, "cartesian" or "inverse_depth" (anchored;
+        :mod:`visslam.filter.charts`); ``iekf`` takes "cartesian" only
     covariance_update : form of the joint update's covariance, "symmetric" (Cholesky,
         ``P - (L^-1 C')'(L^-1 C')``) or "joseph"; equal in exact arithmetic
     """
@@ -50,6 +52,7 @@ class FilterConfig:
     initial_pose_sigma: float = 1e-6
     variant: str = "iekf"
     covariance_update: str = "symmetric"
+    landmark_chart: str = "cartesian"
 
     def __post_init__(self) -> None:
         for name in ("gate_probability", "min_disparity_px", "min_depth_m", "initial_pose_sigma"):
@@ -73,6 +76,13 @@ class FilterConfig:
 
         if not isinstance(self.variant, str) or self.variant not in VARIANTS:
             raise ConfigError(f"filter variant must be one of {', '.join(VARIANTS)}, got {self.variant!r}")
+        from visslam.filter.charts import CHARTS
+
+        if not isinstance(self.landmark_chart, str) or self.landmark_chart not in CHARTS:
+            raise ConfigError(f"landmark_chart must be one of {', '.join(CHARTS)}, got {self.landmark_chart!r}")
+        if self.variant == "iekf" and self.landmark_chart != "cartesian":
+            raise ConfigError(f"filter iekf supports the cartesian landmark chart only, got {self.landmark_chart!r} "
+                              "(use filter ekf or fej with it)")
         if not isinstance(self.covariance_update, str) or self.covariance_update not in ("symmetric", "joseph"):
             raise ConfigError(f"covariance_update must be symmetric or joseph, got {self.covariance_update!r}")
         if not self.initial_pose_sigma >= 0.0:

@@ -88,6 +88,7 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
             "gate_probability": f"{config.gate_probability:g}", "min_disparity_px": f"{config.min_disparity_px:g}",
             "initial_pose": "ground truth frame 0" if dataset.ground_truth is not None else "identity",
             "filter": config.variant, "covariance_update": config.covariance_update,
+            "landmark_chart": config.landmark_chart,
             "fix_extrinsic_s": f"{t_start - t_fix:.3f}"}
 
     if mode == "predict" or (mode == "mapping" and config.poses == "deadreckoning"):

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from visslam.filter.config import FilterConfig
 from visslam.filter.state import JointState
-from visslam.filter.update import in_front, usable
+from visslam.filter.update import usable
 from visslam.filter.variants import SlamVariant, get_variant
 from visslam.io.dataset import Dataset
 
@@ -71,7 +71,7 @@ class SlamFilter:
     def __init__(self, dataset: Dataset, config: FilterConfig, world_T_imu0: NDArray[np.float64],
                  variant: SlamVariant | None = None) -> None:
         self.ds, self.cfg = dataset, config
-        self.variant = get_variant(config.variant) if variant is None else variant
+        self.variant = get_variant(config.variant, config.landmark_chart) if variant is None else variant
         M = dataset.n_landmarks
         self.state = self.variant.start(JointState.initial(world_T_imu0, config.initial_pose_sigma**2 * np.eye(6)))
         self.m_world = np.full((M, 3), np.nan)
@@ -93,7 +93,7 @@ class SlamFilter:
         """Copy the active landmarks where ``mask`` into the map (their final estimate)."""
         s = self.state
         ids = s.ids[mask]
-        self.m_world[ids] = s.m_world[mask]
+        self.m_world[ids] = self.variant.landmark_points(s)[mask]
         self.landmark_covariance[ids] = self.variant.landmark_covariances(s)[mask]
 
     def pose_covariance(self) -> NDArray[np.float64]:
@@ -117,7 +117,7 @@ class SlamFilter:
         ok = usable(z, cfg.min_disparity_px)
         slot = self._slot[lm]
         upd = np.flatnonzero(ok & (slot >= 0))
-        front = in_front(self.ds.camera, s.world_T_imu, s.m_world[slot[upd]], cfg.min_depth_m)
+        front = var.in_front(self.ds.camera, s, slot[upd], cfg.min_depth_m) if upd.size else np.zeros(0, bool)
         upd = upd[front]
         self.counts.n_skipped[k] = int(np.count_nonzero(~ok) + np.count_nonzero(~front))
 

@@ -24,11 +24,13 @@ class JointState:
     ----------
     world_T_imu : (4, 4) pose mean ``mu``
     ids : (A,) int64 landmark columns of the active landmarks, in state order
-    m_world : (A, 3) their means
+    m_world : (A, 3) their means, in the landmark chart's coordinates (world points for the
+        Cartesian chart; see :mod:`visslam.filter.charts`)
     P : (6 + 3A, 6 + 3A) joint covariance of the variant's error, pose block first
     world_T_imu_lin : (4, 4) or None, the pose a variant linearizes at when that is not the
         mean (first-estimate Jacobians)
     m_lin : (A, 3) or None, the landmarks' linearization points (their first estimates)
+    anchors : (A, 4, 4) or None, the chart's constant per-landmark frames
     """
 
     world_T_imu: NDArray[np.float64]
@@ -37,6 +39,7 @@ class JointState:
     P: NDArray[np.float64]
     world_T_imu_lin: NDArray[np.float64] | None = None
     m_lin: NDArray[np.float64] | None = None
+    anchors: NDArray[np.float64] | None = None
 
     @classmethod
     def initial(cls, world_T_imu: NDArray[np.float64], P_pose: NDArray[np.float64]) -> JointState:
@@ -54,7 +57,7 @@ class JointState:
 
     def with_mean(self, world_T_imu: NDArray, m_world: NDArray, P: NDArray) -> JointState:
         """The same landmarks with a new mean and covariance (linearization points kept)."""
-        return JointState(world_T_imu, self.ids, m_world, P, self.world_T_imu_lin, self.m_lin)
+        return JointState(world_T_imu, self.ids, m_world, P, self.world_T_imu_lin, self.m_lin, self.anchors)
 
     def keep(self, mask: NDArray[np.bool_]) -> JointState:
         """Marginalize out the active landmarks where ``mask`` is False (drop rows and columns)."""
@@ -63,14 +66,20 @@ class JointState:
         slots = np.flatnonzero(mask)
         idx = np.concatenate([np.arange(6), (6 + 3 * slots[:, None] + np.arange(3)).ravel()])
         return JointState(self.world_T_imu, self.ids[slots], self.m_world[slots], self.P[np.ix_(idx, idx)],
-                          self.world_T_imu_lin, None if self.m_lin is None else self.m_lin[slots])
+                          self.world_T_imu_lin, None if self.m_lin is None else self.m_lin[slots],
+                          None if self.anchors is None else self.anchors[slots])
 
     def append(self, ids: NDArray[np.int64], m_world: NDArray[np.float64], P: NDArray[np.float64],
-               m_lin: NDArray[np.float64] | None = None) -> JointState:
+               m_lin: NDArray[np.float64] | None = None, anchors: NDArray[np.float64] | None = None) -> JointState:
         """Add new landmarks at the end; ``P`` is the already augmented covariance."""
         lin = None
         if self.m_lin is not None or m_lin is not None:
             old = self.m_world if self.m_lin is None else self.m_lin
             lin = np.concatenate([old, m_world if m_lin is None else m_lin])
+        anc = None
+        if anchors is not None:
+            anc = anchors if self.anchors is None or self.n_active == 0 else np.concatenate([self.anchors, anchors])
+        elif self.anchors is not None:
+            raise ValueError("landmarks of an anchored chart need anchors")
         return JointState(self.world_T_imu, np.concatenate([self.ids, ids]), np.concatenate([self.m_world, m_world]),
-                          P, self.world_T_imu_lin, lin)
+                          P, self.world_T_imu_lin, lin, anc)

@@ -26,12 +26,14 @@ VARIANTS: dict[str, type[SlamVariant]] = {"ekf": StandardEKF, "fej": FirstEstima
 DEFAULT_VARIANT = "iekf"
 
 
-def get_variant(name: str) -> SlamVariant:
-    """A new variant component by name ("ekf", "fej", "iekf")."""
+def get_variant(name: str, chart: str = "cartesian") -> SlamVariant:
+    """A new variant component by name ("ekf", "fej", "iekf") with a landmark chart by name
+    (see :mod:`visslam.filter.charts`; ``iekf`` takes the Cartesian chart only)."""
     try:
-        return VARIANTS[name]()
+        cls = VARIANTS[name]
     except (KeyError, TypeError):
         raise ConfigError(f"filter must be one of {', '.join(VARIANTS)}, got {name!r}") from None
+    return cls(chart)
 
 
 __all__ = ["VARIANTS", "DEFAULT_VARIANT", "SlamVariant", "get_variant"]

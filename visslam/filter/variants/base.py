@@ -57,15 +57,25 @@ class SlamVariant(ABC):
     @abstractmethod
     def initialization_jacobians(
         self, camera: StereoCamera, state: JointState, z: NDArray[np.float64], min_disparity_px: float
-    ) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray | None]:
-        """Triangulate L new landmarks from the current pose.
+    ) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray | None, NDArray | None]:
+        """Initialize L new landmarks from the current pose.
 
         Returns
         -------
-        m_world : (L, 3) means, G_pose : (L, 3, 6) new landmark error w.r.t. the pose error,
-        G_z : (L, 3, 4) w.r.t. the observation, valid : (L,) bool, m_lin : (L, 3) linearization
-        points to store (None when the variant keeps none)
+        m_world : (L, 3) means (chart coordinates), G_pose : (L, 3, 6) new landmark error w.r.t.
+        the pose error, G_z : (L, 3, 4) w.r.t. the observation, valid : (L,) bool, m_lin : (L, 3)
+        linearization points to store (None when the variant keeps none), anchors : (L, 4, 4)
+        or None (the chart's)
         """
+
+    @abstractmethod
+    def in_front(self, camera: StereoCamera, state: JointState, slots: NDArray[np.int64],
+                 min_depth_m: float) -> NDArray[np.bool_]:
+        """(L,) landmarks at ``slots`` predicted deeper than ``min_depth_m`` in the left camera."""
+
+    @abstractmethod
+    def landmark_points(self, state: JointState) -> NDArray[np.float64]:
+        """(A, 3) world points of the active landmarks (NaN where the chart names none)."""
 
     @abstractmethod
     def pose_covariance(self, state: JointState) -> NDArray[np.float64]:
@@ -99,11 +109,12 @@ class SlamVariant(ABC):
     ) -> tuple[JointState, NDArray[np.bool_]]:
         """Append the landmarks ``ids`` (L,) triangulated from z (L, 4); returns the state and
         which of them were valid (the others are not added)."""
-        m, G_pose, G_z, valid, m_lin = self.initialization_jacobians(camera, state, z, min_disparity_px)
+        m, G_pose, G_z, valid, m_lin, anchors = self.initialization_jacobians(camera, state, z, min_disparity_px)
         if not np.any(valid):
             return state, valid
         P = augment(state.P, G_pose[valid], G_z[valid], pixel_variance)
-        return state.append(ids[valid], m[valid], P, None if m_lin is None else m_lin[valid]), valid
+        return state.append(ids[valid], m[valid], P, None if m_lin is None else m_lin[valid],
+                            None if anchors is None else anchors[valid]), valid
 
     def marginalize(self, state: JointState, keep: NDArray[np.bool_]) -> JointState:
         """Drop the landmarks where ``keep`` is False (marginalizing a Gaussian in any chart)."""

@@ -13,17 +13,20 @@ from numpy.typing import NDArray
 
 from visslam.core import se3
 from visslam.core.stereo import StereoCamera
-from visslam.filter import update as _update
+from visslam.filter.charts import LandmarkChart, get_chart
 from visslam.filter.predict import predict_joint_covariance, predict_mean
-from visslam.filter.initialize import triangulate_new
 from visslam.filter.state import JointState
 from visslam.filter.variants.base import SlamVariant
 
 
 class StandardEKF(SlamVariant):
-    """``ekf``: the course's filter. ``P`` is the covariance of ``[xi; e_1..e_A]``."""
+    """``ekf``: the course's filter. ``P`` is the covariance of ``[xi; e_1..e_A]``, each
+    landmark's error additive in its chart's coordinates (a component: Cartesian by default)."""
 
     name = "ekf"
+
+    def __init__(self, chart: LandmarkChart | str = "cartesian") -> None:
+        self.chart = get_chart(chart) if isinstance(chart, str) else chart
 
     def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray) -> JointState:
         # P_pp = F P_pp F' + W, P_pl = F P_pl with F = Ad(exp(-tau u))
@@ -34,19 +37,31 @@ class StandardEKF(SlamVariant):
         return se3.transition(u, tau)
 
     def observation_model(self, camera: StereoCamera, state: JointState, slots: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-        # looked up in the update module, the one place a test patches the Jacobians of every variant
-        return _update.observation_jacobians(camera, state.world_T_imu, state.m_world[slots])
+        return self.chart.observation(camera, state.world_T_imu, state.m_world[slots], _take(state.anchors, slots))
 
     def correct(self, state: JointState, dx: NDArray, P: NDArray) -> JointState:
         mu = state.world_T_imu @ se3.exp(dx[:6])  # mu = mu exp((K r)^)
         return state.with_mean(mu, state.m_world + dx[6:].reshape(-1, 3), P)  # landmarks additive
 
     def initialization_jacobians(self, camera: StereoCamera, state: JointState, z: NDArray, min_disparity_px: float):
-        m, G_pose, G_z, valid = triangulate_new(camera, state.world_T_imu, z, min_disparity_px)
-        return m, G_pose, G_z, valid, None
+        anchors = self.chart.anchors_for(camera, state.world_T_imu, z.shape[0])
+        m, G_pose, G_z, valid = self.chart.initialize(camera, state.world_T_imu, z, min_disparity_px, anchors)
+        return m, G_pose, G_z, valid, None, anchors
+
+    def in_front(self, camera: StereoCamera, state: JointState, slots: NDArray, min_depth_m: float) -> NDArray:
+        return self.chart.in_front(camera, state.world_T_imu, state.m_world[slots], _take(state.anchors, slots),
+                                   min_depth_m)
+
+    def landmark_points(self, state: JointState) -> NDArray:
+        return self.chart.points(state.m_world, state.anchors)
 
     def pose_covariance(self, state: JointState) -> NDArray:
         return state.P[:6, :6].copy()
 
     def landmark_covariances(self, state: JointState) -> NDArray:
-        return state.landmark_blocks().copy()
+        J = self.chart.point_jacobian(state.m_world, state.anchors)  # e_m = dm/dtheta e_theta
+        return J @ state.landmark_blocks() @ np.swapaxes(J, 1, 2)
+
+
+def _take(a: NDArray | None, idx: NDArray) -> NDArray | None:
+    return None if a is None else a[idx]

@@ -18,11 +18,9 @@ from numpy.typing import NDArray
 
 from visslam.core import se3
 from visslam.core.stereo import StereoCamera
-from visslam.filter import update as _update
 from visslam.filter.predict import predict_mean
-from visslam.filter.initialize import triangulate_new
 from visslam.filter.state import JointState
-from visslam.filter.variants.ekf import StandardEKF
+from visslam.filter.variants.ekf import StandardEKF, _take
 
 
 def propagate_pose_rows(P: NDArray, F: NDArray, W: NDArray) -> NDArray:
@@ -47,7 +45,7 @@ class FirstEstimateEKF(StandardEKF):
 
     def start(self, state: JointState) -> JointState:
         return JointState(state.world_T_imu, state.ids, state.m_world, state.P, state.world_T_imu.copy(),
-                          state.m_world.copy())
+                          state.m_world.copy(), state.anchors)
 
     def pose_transition(self, state: JointState, u: NDArray, tau: float) -> NDArray:
         mu_next = predict_mean(state.world_T_imu, u, tau)
@@ -57,14 +55,16 @@ class FirstEstimateEKF(StandardEKF):
         mu_next = predict_mean(state.world_T_imu, u, tau)
         F = se3.adjoint(se3.inverse(mu_next) @ state.world_T_imu_lin)
         return JointState(mu_next, state.ids, state.m_world, propagate_pose_rows(state.P, F, W), mu_next.copy(),
-                          state.m_lin)
+                          state.m_lin, state.anchors)
 
     def observation_model(self, camera: StereoCamera, state: JointState, slots: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-        z_hat = _update.observe(camera, state.world_T_imu, state.m_world[slots])  # innovation at the means
-        _, H_pose, H_lm = _update.observation_jacobians(camera, state.world_T_imu_lin, state.m_lin[slots])
+        anchors = _take(state.anchors, slots)
+        z_hat, _, _ = self.chart.observation(camera, state.world_T_imu, state.m_world[slots], anchors)  # at the means
+        _, H_pose, H_lm = self.chart.observation(camera, state.world_T_imu_lin, state.m_lin[slots], anchors)
         return z_hat, H_pose, H_lm
 
     def initialization_jacobians(self, camera: StereoCamera, state: JointState, z: NDArray, min_disparity_px: float):
-        m, _, _, valid = triangulate_new(camera, state.world_T_imu, z, min_disparity_px)
-        m_lin, G_pose, G_z, valid_lin = triangulate_new(camera, state.world_T_imu_lin, z, min_disparity_px)
-        return m, G_pose, G_z, valid & valid_lin, m_lin
+        anchors = self.chart.anchors_for(camera, state.world_T_imu, z.shape[0])
+        m, _, _, valid = self.chart.initialize(camera, state.world_T_imu, z, min_disparity_px, anchors)
+        m_lin, G_pose, G_z, valid_lin = self.chart.initialize(camera, state.world_T_imu_lin, z, min_disparity_px, anchors)
+        return m, G_pose, G_z, valid & valid_lin, m_lin, anchors

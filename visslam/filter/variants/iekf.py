@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from visslam.core import se3, sek3, so3
 from visslam.core.stereo import StereoCamera
+from visslam.errors import ConfigError
 from visslam.filter import update as _update
 from visslam.filter.predict import predict_mean
 from visslam.filter.initialize import triangulate_new
@@ -41,6 +42,10 @@ class RightInvariantEKF(SlamVariant):
     """``iekf``: ``P`` is the covariance of the right-invariant error ``[rho; phi; rho_1..rho_A]``."""
 
     name = "iekf"
+
+    def __init__(self, chart: str = "cartesian") -> None:
+        if getattr(chart, "name", chart) != "cartesian":  # landmarks are elements of the group: world points
+            raise ConfigError(f"filter iekf supports the cartesian landmark chart only, got {getattr(chart, 'name', chart)!r}")
 
     def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray) -> JointState:
         mu = predict_mean(state.world_T_imu, u, tau)
@@ -65,7 +70,13 @@ class RightInvariantEKF(SlamVariant):
         m, _, G_z, valid = triangulate_new(camera, state.world_T_imu, z, min_disparity_px)
         G_pose = np.zeros((m.shape[0], 3, 6))
         G_pose[:, :, :3] = np.eye(3)  # rho_m = rho - R dc/dz n
-        return m, G_pose, G_z, valid, None
+        return m, G_pose, G_z, valid, None, None
+
+    def in_front(self, camera: StereoCamera, state: JointState, slots: NDArray, min_depth_m: float) -> NDArray:
+        return _update.in_front(camera, state.world_T_imu, state.m_world[slots], min_depth_m)
+
+    def landmark_points(self, state: JointState) -> NDArray:
+        return state.m_world.copy()
 
     def pose_covariance(self, state: JointState) -> NDArray:
         A = se3.adjoint(se3.inverse(state.world_T_imu))

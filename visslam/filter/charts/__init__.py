@@ -1,0 +1,37 @@
+"""Landmark charts: how a landmark's 3 state coordinates map to a world point.
+
+==================  ======================================================================
+``cartesian``       the world point itself, ``m = theta`` (:mod:`.cartesian`)
+``inverse_depth``   anchored inverse depth ``theta = (a, b, rho)`` in the left camera frame
+                    that first saw the landmark (Civera, Davison and Montiel 2008):
+                    ``m = A [a, b, 1] / rho`` (:mod:`.inverse_depth`)
+==================  ======================================================================
+
+A chart initializes a landmark from a stereo observation (with the Jacobians of its
+coordinates w.r.t. the body-frame pose error and the pixels), predicts observations with
+Jacobians, tells whether a landmark is in front of the camera, and converts its coordinates
+(and covariance, by :meth:`point_jacobian`) to world points for the harness. The body-chart
+variants (``ekf``, ``fej``) take any chart; the invariant filter's landmarks are group
+elements, so ``iekf`` uses the Cartesian chart only.
+"""
+
+from __future__ import annotations
+
+from visslam.errors import ConfigError
+from visslam.filter.charts.base import LandmarkChart
+from visslam.filter.charts.cartesian import CartesianChart
+from visslam.filter.charts.inverse_depth import InverseDepthChart
+
+CHARTS: dict[str, type[LandmarkChart]] = {"cartesian": CartesianChart, "inverse_depth": InverseDepthChart}
+DEFAULT_CHART = "cartesian"
+
+
+def get_chart(name: str) -> LandmarkChart:
+    """A landmark chart component by name ("cartesian", "inverse_depth")."""
+    try:
+        return CHARTS[name]()
+    except (KeyError, TypeError):
+        raise ConfigError(f"landmark chart must be one of {', '.join(CHARTS)}, got {name!r}") from None
+
+
+__all__ = ["CHARTS", "DEFAULT_CHART", "LandmarkChart", "get_chart"]

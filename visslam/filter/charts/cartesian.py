@@ -1,0 +1,36 @@
+"""The Cartesian landmark chart: a landmark's coordinates are its world point."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from visslam.core.stereo import StereoCamera
+from visslam.filter import update as _update
+from visslam.filter.charts.base import LandmarkChart
+from visslam.filter.initialize import triangulate_new
+
+
+class CartesianChart(LandmarkChart):
+    """``m = theta``: stereo triangulation, linearized (skewed and biased at low disparity)."""
+
+    name = "cartesian"
+
+    def anchors_for(self, camera: StereoCamera, world_T_imu: NDArray, n: int) -> None:
+        return None
+
+    def initialize(self, camera, world_T_imu, z, min_disparity_px, anchors=None):
+        return triangulate_new(camera, world_T_imu, z, min_disparity_px)
+
+    def observation(self, camera, world_T_imu, theta, anchors=None):
+        # through the update module: the one place a test patches the Jacobians of every variant
+        return _update.observation_jacobians(camera, world_T_imu, theta)
+
+    def in_front(self, camera, world_T_imu, theta, anchors, min_depth_m):
+        return _update.in_front(camera, world_T_imu, theta, min_depth_m)
+
+    def points(self, theta, anchors=None):
+        return np.array(theta, dtype=float)
+
+    def point_jacobian(self, theta, anchors=None):
+        return np.broadcast_to(np.eye(3), (np.shape(theta)[0], 3, 3)).copy()
