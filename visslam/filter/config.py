@@ -80,9 +80,6 @@ class FilterConfig:
 
         if not isinstance(self.landmark_chart, str) or self.landmark_chart not in CHARTS:
             raise ConfigError(f"landmark_chart must be one of {', '.join(CHARTS)}, got {self.landmark_chart!r}")
-        if self.variant == "iekf" and self.landmark_chart != "cartesian":
-            raise ConfigError(f"filter iekf supports the cartesian landmark chart only, got {self.landmark_chart!r} "
-                              "(use filter ekf or fej with it)")
         if not isinstance(self.covariance_update, str) or self.covariance_update not in ("symmetric", "joseph"):
             raise ConfigError(f"covariance_update must be symmetric or joseph, got {self.covariance_update!r}")
         if not self.initial_pose_sigma >= 0.0:

@@ -29,7 +29,8 @@ class JointState:
     P : (6 + 3A, 6 + 3A) joint covariance of the variant's error, pose block first
     world_T_imu_lin : (4, 4) or None, the pose a variant linearizes at when that is not the
         mean (first-estimate Jacobians)
-    m_lin : (A, 3) or None, the landmarks' linearization points (their first estimates)
+    m_lin : (A, ...) or None, per-landmark linearization data: first estimates (A, 3) for
+        ``fej``, the unobservable-direction blocks (A, 3, 6) for ``iekf`` with a non-Cartesian chart
     anchors : (A, 4, 4) or None, the chart's constant per-landmark frames
     """
 
@@ -74,8 +75,9 @@ class JointState:
         """Add new landmarks at the end; ``P`` is the already augmented covariance."""
         lin = None
         if self.m_lin is not None or m_lin is not None:
+            new = m_world if m_lin is None else m_lin
             old = self.m_world if self.m_lin is None else self.m_lin
-            lin = np.concatenate([old, m_world if m_lin is None else m_lin])
+            lin = new if self.n_active == 0 else np.concatenate([old, new])
         anc = None
         if anchors is not None:
             anc = anchors if self.anchors is None or self.n_active == 0 else np.concatenate([self.anchors, anchors])

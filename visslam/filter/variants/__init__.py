@@ -21,6 +21,7 @@ from visslam.filter.variants.base import SlamVariant
 from visslam.filter.variants.ekf import StandardEKF
 from visslam.filter.variants.fej import FirstEstimateEKF
 from visslam.filter.variants.iekf import RightInvariantEKF
+from visslam.filter.variants.invariant_pose import InvariantPoseEKF
 
 VARIANTS: dict[str, type[SlamVariant]] = {"ekf": StandardEKF, "fej": FirstEstimateEKF, "iekf": RightInvariantEKF}
 DEFAULT_VARIANT = "iekf"
@@ -33,6 +34,8 @@ def get_variant(name: str, chart: str = "cartesian") -> SlamVariant:
         cls = VARIANTS[name]
     except (KeyError, TypeError):
         raise ConfigError(f"filter must be one of {', '.join(VARIANTS)}, got {name!r}") from None
+    if name == "iekf" and chart != "cartesian":
+        return InvariantPoseEKF(chart)
     return cls(chart)
 
 
