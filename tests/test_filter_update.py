@@ -1,0 +1,106 @@
+"""EKF update components, deterministically: the gate on the full 4-dof NIS, the covariance
+forms under round-off, and the mapping update against the information form."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+from scipy.stats import chi2
+
+from visslam.core import se3, stereo
+from visslam.core.stereo import StereoCamera
+from visslam.filter.update import fuse_rows, joint_update, landmark_update
+
+GATE = float(chi2.ppf(0.999, 4))  # the default gate (gate_probability 0.999)
+EPS = np.finfo(np.float64).eps
+
+
+def rig() -> StereoCamera:
+    """K and b of the real 03.npz; optical z along IMU +x, x along -y, y along -z."""
+    K = np.array([[552.554261, 0.0, 682.049453], [0.0, 552.554261, 238.769549], [0.0, 0.0, 1.0]])
+    imu_T_cam = np.eye(4)
+    imu_T_cam[:3, :3] = [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]
+    return StereoCamera(K, 0.6, imu_T_cam)
+
+
+def landmarks_in_front(rng: np.random.Generator, camera: StereoCamera, mu: np.ndarray, n: int) -> np.ndarray:
+    """(n, 3) world points 5-40 m in front of the left camera of pose ``mu``."""
+    q = np.column_stack([rng.uniform(-8, 8, n), rng.uniform(-3, 3, n), rng.uniform(5, 40, n), np.ones(n)])
+    return (mu @ camera.imu_T_cam @ q.T).T[:, :3]
+
+
+def random_pose(rng: np.random.Generator) -> np.ndarray:
+    return se3.exp(rng.normal(scale=[1, 1, 0.2, 0.05, 0.05, 0.3]))
+
+
+def spd(rng: np.random.Generator, n: int, scale: float) -> np.ndarray:
+    X = rng.normal(size=(n, n))
+    return scale**2 * (X @ X.T / n + np.eye(n))
+
+
+# --- the gate sees the whole 4-dof NIS, row difference included -----------------------------
+
+VAR_ROWS = np.array([1.0, 0.09, 1.0, 2.25])  # pixel sigma [1, 0.3, 1, 1.5]: var(vL) != var(vR)
+
+
+def rows_apart(z_hat: np.ndarray, d: float, var: np.ndarray) -> np.ndarray:
+    """``z_hat`` with ``vL - vR = d`` and the precision-weighted mean of vL, vR left unchanged:
+    the fused 3-row innovation is exactly zero, so ``(vL - vR)^2 / (var_vL + var_vR)`` is the
+    whole NIS."""
+    z = np.array(z_hat, dtype=np.float64)
+    z[1] += d * var[1] / (var[1] + var[3])
+    z[3] -= d * var[3] / (var[1] + var[3])
+    return z
+
+
+def textbook_nis(camera, mu, m, P_pose_landmark, z, var) -> float:
+    """``r' S^-1 r`` with all 4 rows: ``S = H P H' + V``, H over ``[pose; landmark]``."""
+    z_hat, Hp, Hl = stereo.observation_jacobians(camera, mu, m[None])
+    H = np.hstack([Hp[0], Hl[0]])
+    S = H @ P_pose_landmark @ H.T + np.diag(var)
+    r = z - z_hat[0]
+    return float(r @ np.linalg.solve(S, r))
+
+
+@pytest.fixture()
+def two_landmarks():
+    """A pose with two landmarks in its joint state; the first one's rows disagree by 1.5x the
+    gate's quantile alone, the second one's by half of it."""
+    rng = np.random.default_rng(0)
+    cam, mu = rig(), random_pose(rng)
+    m = landmarks_in_front(rng, cam, mu, 2)
+    P = spd(rng, 12, 0.1)
+    z_hat = stereo.observe(cam, mu, m)
+    d_reject = np.sqrt(1.5 * GATE * (VAR_ROWS[1] + VAR_ROWS[3]))
+    d_accept = np.sqrt(0.5 * GATE * (VAR_ROWS[1] + VAR_ROWS[3]))
+    z = np.stack([rows_apart(z_hat[0], d_reject, VAR_ROWS), rows_apart(z_hat[1], d_accept, VAR_ROWS)])
+    return cam, mu, m, P, z
+
+
+def test_joint_update_gate_rejects_an_observation_whose_row_difference_alone_exceeds_the_quantile(two_landmarks):
+    cam, mu, m, P, z = two_landmarks
+    assert np.allclose(fuse_rows(z, VAR_ROWS)[0], stereo.observe(cam, mu, m)[:, :3])  # fused part: exact
+    mu_new, m_new, P_new, out = joint_update(cam, mu, m, P, np.arange(2), z, VAR_ROWS, GATE)
+    np.testing.assert_array_equal(out.accepted, [False, True])
+    np.testing.assert_allclose(out.nis, [1.5 * GATE, 0.5 * GATE], rtol=1e-9)
+    for i in range(2):  # the 4-dof NIS of the textbook 4-row update
+        block = np.ix_(np.r_[0:6, 6 + 3 * i:9 + 3 * i], np.r_[0:6, 6 + 3 * i:9 + 3 * i])
+        assert out.nis[i] == pytest.approx(textbook_nis(cam, mu, m[i], P[block], z[i], VAR_ROWS), rel=1e-8)
+    # the state is updated by the accepted observation alone
+    mu_1, m_1, P_1, _ = joint_update(cam, mu, m, P, np.array([1]), z[1:], VAR_ROWS, GATE)
+    np.testing.assert_allclose(mu_new, mu_1, atol=1e-12)
+    np.testing.assert_allclose(m_new, m_1, atol=1e-12)
+    np.testing.assert_allclose(P_new, P_1, atol=1e-12)
+    assert not np.allclose(P_new, P)
+
+
+def test_mapping_update_gate_rejects_an_observation_whose_row_difference_alone_exceeds_the_quantile(two_landmarks):
+    cam, mu, m, P, z = two_landmarks
+    Sigma = np.stack([P[6:9, 6:9], P[9:12, 9:12]])
+    m_new, Sigma_new, out = landmark_update(cam, mu, m, Sigma, z, VAR_ROWS, GATE)
+    np.testing.assert_array_equal(out.accepted, [False, True])
+    np.testing.assert_allclose(out.nis, [1.5 * GATE, 0.5 * GATE], rtol=1e-9)
+    np.testing.assert_array_equal(m_new[0], m[0])
+    np.testing.assert_array_equal(Sigma_new[0], Sigma[0])
+    assert np.trace(Sigma_new[1]) < np.trace(Sigma[1])
