@@ -104,3 +104,106 @@ def test_mapping_update_gate_rejects_an_observation_whose_row_difference_alone_e
     np.testing.assert_array_equal(m_new[0], m[0])
     np.testing.assert_array_equal(Sigma_new[0], Sigma[0])
     assert np.trace(Sigma_new[1]) < np.trace(Sigma[1])
+
+
+# --- covariance forms under round-off: a vague prior meets very precise pixels ------------------
+
+ROUND_OFF_SEEDS = range(20)
+PRIOR_SIGMA = 100.0  # vague: m and rad
+PIXEL_SIGMA = 1e-4  # px, all four channels
+N_LANDMARKS, PER_UPDATE = 6, 2  # three updates, each of two landmarks not seen before
+
+
+def joseph_update(camera, mu, m_world, P, slots, z, pixel_variance):
+    """The production joint update in its Joseph covariance form, ungated.
+
+    The one place that selects the form under test: if ``joint_update`` gets a choice of
+    covariance form, ask for Joseph here.
+    """
+    return joint_update(camera, mu, m_world, P, slots, z, pixel_variance, np.inf)
+
+
+def short_form_update(camera, mu, m_world, P, slots, z, pixel_variance):
+    """The same fused 3-row update with the short form ``P <- (I - K H) P`` (the companion)."""
+    z_hat, Hp, Hl = stereo.observation_jacobians(camera, mu, m_world[slots])
+    z3, var3, _ = fuse_rows(z, pixel_variance)
+    n, L = P.shape[0], slots.size
+    H = np.zeros((3 * L, n))
+    for i, s in enumerate(slots):
+        H[3 * i:3 * i + 3, :6] = Hp[i, :3]
+        H[3 * i:3 * i + 3, 6 + 3 * s:9 + 3 * s] = Hl[i, :3]
+    S = H @ P @ H.T + np.diag(np.tile(var3, L))
+    K = scipy.linalg.cho_solve(scipy.linalg.cho_factor(S), H @ P).T  # K = P H' S^-1
+    dx = K @ (z3 - z_hat[:, :3]).ravel()
+    P_new = (np.eye(n) - K @ H) @ P
+    return mu @ se3.exp(dx[:6]), m_world + dx[6:].reshape(-1, 3), 0.5 * (P_new + P_new.T)
+
+
+def round_off_sequence(update, seed: int) -> list[float]:
+    """``lambda_min / lambda_max`` of the covariance after each of the updates of one seed.
+
+    The prior is vague (std ``PRIOR_SIGMA`` on pose and landmarks, correlated), the pixels very
+    precise; each update observes landmarks not observed before, so each adds information in
+    new directions and the covariance spans about 15 orders of magnitude at the end.
+    """
+    rng = np.random.default_rng(seed)
+    cam, mu_true = rig(), random_pose(rng)
+    m_true = landmarks_in_front(rng, cam, mu_true, N_LANDMARKS)
+    mu, m, P = mu_true, m_true, spd(rng, 6 + 3 * N_LANDMARKS, PRIOR_SIGMA)
+    var = np.full(4, PIXEL_SIGMA**2)
+    ratios = []
+    for slots in np.split(rng.permutation(N_LANDMARKS), N_LANDMARKS // PER_UPDATE):
+        z = stereo.observe(cam, mu_true, m_true[slots]) + rng.normal(scale=PIXEL_SIGMA, size=(slots.size, 4))
+        trace_before = np.trace(P)
+        out = update(cam, mu, m, P, slots, z, var)
+        mu, m, P = out[:3]
+        if len(out) == 4:
+            assert out[3].accepted.all()  # an update that was skipped would prove nothing
+        assert np.array_equal(P, P.T)
+        w = np.linalg.eigvalsh(P)
+        ratios.append(float(w[0] / w[-1]))
+        assert np.trace(P) < trace_before  # the update did act
+    return ratios
+
+
+def round_off_bound(n: int) -> float:
+    """PSD to round-off: ``lambda_min >= -10 n eps lambda_max`` (eigenvalues of a symmetric n x n
+    matrix are only known to about ``n eps |P|``)."""
+    return -10 * n * EPS
+
+
+def test_joseph_form_stays_positive_semidefinite_to_round_off_under_a_vague_prior_and_precise_pixels():
+    bound = round_off_bound(6 + 3 * N_LANDMARKS)
+    worst = {seed: min(round_off_sequence(joseph_update, seed)) for seed in ROUND_OFF_SEEDS}
+    violations = {seed: f"{r:.1e}" for seed, r in worst.items() if r < bound}
+    assert not violations, f"lambda_min / lambda_max below {bound:.1e} (seed: ratio) {violations}"
+
+
+def test_companion_the_short_form_loses_positive_semidefiniteness_on_the_same_updates():
+    bound = round_off_bound(6 + 3 * N_LANDMARKS)
+    worst = np.array([min(round_off_sequence(short_form_update, seed)) for seed in ROUND_OFF_SEEDS])
+    assert np.mean(worst < bound) > 0.5  # most seeds, not a lucky one
+    assert np.median(worst) < 100 * bound  # and by orders of magnitude, not at the edge
+
+
+# --- mapping: the landmark update against the information form -----------------------------
+
+def test_mapping_update_equals_the_information_form():
+    """``Sigma+ = (Sigma^-1 + H' V^-1 H)^-1`` and ``m+ = m + Sigma+ H' V^-1 r``: the textbook
+    posterior of one linearized update, which the Joseph form's ``K V K'`` term is needed for."""
+    rng = np.random.default_rng(1)
+    cam, mu = rig(), random_pose(rng)
+    L = 8
+    m = landmarks_in_front(rng, cam, mu, L)
+    Sigma = np.stack([spd(rng, 3, 0.3) for _ in range(L)])
+    var = np.array([1.0, 0.09, 1.0, 2.25])
+    z = stereo.observe(cam, mu, m + rng.normal(scale=0.2, size=(L, 3))) + rng.normal(size=(L, 4)) * np.sqrt(var)
+    m_new, Sigma_new, out = landmark_update(cam, mu, m, Sigma, z, var, np.inf)
+    assert out.accepted.all()
+    z_hat, _, H = stereo.observation_jacobians(cam, mu, m)
+    V_inv = np.diag(1.0 / var)
+    for i in range(L):
+        info = np.linalg.inv(Sigma[i]) + H[i].T @ V_inv @ H[i]
+        posterior = np.linalg.inv(info)
+        np.testing.assert_allclose(Sigma_new[i], posterior, rtol=1e-8, atol=1e-12 * np.abs(posterior).max())
+        np.testing.assert_allclose(m_new[i], m[i] + posterior @ H[i].T @ V_inv @ (z[i] - z_hat[i]), rtol=1e-9)
