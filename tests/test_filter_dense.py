@@ -104,8 +104,10 @@ def test_augmentation_is_the_linearized_joint_covariance():
 
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n_lm=st.integers(1, 6))
-def test_joint_update_equals_textbook_four_row_update(seed, n_lm):
-    """The fused 3-row batched update equals K = P H' S^-1 with all 4 rows and the Joseph form."""
+def test_joint_update_equals_textbook_four_row_update_on_noisy_rows_of_unequal_variance(seed, n_lm):
+    """The fused 3-row batched update equals K = P H' S^-1 with all 4 rows and the Joseph form,
+    for noisy observations whose vL and vR disagree and have unequal variances (with vL = vR or
+    equal variances the weights of the row fusion could be swapped unnoticed)."""
     rng = np.random.default_rng(seed)
     cam = generate(override(load_scenario(SCENARIO), trajectory__n_frames=2), seed=0).camera
     mu = se3.exp(rng.normal(scale=[1, 1, 0.2, 0.05, 0.05, 0.3]))
@@ -114,9 +116,11 @@ def test_joint_update_equals_textbook_four_row_update(seed, n_lm):
     n = 6 + 3 * n_lm
     X = rng.normal(size=(n, n)) * 0.1
     P = X @ X.T + 0.01 * np.eye(n)
-    var = rng.uniform(0.5, 2.0, 4)
+    var = np.array([rng.uniform(0.5, 2.0), rng.uniform(0.05, 0.3), rng.uniform(0.5, 2.0), rng.uniform(1.0, 3.0)])
     slots = rng.permutation(n_lm)
     z = stereo.observe(cam, mu, m[slots] + rng.normal(scale=0.1, size=(n_lm, 3)))
+    z += rng.normal(size=(n_lm, 4)) * np.sqrt(var)  # pixel noise on every channel
+    z[:, 3] = z[:, 1] + rng.choice([-1.0, 1.0], n_lm) * rng.uniform(0.5, 3.0, n_lm)  # rows 0.5-3 px apart
     mu_new, m_new, P_new, out = joint_update(cam, mu, m, P, slots, z, var, np.inf)
 
     z_hat, Hp, Hl = stereo.observation_jacobians(cam, mu, m[slots])
