@@ -1,5 +1,6 @@
-"""The consistency harness on the real filter: consistent where theory says so, and it
-catches deliberately broken filters (W or V mis-scaled, a sign error in a Jacobian block).
+"""The consistency harness on the real filter: consistent where theory says so, optimistic where
+the docs find the standard EKF SLAM overconfident, and it catches deliberately broken filters
+(W or V mis-scaled, a sign error in a Jacobian block).
 
 Fixed seeds: every study derives its run seeds from the scenario's seed, so these tests are
 deterministic. Small scenarios under tests/data keep the whole file at a few seconds.
@@ -18,7 +19,17 @@ from visslam.filter.config import FilterConfig
 
 DATA = Path(__file__).resolve().parent / "data"
 NEAR_FIELD = DATA / "mc_near_field.toml"  # landmarks within 20 m: stereo nearly linear
+NEAR_FIELD_SLAM = DATA / "mc_near_field_24s.toml"  # the same, 240 frames
+NEAR_FIELD_SLAM_LOW_NOISE = DATA / "mc_near_field_24s_lownoise.toml"  # and every sigma / 100
 PREDICT = DATA / "mc_predict.toml"
+
+# Runs per study; their margins and the verdicts with twice as many runs are in
+# docs/consistency.md ("How the statistical tests are sized"): python -m tests.sizing
+MAPPING_RUNS = 40
+PREDICT_RUNS = 60
+PIXEL_NOISE_RUNS = 20
+SLAM_RUNS = 20
+BROKEN_JACOBIAN_RUNS = 10
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
 
@@ -32,56 +43,81 @@ def study(path, mode, runs, config=None, **kw):
 
 
 def test_mapping_with_true_poses_is_consistent():
-    mc = study(NEAR_FIELD, "mapping", 40, FilterConfig(poses="truth"))
+    mc = study(NEAR_FIELD, "mapping", MAPPING_RUNS, FilterConfig(poses="truth"))
     v = verdicts(mc)
     assert v["landmark"] == "consistent" and v["nis"] == "consistent"
     assert mc.landmark_nees[np.isfinite(mc.landmark_nees)].size > 1000
 
 
 def test_predict_with_matched_noise_is_consistent():
-    mc = study(PREDICT, "predict", 60)
+    mc = study(PREDICT, "predict", PREDICT_RUNS)
     assert verdicts(mc) == {"pose": "consistent", "position": "consistent", "rotation": "consistent"}
 
 
 @pytest.mark.parametrize("w_scale,expected", [(0.1, "optimistic"), (10.0, "pessimistic")])
 def test_mis_scaled_process_noise_is_caught(w_scale, expected):
-    mc = study(PREDICT, "predict", 60, w_scale=w_scale)
+    mc = study(PREDICT, "predict", PREDICT_RUNS, w_scale=w_scale)
     assert verdicts(mc)["pose"] == expected
 
 
 def test_too_small_pixel_noise_is_caught():
-    mc = study(NEAR_FIELD, "mapping", 20, FilterConfig(poses="truth"), v_scale=0.1)
+    mc = study(NEAR_FIELD, "mapping", PIXEL_NOISE_RUNS, FilterConfig(poses="truth"), v_scale=0.1)
     v = verdicts(mc)
     assert v["landmark"] == "optimistic" and v["nis"] == "optimistic"
 
 
-def test_slam_with_matched_noise_pose_consistent_on_short_near_field_run():
-    # Short horizon: the pose has not yet drifted along unobservable directions.
-    assert verdicts(study(NEAR_FIELD, "slam", 30))["pose"] == "consistent"
+def test_standard_ekf_slam_is_optimistic_on_a_near_field_run():
+    """docs/consistency.md: the standard EKF SLAM is optimistic, already on a near-field run of
+    24 s. With 20 runs the worst checkpoints stand far above their Bonferroni bounds (pose about
+    15 against 8.9), and stay there with 40 runs; every block is overconfident, not just one.
+
+    (This replaces a test that asserted the opposite and held only at the run count it used.)
+    """
+    v = verdicts(study(NEAR_FIELD_SLAM, "slam", SLAM_RUNS))
+    assert (v["pose"], v["position"], v["rotation"]) == ("optimistic",) * 3
+    # TODO(issue 8, consistent variant): when the invariant EKF exists, its case goes here: the same
+    # study (NEAR_FIELD_SLAM, SLAM_RUNS runs, matched noise) run with the invariant filter must give
+    # "consistent" for pose, position and rotation. Add its row to tests/sizing.py and check the
+    # margin and the verdict with twice the runs (python -m tests.sizing) before relying on it.
 
 
-@pytest.mark.parametrize("block", [slice(3, 6), slice(0, 3)], ids=["rotation", "translation"])
-def test_sign_error_in_a_pose_jacobian_block_is_caught(monkeypatch, block):
-    original = filter_update.observation_jacobians
+def test_companion_the_same_slam_with_all_noise_x0_01_is_consistent():
+    """The check is not a rubber stamp: the same filter on the same run with every noise sigma
+    divided by 100 (linearization error negligible) is consistent in every block."""
+    v = verdicts(study(NEAR_FIELD_SLAM_LOW_NOISE, "slam", SLAM_RUNS))
+    assert (v["pose"], v["position"], v["rotation"]) == ("consistent",) * 3
 
+
+def pose_block_sign_error(original, block):
+    """``observation_jacobians`` with one block of dz/dxi of the wrong sign (the bug)."""
     def broken(camera, mu, m_world):
         z_hat, H_pose, H_lm = original(camera, mu, m_world)
         H_pose = H_pose.copy()
-        H_pose[..., block] *= -1.0  # the bug: one block of dz/dxi with the wrong sign
+        H_pose[..., block] *= -1.0
         return z_hat, H_pose, H_lm
+    return broken
 
+
+def landmark_sign_error(original):
+    """``observation_jacobians`` with dz/dm of the wrong sign (the bug)."""
+    def broken(camera, mu, m_world):
+        z_hat, H_pose, H_lm = original(camera, mu, m_world)
+        return z_hat, H_pose, -H_lm
+    return broken
+
+
+POSE_BLOCKS = {"rotation": slice(3, 6), "translation": slice(0, 3)}
+
+
+@pytest.mark.parametrize("block", POSE_BLOCKS)
+def test_sign_error_in_a_pose_jacobian_block_is_caught(monkeypatch, block):
+    broken = pose_block_sign_error(filter_update.observation_jacobians, POSE_BLOCKS[block])
     monkeypatch.setattr(filter_update, "observation_jacobians", broken)
-    v = verdicts(study(NEAR_FIELD, "slam", 10))
+    v = verdicts(study(NEAR_FIELD, "slam", BROKEN_JACOBIAN_RUNS))
     assert v["pose"] == "optimistic" and v["nis"] == "optimistic"
 
 
 def test_sign_error_in_the_landmark_jacobian_is_caught_in_mapping(monkeypatch):
-    original = filter_update.observation_jacobians
-
-    def broken(camera, mu, m_world):
-        z_hat, H_pose, H_lm = original(camera, mu, m_world)
-        return z_hat, H_pose, -H_lm
-
-    monkeypatch.setattr(filter_update, "observation_jacobians", broken)
-    v = verdicts(study(NEAR_FIELD, "mapping", 10, FilterConfig(poses="truth")))
+    monkeypatch.setattr(filter_update, "observation_jacobians", landmark_sign_error(filter_update.observation_jacobians))
+    v = verdicts(study(NEAR_FIELD, "mapping", BROKEN_JACOBIAN_RUNS, FilterConfig(poses="truth")))
     assert v["landmark"] == "optimistic"
