@@ -118,6 +118,7 @@ def test_sign_error_in_a_pose_jacobian_block_is_caught(monkeypatch, block):
 
 
 def test_sign_error_in_the_landmark_jacobian_is_caught_in_mapping(monkeypatch):
-    monkeypatch.setattr(filter_update, "observation_jacobians", landmark_sign_error(filter_update.observation_jacobians))
+    broken = landmark_sign_error(filter_update.observation_jacobians)
+    monkeypatch.setattr(filter_update, "observation_jacobians", broken)
     v = verdicts(study(NEAR_FIELD, "mapping", BROKEN_JACOBIAN_RUNS, FilterConfig(poses="truth")))
     assert v["landmark"] == "optimistic"

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 from scipy.stats import chi2
 
 from visslam.core import se3
@@ -65,27 +63,49 @@ def test_interval_formula():
     assert lo < 6 < hi
 
 
-@settings(max_examples=12, deadline=None, derandomize=True)  # fixed seeds: statistical
-@given(st.integers(0, 2**31), st.sampled_from(["pose", "position", "rotation"]))
-def test_matched_errors_are_consistent(seed, block):
+# Sizes of the synthetic studies; margins and verdicts with twice the runs or samples are in
+# docs/consistency.md ("How the statistical tests are sized"): python -m tests.sizing
+POSE_RUNS = 50
+MATCHED_SEEDS = range(4)  # x 3 blocks
+LANDMARKS = 400
+LANDMARK_SEEDS = range(12)
+NIS_SAMPLES = 200_000
+TAIL_SAMPLES = 100_000
+
+
+def matched_check(seed: int, block: str, runs: int = POSE_RUNS) -> C.ConsistencyCheck:
+    """Checkpoint test (alpha 0.001, 5 checkpoints) of errors drawn from the claimed covariance."""
     rng = np.random.default_rng(seed)
-    est, gt, cov = _pose_runs(rng, 50, 20, 1.0, 1.0)
+    est, gt, cov = _pose_runs(rng, runs, 20, 1.0, 1.0)
     dof = 6 if block == "pose" else 3
     a = np.array([C.pose_nees(e, g, p, block) for e, g, p in zip(est, gt, cov)])
-    check = C.checkpoint_test(a, dof, block, alpha=0.001, checkpoints=np.arange(0, 20, 4))
+    return C.checkpoint_test(a, dof, block, alpha=0.001, checkpoints=np.arange(0, 20, 4))
+
+
+@pytest.mark.parametrize("block", ["pose", "position", "rotation"])
+@pytest.mark.parametrize("seed", MATCHED_SEEDS)
+def test_matched_errors_are_consistent(seed, block):
+    check = matched_check(seed, block)
     assert check.verdict == "consistent", check
 
 
-@pytest.mark.parametrize("true_scale,claimed_scale,expected", [
+MIS_CLAIMED = [
     (1.0, 0.1, "optimistic"),   # covariance claimed 10x too small
     (1.0, 10.0, "pessimistic"),  # 10x too large
     (1.5, 1.0, "optimistic"),   # mild overconfidence is still caught with 50 runs
-])
-def test_mis_claimed_covariance_is_caught(true_scale, claimed_scale, expected):
+]
+
+
+def mis_claimed_check(true_scale: float, claimed_scale: float, runs: int = POSE_RUNS) -> C.ConsistencyCheck:
     rng = np.random.default_rng(7)
-    est, gt, cov = _pose_runs(rng, 50, 20, true_scale, claimed_scale)
+    est, gt, cov = _pose_runs(rng, runs, 20, true_scale, claimed_scale)
     a = np.array([C.pose_nees(e, g, p) for e, g, p in zip(est, gt, cov)])
-    assert C.checkpoint_test(a, 6, "pose").verdict == expected
+    return C.checkpoint_test(a, 6, "pose")
+
+
+@pytest.mark.parametrize("true_scale,claimed_scale,expected", MIS_CLAIMED)
+def test_mis_claimed_covariance_is_caught(true_scale, claimed_scale, expected):
+    assert mis_claimed_check(true_scale, claimed_scale).verdict == expected
 
 
 def test_bonferroni_widens_interval():
@@ -104,31 +124,44 @@ def test_checkpoints_skip_untestable_frames():
     assert C.checkpoint_test(np.full((3, 5), np.nan), 3, "x").verdict == "n/a"
 
 
-@settings(max_examples=12, deadline=None, derandomize=True)  # fixed seeds: statistical
-@given(st.integers(0, 2**31))
-def test_landmark_pooled_verdicts(seed):
+def landmark_checks(seed: int, M: int = LANDMARKS) -> tuple[C.ConsistencyCheck, ...]:
+    """Pooled landmark tests of errors drawn from P (10 landmarks not initialized), claimed as
+    P (alpha 0.001), 0.1 P and 10 P."""
     rng = np.random.default_rng(seed)
-    M = 400
     P = np.array([_random_spd(rng, 3) for _ in range(M)])
     e = np.einsum("mij,mj->mi", np.linalg.cholesky(P), rng.normal(size=(M, 3)))
     true = rng.normal(size=(M, 3)) * 20
     est = true - e
     init = np.ones(M, bool)
     init[:10] = False
-    ok = C.pooled_test(C.landmark_nees(est, true, P, init), 3, "landmark", 0.001)
-    assert ok.verdict == "consistent" and ok.n == M - 10
-    assert C.pooled_test(C.landmark_nees(est, true, 0.1 * P), 3, "landmark").verdict == "optimistic"
-    assert C.pooled_test(C.landmark_nees(est, true, 10 * P), 3, "landmark").verdict == "pessimistic"
+    return (C.pooled_test(C.landmark_nees(est, true, P, init), 3, "landmark", 0.001),
+            C.pooled_test(C.landmark_nees(est, true, 0.1 * P), 3, "landmark"),
+            C.pooled_test(C.landmark_nees(est, true, 10 * P), 3, "landmark"))
+
+
+@pytest.mark.parametrize("seed", LANDMARK_SEEDS)
+def test_landmark_pooled_verdicts(seed):
+    ok, small, large = landmark_checks(seed)
+    assert ok.verdict == "consistent" and ok.n == LANDMARKS - 10
+    assert small.verdict == "optimistic"
+    assert large.verdict == "pessimistic"
+
+
+def gated_nis_checks(samples: int = NIS_SAMPLES) -> tuple[C.ConsistencyCheck, ...]:
+    """chi2(4) samples cut at a gate of 0.95, tested ignoring the gate, with it, and x3 with it."""
+    rng = np.random.default_rng(5)
+    g = 0.95  # a strong gate makes the truncation visible
+    x = rng.chisquare(4, samples)
+    x = x[x < chi2.ppf(g, 4)]
+    return (C.pooled_test(x, 4, "nis"), C.pooled_test(x, 4, "nis", gate_probability=g),
+            C.pooled_test(3 * x, 4, "nis", gate_probability=g))
 
 
 def test_gated_nis_is_not_called_pessimistic():
-    rng = np.random.default_rng(5)
-    g = 0.95  # a strong gate makes the truncation visible
-    x = rng.chisquare(4, 200_000)
-    x = x[x < chi2.ppf(g, 4)]
-    assert C.pooled_test(x, 4, "nis").verdict == "pessimistic"  # ignoring the gate is wrong
-    assert C.pooled_test(x, 4, "nis", gate_probability=g).verdict == "consistent"
-    assert C.pooled_test(3 * x, 4, "nis", gate_probability=g).verdict == "optimistic"
+    ignored, gated, inflated = gated_nis_checks()
+    assert ignored.verdict == "pessimistic"  # ignoring the gate is wrong
+    assert gated.verdict == "consistent"
+    assert inflated.verdict == "optimistic"
 
 
 def test_anees_over_time_counts_runs():
@@ -140,12 +173,17 @@ def test_anees_over_time_counts_runs():
     assert (lo[2], hi[2]) == pytest.approx(C.chi2_interval(6, 7))
 
 
-def test_tail_fraction_separates_wild_values_from_an_overconfident_bulk():
-    rng = np.random.default_rng(8)
-    x = rng.chisquare(3, 100_000)
-    assert C.tail_fraction(x, 3) == pytest.approx(0.01, abs=0.002)
+def tail_samples(samples: int = TAIL_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
+    """chi2(3) samples, and a copy with 0.2 % of them replaced by wild values (1e4)."""
+    x = np.random.default_rng(8).chisquare(3, samples)
     wild = x.copy()
-    wild[:200] = 1e4  # 0.2 % wild values: the mean explodes, the tail share barely moves
-    c = C.pooled_test(wild, 3, "landmark")
+    wild[:samples // 500] = 1e4
+    return x, wild
+
+
+def test_tail_fraction_separates_wild_values_from_an_overconfident_bulk():
+    x, wild = tail_samples()
+    assert C.tail_fraction(x, 3) == pytest.approx(0.01, abs=0.002)
+    c = C.pooled_test(wild, 3, "landmark")  # the mean explodes, the tail share barely moves
     assert c.verdict == "optimistic" and c.tail_fraction < 0.015
     assert C.pooled_test(10 * x, 3, "landmark").tail_fraction > 0.5

@@ -26,17 +26,25 @@ def test_ellipse_axes_clip_tiny_negative_eigenvalues():
     assert np.isfinite(w).all() and h[0] == 0.0
 
 
-def test_error_envelopes_match_the_spread_of_sampled_errors():
+ENVELOPE_SAMPLES = 20_000
+
+
+def sampled_errors_and_envelopes(samples: int = ENVELOPE_SAMPLES):
+    """World position errors and rotation errors (samples, 3) of poses drawn around one estimate,
+    with the envelopes ``error_envelopes`` claims for them, and the covariance P (6, 6)."""
     rng = np.random.default_rng(3)
     A = rng.normal(size=(6, 6))
     P = (A @ A.T + np.eye(6)) * 1e-6  # small: first order holds
-    n = 20_000
-    mu = np.broadcast_to(se3.exp(np.array([3.0, -1.0, 2.0, 0.3, -0.5, 1.2])), (n, 4, 4))
-    xi = rng.normal(size=(n, 6)) @ np.linalg.cholesky(P).T
+    mu = np.broadcast_to(se3.exp(np.array([3.0, -1.0, 2.0, 0.3, -0.5, 1.2])), (samples, 4, 4))
+    xi = rng.normal(size=(samples, 6)) @ np.linalg.cholesky(P).T
     truth = mu @ se3.exp(xi)  # T_true = mu exp(xi^)
-    sig_p, sig_w = error_envelopes(mu, np.broadcast_to(P, (n, 6, 6)))
-    dp = truth[:, :3, 3] - mu[:, :3, 3]
-    np.testing.assert_allclose(dp.std(axis=0), sig_p[0], rtol=0.03)
-    np.testing.assert_allclose(xi[:, 3:].std(axis=0), sig_w[0], rtol=0.03)
+    sig_p, sig_w = error_envelopes(mu, np.broadcast_to(P, (samples, 6, 6)))
+    return truth[:, :3, 3] - mu[:, :3, 3], xi[:, 3:], sig_p[0], sig_w[0], P
+
+
+def test_error_envelopes_match_the_spread_of_sampled_errors():
+    dp, dw, sig_p, sig_w, P = sampled_errors_and_envelopes()
+    np.testing.assert_allclose(dp.std(axis=0), sig_p, rtol=0.03)
+    np.testing.assert_allclose(dw.std(axis=0), sig_w, rtol=0.03)
     # the world envelope is not the body one: the rotation of the estimate matters
-    assert not np.allclose(sig_p[0], np.sqrt(np.diag(P)[:3]), rtol=0.1)
+    assert not np.allclose(sig_p, np.sqrt(np.diag(P)[:3]), rtol=0.1)

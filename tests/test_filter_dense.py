@@ -116,7 +116,7 @@ def test_joint_update_equals_textbook_four_row_update_on_noisy_rows_of_unequal_v
     n = 6 + 3 * n_lm
     X = rng.normal(size=(n, n)) * 0.1
     P = X @ X.T + 0.01 * np.eye(n)
-    var = np.array([rng.uniform(0.5, 2.0), rng.uniform(0.05, 0.3), rng.uniform(0.5, 2.0), rng.uniform(1.0, 3.0)])
+    var = rng.uniform([0.5, 0.05, 0.5, 1.0], [2.0, 0.3, 2.0, 3.0])  # var(vL) < var(vR) / 3
     slots = rng.permutation(n_lm)
     z = stereo.observe(cam, mu, m[slots] + rng.normal(scale=0.1, size=(n_lm, 3)))
     z += rng.normal(size=(n_lm, 4)) * np.sqrt(var)  # pixel noise on every channel

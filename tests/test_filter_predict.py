@@ -83,8 +83,8 @@ def test_joint_prediction_adds_w_to_the_pose_block_and_moves_only_the_pose_rows(
 def test_predict_mode_covariance_is_the_process_noise_of_the_files_steps():
     """``visslam run --mode predict`` end to end: with an exact initial pose, the covariance of
     frame 1 is ``W(tau_0)`` and every later one follows the textbook recursion."""
-    ds = generate(override(load_scenario(SCENARIO), trajectory__n_frames=12, trajectory__timestamp_jitter_s=0.01),
-                  seed=4)
+    sc = override(load_scenario(SCENARIO), trajectory__n_frames=12, trajectory__timestamp_jitter_s=0.01)
+    ds = generate(sc, seed=4)
     r = run_filter(ds, "predict", FilterConfig(noise=NOISE, initial_pose_sigma=0.0))
     P = r.pose_covariance
     np.testing.assert_array_equal(P[0], np.zeros((6, 6)))

@@ -23,11 +23,18 @@ P_3SIGMA = 2 * norm.cdf(3.0) - 1  # 0.9973: the 3-sigma-equivalent probability
 RATE_TOLERANCE = 0.01
 
 
+SEED = 11
+
+
+def noisy_loop_dataset(seed: int = SEED):
+    """loop_small with a KITTI-grade IMU (noisier than the preset) so dead reckoning drifts."""
+    sc = override(load_scenario(SCENARIO), imu__noise_sigma_v=[0.2] * 3, imu__noise_sigma_w=[0.02] * 3)
+    return generate(sc, seed=seed)
+
+
 @pytest.fixture(scope="module")
 def noisy_loop():
-    # loop_small with a KITTI-grade IMU (noisier than the preset) so dead reckoning drifts
-    sc = override(load_scenario(SCENARIO), imu__noise_sigma_v=[0.2] * 3, imu__noise_sigma_w=[0.02] * 3)
-    return generate(sc, seed=11)
+    return noisy_loop_dataset()
 
 
 def position_rmse(result, gt) -> float:
@@ -55,14 +62,18 @@ def test_companion_broken_filters_fail_the_slam_check(noisy_loop, sigma_scale):
     assert not position_rmse(slam, gt) < 0.5 * dr
 
 
-def inside_rate(ds, pixel_variance_scale: float) -> float:
+def mapping_landmark_nees(ds, pixel_variance_scale: float) -> np.ndarray:
+    """(L,) 3-dof NEES of the initialized landmarks of mapping with true poses and V scaled."""
     noise = from_dataset(ds)
     noise = replace(noise, sigma_pixel=tuple(np.sqrt(pixel_variance_scale) * np.asarray(noise.sigma_pixel)))
     r = run_filter(ds, "mapping", FilterConfig(noise=noise, poses="truth"))
     ok = r.landmark_initialized
     d = r.m_world[ok] - ds.ground_truth.m_world[ok]
-    q = np.einsum("li,lij,lj->l", d, np.linalg.inv(r.landmark_covariance[ok]), d)  # NEES, 3 dof
-    return float(np.mean(q <= chi2.ppf(P_3SIGMA, 3)))
+    return np.einsum("li,lij,lj->l", d, np.linalg.inv(r.landmark_covariance[ok]), d)
+
+
+def inside_rate(ds, pixel_variance_scale: float) -> float:
+    return float(np.mean(mapping_landmark_nees(ds, pixel_variance_scale) <= chi2.ppf(P_3SIGMA, 3)))
 
 
 def test_mapping_with_true_poses_landmarks_inside_3_sigma(noisy_loop):

@@ -78,7 +78,8 @@ def two_landmarks():
     return cam, mu, m, P, z
 
 
-def test_joint_update_gate_rejects_an_observation_whose_row_difference_alone_exceeds_the_quantile(two_landmarks):
+def test_joint_update_gate_rejects_an_observation_whose_row_difference_alone_exceeds_the_quantile(
+        two_landmarks):
     cam, mu, m, P, z = two_landmarks
     assert np.allclose(fuse_rows(z, VAR_ROWS)[0], stereo.observe(cam, mu, m)[:, :3])  # fused part: exact
     mu_new, m_new, P_new, out = joint_update(cam, mu, m, P, np.arange(2), z, VAR_ROWS, GATE)
@@ -95,7 +96,8 @@ def test_joint_update_gate_rejects_an_observation_whose_row_difference_alone_exc
     assert not np.allclose(P_new, P)
 
 
-def test_mapping_update_gate_rejects_an_observation_whose_row_difference_alone_exceeds_the_quantile(two_landmarks):
+def test_mapping_update_gate_rejects_an_observation_whose_row_difference_alone_exceeds_the_quantile(
+        two_landmarks):
     cam, mu, m, P, z = two_landmarks
     Sigma = np.stack([P[6:9, 6:9], P[9:12, 9:12]])
     m_new, Sigma_new, out = landmark_update(cam, mu, m, Sigma, z, VAR_ROWS, GATE)
@@ -197,7 +199,8 @@ def test_mapping_update_equals_the_information_form():
     m = landmarks_in_front(rng, cam, mu, L)
     Sigma = np.stack([spd(rng, 3, 0.3) for _ in range(L)])
     var = np.array([1.0, 0.09, 1.0, 2.25])
-    z = stereo.observe(cam, mu, m + rng.normal(scale=0.2, size=(L, 3))) + rng.normal(size=(L, 4)) * np.sqrt(var)
+    z = stereo.observe(cam, mu, m + rng.normal(scale=0.2, size=(L, 3)))
+    z += rng.normal(size=(L, 4)) * np.sqrt(var)
     m_new, Sigma_new, out = landmark_update(cam, mu, m, Sigma, z, var, np.inf)
     assert out.accepted.all()
     z_hat, _, H = stereo.observation_jacobians(cam, mu, m)
