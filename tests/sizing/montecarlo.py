@@ -1,0 +1,69 @@
+"""Sizing cases of tests/test_consistency_montecarlo.py: the real filter, Monte Carlo studies."""
+
+from __future__ import annotations
+
+import functools
+from unittest import mock
+
+from tests.sizing import Case, Measure, from_check
+
+WORKERS = 1  # for the studies that need no monkeypatch (a patch lives in this process only)
+
+
+@functools.cache
+def study(path: str, mode: str, runs: int, poses: str, w_scale: float, v_scale: float, bug: str | None):
+    """The verdicts ``{quantity: ConsistencyCheck}`` of one study, ``bug`` naming a broken Jacobian."""
+    import visslam.filter.update as filter_update
+    from tests import test_consistency_montecarlo as T
+    from visslam.eval.montecarlo import consistency_checks, run_montecarlo
+    from visslam.filter.config import FilterConfig
+
+    original = filter_update.observation_jacobians
+    broken = {None: lambda f: f, "landmark": T.landmark_sign_error,
+              **{b: functools.partial(T.pose_block_sign_error, block=s) for b, s in T.POSE_BLOCKS.items()}}
+    with mock.patch.object(filter_update, "observation_jacobians", broken[bug](original)):
+        mc = run_montecarlo(path, runs, mode, FilterConfig(poses=poses), workers=WORKERS if bug is None else 1,
+                            progress=False, w_scale=w_scale, v_scale=v_scale)
+    return {c.quantity: c for c in consistency_checks(mc)}
+
+
+def mc_case(test: str, path, mode: str, runs: int, quantity: str, asserted: str, *,
+            poses: str = "deadreckoning", w_scale: float = 1.0, v_scale: float = 1.0, bug: str | None = None,
+            note: str = "") -> Case:
+    def measure(k: int) -> Measure:
+        return from_check(study(str(path), mode, k * runs, poses, w_scale, v_scale, bug)[quantity])
+    return Case(test, (f"{quantity} ANEES" if quantity != "nis" else "NIS mean") + note, asserted, measure)
+
+
+def cases() -> list[Case]:
+    from tests import test_consistency_montecarlo as T
+
+    out = [mc_case("test_mapping_with_true_poses_is_consistent", T.NEAR_FIELD, "mapping", T.MAPPING_RUNS, q,
+                   "consistent", poses="truth") for q in ("landmark", "nis")]
+    out += [mc_case("test_predict_with_matched_noise_is_consistent", T.PREDICT, "predict", T.PREDICT_RUNS, q,
+                    "consistent") for q in ("pose", "position", "rotation")]
+    out += [mc_case(f"test_mis_scaled_process_noise_is_caught[{w}]", T.PREDICT, "predict", T.PREDICT_RUNS,
+                    "pose", expected, w_scale=w)
+            for w, expected in ((0.1, "optimistic"), (10.0, "pessimistic"))]
+    out += [mc_case("test_too_small_pixel_noise_is_caught", T.NEAR_FIELD, "mapping", T.PIXEL_NOISE_RUNS, q,
+                    "optimistic", poses="truth", v_scale=0.1) for q in ("landmark", "nis")]
+    out += [mc_case("test_standard_ekf_slam_is_optimistic_on_a_near_field_run", T.NEAR_FIELD_SLAM, "slam",
+                    T.SLAM_RUNS, q, "optimistic") for q in ("pose", "position", "rotation")]
+    out += [mc_case("test_companion_the_same_slam_with_all_noise_x0_01_is_consistent",
+                    T.NEAR_FIELD_SLAM_LOW_NOISE, "slam", T.SLAM_RUNS, q, "consistent")
+            for q in ("pose", "position", "rotation")]
+    for block in T.POSE_BLOCKS:
+        out += [mc_case(f"test_sign_error_in_a_pose_jacobian_block_is_caught[{block}]", T.NEAR_FIELD, "slam",
+                        T.BROKEN_JACOBIAN_RUNS, q, "optimistic", bug=block) for q in ("pose", "nis")]
+    out.append(mc_case("test_sign_error_in_the_landmark_jacobian_is_caught_in_mapping", T.NEAR_FIELD, "mapping",
+                       T.BROKEN_JACOBIAN_RUNS, "landmark", "optimistic", poses="truth", bug="landmark"))
+    return out
+
+
+def replaced_cases() -> list[Case]:
+    """The test issue 8 replaced: SLAM on the 12 s near-field run asserted consistent with 30 runs."""
+    from tests import test_consistency_montecarlo as T
+
+    test = "(replaced) test_slam_with_matched_noise_pose_consistent_on_short_near_field_run"
+    return [mc_case(test, T.NEAR_FIELD, "slam", 30, q, "consistent",
+                    note="" if q == "pose" else " (not asserted)") for q in ("pose", "position", "rotation")]
