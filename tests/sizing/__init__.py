@@ -2,7 +2,7 @@
 
 For every statistical assertion of the suite: its statistic, the bound it is compared with,
 the margin by which it holds and its verdict, with the test's own number of runs (or samples,
-or seeds) and with twice as many. Run from the repository root (about 3 minutes on 2 cores):
+or seeds) and with twice as many. Run from the repository root (about 90 s with 2 workers):
 
     .venv/bin/python -m tests.sizing [--only TEXT] [--workers K]
 
