@@ -146,7 +146,10 @@ def gated_joint_update(
     - "symmetric": ``P - (L^-1 C')' (L^-1 C')`` with ``S = L L'`` (Cholesky): symmetric by
       construction and about a quarter of the flops of Joseph (no dense n x n products);
     - "joseph": ``(I - K H) P (I - K H)' + K V K'``, which stays positive semi-definite under
-      round-off for any gain; the reference form.
+      round-off for any gain; the reference form. The symmetric form subtracts, like the short
+      form ``(I - K H) P``, and loses positive semi-definiteness (about -1e-10 relative) when
+      the covariance spans ~15 orders of magnitude (tests/test_filter_update.py); the filter's
+      own runs stay far from that, and Joseph is the choice where they do not.
 
     Parameters
     ----------
