@@ -50,3 +50,12 @@ class LandmarkChart(ABC):
     @abstractmethod
     def point_jacobian(self, theta: NDArray, anchors: NDArray | None) -> NDArray:
         """(L, 3, 3) ``dm/dtheta`` (NaN where no finite point)."""
+
+    @abstractmethod
+    def motion_jacobian(self, theta: NDArray, anchors: NDArray | None) -> NDArray:
+        """(L, 3, 6) change of the coordinates when the world point moves by a rigid motion
+        ``v = [t; phi]`` (``m -> m + t + phi x m``), at ``theta``."""
+
+    @abstractmethod
+    def transform(self, theta: NDArray, anchors: NDArray | None, G: NDArray) -> NDArray:
+        """(L, 3) coordinates of the points moved by the rigid transform ``G`` (4, 4)."""

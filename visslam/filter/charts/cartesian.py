@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from visslam.core import so3
 from visslam.core.stereo import StereoCamera
 from visslam.filter import update as _update
 from visslam.filter.charts.base import LandmarkChart
@@ -34,3 +35,12 @@ class CartesianChart(LandmarkChart):
 
     def point_jacobian(self, theta, anchors=None):
         return np.broadcast_to(np.eye(3), (np.shape(theta)[0], 3, 3)).copy()
+
+    def motion_jacobian(self, theta, anchors=None):
+        J = np.zeros((np.shape(theta)[0], 3, 6))
+        J[:, :, :3] = np.eye(3)
+        J[:, :, 3:] = -so3.hat(theta)  # phi x m = -m^ phi
+        return J
+
+    def transform(self, theta, anchors, G):
+        return np.asarray(theta) @ G[:3, :3].T + G[:3, 3]

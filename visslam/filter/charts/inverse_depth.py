@@ -102,3 +102,14 @@ class InverseDepthChart(LandmarkChart):
         dm_ds[:, :, 3] = -s[:, :3] * (wi**2)[:, None]
         J = dm_ds @ anchors[:, :, _COLS]
         return np.where(ok[:, None, None], J, np.nan)
+
+    def motion_jacobian(self, theta, anchors):
+        h = np.column_stack([theta[:, 0], theta[:, 1], np.ones(theta.shape[0]), theta[:, 2]])
+        s = np.einsum("lij,lj->li", anchors, h)
+        # the homogeneous point moves by v^ s = odot(s) v; in the anchor, h moves by A^-1 odot(s) v
+        return _dtheta_dq(h) @ se3.inverse(anchors) @ se3.odot(s)
+
+    def transform(self, theta, anchors, G):
+        s = np.einsum("ij,lj->li", G, self.homogeneous_world(theta, anchors))
+        q = np.einsum("lij,lj->li", se3.inverse(anchors), s)
+        return q[:, [0, 1, 3]] / q[:, 2:3]

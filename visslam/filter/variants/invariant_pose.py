@@ -1,17 +1,26 @@
-"""``iekf`` with a non-Cartesian landmark chart: the invariant pose error, landmarks in their
-chart, and the observability constraint that keeps the 6 unobservable directions.
+"""``iekf`` with a non-Cartesian landmark chart: the invariant pose error, and each landmark's
+error carried by it, so that the unobservable directions are the same at every estimate.
 
-Landmarks in a chart such as anchored inverse depth are not elements of SE_{1+K}(3), so the
-right-invariant error covers the pose only: ``T = exp(xi^) T_hat`` (``F = I``, noise
-``Ad(T_hat) W Ad(T_hat)'``, update ``T <- exp((K r)^) T``), and each landmark's error is additive
-in its coordinates. In these coordinates a global motion ``v = [t; phi]`` of the world is
-``xi = v`` for the pose and ``G_j v`` for landmark j, where ``G_j`` is the landmark's pose
-Jacobian at its initialization (it moved with the world then, and ``F = I`` since). The
-observation Jacobian at the current estimate annihilates the current-estimate version of those
-directions, not ``[I; G_j]``, so each landmark's 4 x 9 Jacobian block is projected onto the
-complement of its nullspace block, ``U <- U - U N (N'N)^-1 N'`` with ``N = [I_6; G_j]``
-(observability-constrained EKF, Huang, Mourikis and Roumeliotis 2010): the smallest change of
-the Jacobian that keeps the 6 directions unobservable.
+Landmarks in a chart such as anchored inverse depth are not elements of SE_{1+K}(3). The
+right-invariant error of the pose, ``T = exp(xi^) T_hat``, is kept (``F = I``, update
+``T <- exp((K r)^) T``), and a landmark's error ``e_j`` is defined in the world frame *moved by the
+pose error*: ``m_true = exp(xi^) m(theta_hat + e_j)``. Then
+
+- a global motion of the world is ``(xi, e) = (v, 0)``: the unobservable subspace is ``[I_6; 0]``
+  whatever the estimates, and no Jacobian can gain information along it;
+- the observation ``y = R_hat' (m(theta_hat + e) - p_hat)`` does not depend on ``xi``:
+  ``H_pose = 0``, ``H_theta`` the chart's Jacobian at the current estimate (no first estimates,
+  no projection); the pose is corrected through its correlation with the landmarks;
+- a new landmark's error is ``-dtheta/dz n``, uncorrelated with the state;
+- prediction ``xi <- xi + Ad(T_hat) w`` moves every landmark's error by
+  ``-dtheta/dm [I, -m^] Ad(T_hat) w`` (the chart's :meth:`motion_jacobian`): ``P <- P + G W G'``;
+- the update moves the landmarks with the pose correction: ``m <- exp(dxi^) m(theta + de)``.
+
+With the Cartesian chart this is a linear change of the error coordinates of the classical
+right-invariant EKF (:mod:`.iekf`), which ``iekf`` uses there.
+
+Conversion to the harness: pose ``Ad(mu^-1) P_pp Ad(mu^-1)'``; landmark
+``e_m = [I, -m^] xi + dm/dtheta e_j`` to first order.
 """
 
 from __future__ import annotations
@@ -19,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from visslam.core import se3
+from visslam.core import se3, so3
 from visslam.core.stereo import StereoCamera
 from visslam.filter.charts import LandmarkChart, get_chart
 from visslam.filter.predict import predict_mean
@@ -27,29 +36,29 @@ from visslam.filter.state import JointState
 from visslam.filter.variants.base import SlamVariant
 
 
-def constrain(U: NDArray, N: NDArray) -> NDArray:
-    """``U - U N (N'N)^-1 N'`` batched: U (L, r, c), N (L, c, 6) -> (L, r, c), ``result N = 0``."""
-    UN = U @ N
-    NtN = np.swapaxes(N, 1, 2) @ N
-    return U - UN @ np.linalg.solve(NtN, np.swapaxes(N, 1, 2))
-
-
 class InvariantPoseEKF(SlamVariant):
-    """``iekf`` for charts other than Cartesian. ``state.m_lin`` holds each landmark's
-    unobservable-direction block ``G_j`` (A, 3, 6)."""
+    """``iekf`` for charts other than Cartesian: ``P`` is the covariance of ``[xi; e_1..e_A]``."""
 
     name = "iekf"
 
     def __init__(self, chart: LandmarkChart | str) -> None:
         self.chart = get_chart(chart) if isinstance(chart, str) else chart
 
+    def noise_jacobian(self, world_T_imu: NDArray, state: JointState) -> NDArray:
+        """(n, 6) how the body twist noise w moves every error coordinate."""
+        A = se3.adjoint(world_T_imu)
+        G = np.empty((state.P.shape[0], 6))
+        G[:6] = A
+        if state.n_active:
+            M = self.chart.motion_jacobian(state.m_world, state.anchors)  # (A, 3, 6)
+            G[6:] = -(M @ A).reshape(-1, 6)
+        return G
+
     def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray) -> JointState:
         mu = predict_mean(state.world_T_imu, u, tau)
-        A = se3.adjoint(mu)
-        P = state.P.copy()
-        P[:6, :6] += A @ W @ A.T  # F = I; the twist noise enters the pose block only
-        P[:6, :6] = 0.5 * (P[:6, :6] + P[:6, :6].T)
-        return state.with_mean(mu, state.m_world, P)
+        G = self.noise_jacobian(mu, state)
+        P = state.P + (G @ W) @ G.T  # P = F P F' + G W G' with F = I
+        return state.with_mean(mu, state.m_world, 0.5 * (P + P.T))
 
     def pose_transition(self, state: JointState, u: NDArray, tau: float) -> NDArray:
         return np.eye(6)
@@ -57,21 +66,18 @@ class InvariantPoseEKF(SlamVariant):
     def observation_model(self, camera: StereoCamera, state: JointState, slots: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         z_hat, H_body, H_lm = self.chart.observation(camera, state.world_T_imu, state.m_world[slots],
                                                      state.anchors[slots])
-        H_pose = H_body @ se3.adjoint(se3.inverse(state.world_T_imu))  # body xi_b = Ad(T^-1) xi
-        L = slots.shape[0]
-        N = np.concatenate([np.broadcast_to(np.eye(6), (L, 6, 6)), state.m_lin[slots]], axis=1)  # (L, 9, 6)
-        U = constrain(np.concatenate([H_pose, H_lm], axis=2), N)
-        return z_hat, U[:, :, :6], U[:, :, 6:]
+        return z_hat, np.zeros_like(H_body), H_lm  # y does not depend on the pose error
 
     def correct(self, state: JointState, dx: NDArray, P: NDArray) -> JointState:
-        mu = se3.exp(dx[:6]) @ state.world_T_imu  # T = exp((K r)^) T
-        return state.with_mean(mu, state.m_world + dx[6:].reshape(-1, 3), P)
+        E = se3.exp(dx[:6])
+        mu = E @ state.world_T_imu  # T = exp((K r)^) T
+        theta = self.chart.transform(state.m_world + dx[6:].reshape(-1, 3), state.anchors, E)  # landmarks move along
+        return state.with_mean(mu, theta, P)
 
     def initialization_jacobians(self, camera: StereoCamera, state: JointState, z: NDArray, min_disparity_px: float):
         anchors = self.chart.anchors_for(camera, state.world_T_imu, z.shape[0])
         theta, G_body, G_z, valid = self.chart.initialize(camera, state.world_T_imu, z, min_disparity_px, anchors)
-        G_pose = G_body @ se3.adjoint(se3.inverse(state.world_T_imu))
-        return theta, G_pose, G_z, valid, G_pose.copy(), anchors  # G_j: the landmark's share of a global motion
+        return theta, np.zeros_like(G_body), G_z, valid, None, anchors  # relative to the pose: no cross-covariance
 
     def in_front(self, camera: StereoCamera, state: JointState, slots: NDArray, min_depth_m: float) -> NDArray:
         return self.chart.in_front(camera, state.world_T_imu, state.m_world[slots], state.anchors[slots], min_depth_m)
@@ -84,5 +90,16 @@ class InvariantPoseEKF(SlamVariant):
         return A @ state.P[:6, :6] @ A.T  # Ad(mu^-1) P_pp Ad(mu^-1)'
 
     def landmark_covariances(self, state: JointState) -> NDArray:
-        J = self.chart.point_jacobian(state.m_world, state.anchors)  # landmarks are not moved by the pose error
-        return J @ state.landmark_blocks() @ np.swapaxes(J, 1, 2)
+        n_a = state.n_active
+        if n_a == 0:
+            return np.zeros((0, 3, 3))
+        m = self.chart.points(state.m_world, state.anchors)
+        J = self.chart.point_jacobian(state.m_world, state.anchors)  # (A, 3, 3)
+        Mx = np.zeros((n_a, 3, 6))
+        Mx[:, :, :3] = np.eye(3)
+        Mx[:, :, 3:] = -so3.hat(m)  # e_m = [I, -m^] xi + J e
+        P = state.P
+        P_xe = P[:6, 6:].reshape(6, n_a, 3).transpose(1, 0, 2)  # (A, 6, 3)
+        X = Mx @ P_xe @ np.swapaxes(J, 1, 2)
+        cov = Mx @ P[:6, :6] @ np.swapaxes(Mx, 1, 2) + X + np.swapaxes(X, 1, 2) + J @ state.landmark_blocks() @ np.swapaxes(J, 1, 2)
+        return 0.5 * (cov + np.swapaxes(cov, 1, 2))
