@@ -41,8 +41,8 @@ def simulate_window(seed: int, n_frames: int, n_landmarks: int, sigma_px: float,
     T = [se3.exp(np.r_[0.0, 0.0, 0.0, rng.normal(0, 0.05, 3)])]
     for k in range(1, n_frames):
         T.append(T[-1] @ se3.exp(tau * u_true[k - 1]))
-    # landmarks ahead of the whole window: x in [15, 40] m beyond the last position
-    ahead = np.column_stack([rng.uniform(15, 40, n_landmarks), rng.uniform(-8, 8, n_landmarks),
+    # landmarks ahead of the whole window: x in [6, 25] m beyond the last position (disparity > 8 px)
+    ahead = np.column_stack([rng.uniform(6, 25, n_landmarks), rng.uniform(-8, 8, n_landmarks),
                              rng.uniform(-3, 3, n_landmarks)])
     m_true = ahead @ T[0][:3, :3].T + T[0][:3, 3] + [tau * 6 * n_frames, 0, 0] @ T[0][:3, :3].T
     cam = camera()
@@ -60,7 +60,7 @@ def linearized_system(name: str, seed: int, n_frames: int, n_landmarks: int, sig
     after initialization at frame 0 (for the analytic nullspace) and the variant.
     """
     cam, T, m_true, z, u, tau, W = simulate_window(seed, n_frames, n_landmarks, sigma_px, sigma_twist)
-    var = get_variant(name)
+    var = get_variant(*name.split(":"))
     V = np.full(4, sigma_px**2)
     s = var.start(JointState.initial(T[0], 1e-12 * np.eye(6)))
     s, valid = var.initialize(cam, s, np.arange(n_landmarks), z[0], V, 1.0)
@@ -89,7 +89,7 @@ def nullspace_dimension(O: np.ndarray) -> int:
     return int(O.shape[1] - np.count_nonzero(sv > NULL_TOL * sv[0]))
 
 
-def analytic_nullspace(name: str, s0: JointState) -> np.ndarray:
+def analytic_nullspace(name: str, s0: JointState, var) -> np.ndarray:
     """(n, 6) global translation and rotation at frame 0 in the variant's error coordinates."""
     A = s0.n_active
     N = np.zeros((6 + 3 * A, 6))
@@ -98,11 +98,13 @@ def analytic_nullspace(name: str, s0: JointState) -> np.ndarray:
         N[3:6, 3:] = np.eye(3)
         N[6:, :3] = np.tile(np.eye(3), (A, 1))
         return N
+    if name.startswith("iekf:"):  # landmark errors carried by the pose error: [I; 0]
+        N[:6] = np.eye(6)
+        return N
     T_lin = s0.world_T_imu if s0.world_T_imu_lin is None else s0.world_T_imu_lin
     m_lin = s0.m_world if s0.m_lin is None else s0.m_lin
     N[:6] = se3.adjoint(se3.inverse(T_lin))  # body-frame image of world [t; phi]
-    N[6:, :3] = np.tile(np.eye(3), (A, 1))
-    N[6:, 3:] = -so3.hat(m_lin).reshape(-1, 3)  # a world rotation moves m by phi x m
+    N[6:] = var.chart.motion_jacobian(m_lin, s0.anchors).reshape(-1, 6)  # how a world motion moves theta
     return N
 
 
@@ -110,36 +112,39 @@ windows = st.tuples(st.integers(0, 2**31 - 1), st.integers(4, 9), st.integers(3,
                     st.floats(0.3, 2.0), st.floats(0.05, 0.5))
 
 
-@pytest.mark.parametrize("name", ["iekf", "fej"])
+@pytest.mark.parametrize("name", ["iekf", "fej", "iekf:inverse_depth", "fej:inverse_depth"])
 @settings(max_examples=25)
 @given(windows)
 def test_consistent_variants_keep_exactly_the_six_unobservable_directions(name, w):
-    O, s0, _ = linearized_system(name, *w)
+    O, s0, var = linearized_system(name, *w)
     assert nullspace_dimension(O) == 6
-    N = analytic_nullspace(name, s0)
+    N = analytic_nullspace(name, s0, var)
     assert np.linalg.norm(O @ N) <= 1e-9 * np.linalg.norm(O) * np.linalg.norm(N)
 
 
+@pytest.mark.parametrize("name", ["ekf", "ekf:inverse_depth"])
 @settings(max_examples=25)
 @given(windows)
-def test_standard_ekf_gains_spurious_information(w):
-    """The companion: the same data through the standard EKF leaves fewer than 6 directions."""
-    O, s0, _ = linearized_system("ekf", *w)
+def test_standard_ekf_gains_spurious_information(name, w):
+    """The companion: the same data through the standard EKF (either chart) leaves fewer than 6."""
+    O, s0, var = linearized_system(name, *w)
     assert nullspace_dimension(O) < 6
-    N = analytic_nullspace("ekf", s0)
+    N = analytic_nullspace(name, s0, var)
     assert np.linalg.norm(O @ N) > 1e-6 * np.linalg.norm(O) * np.linalg.norm(N)
 
 
 def test_noiseless_window_leaves_every_variant_six_directions():
     """Without noise the estimates never move off the truth, so even the EKF keeps 6: the
     loss above comes from linearizing at moving estimates, not from the test's construction."""
-    for name in ("ekf", "fej", "iekf"):
+    for name in ("ekf", "fej", "iekf", "ekf:inverse_depth", "iekf:inverse_depth"):
         O, _, _ = linearized_system(name, 5, 6, 5, 1e-9, 1e-9)
         assert nullspace_dimension(O) == 6, name
 
 
 def test_ekf_nullspace_dimensions_measured():
     """The figures quoted in docs/consistency.md: nullspace dimension per variant on one window."""
-    dims = {name: nullspace_dimension(linearized_system(name, 11, 8, 6, 1.0, 0.2)[0]) for name in ("ekf", "fej", "iekf")}
-    assert dims["fej"] == dims["iekf"] == 6
+    names = ("ekf", "fej", "iekf", "ekf:inverse_depth", "fej:inverse_depth", "iekf:inverse_depth")
+    dims = {name: nullspace_dimension(linearized_system(name, 11, 8, 6, 1.0, 0.2)[0]) for name in names}
+    assert dims["fej"] == dims["iekf"] == dims["fej:inverse_depth"] == dims["iekf:inverse_depth"] == 6
+    assert dims["ekf:inverse_depth"] == 0
     assert dims["ekf"] == 0, dims  # all six directions gain spurious information

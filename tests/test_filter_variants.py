@@ -19,7 +19,12 @@ from visslam.filter.slam import SlamFilter
 from visslam.filter.variants import VARIANTS, get_variant
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "loop_small.toml"
-NAMES = tuple(VARIANTS)
+NAMES = tuple(VARIANTS) + ("ekf:inverse_depth", "fej:inverse_depth", "iekf:inverse_depth")  # filter[:chart]
+
+
+def config(dataset, name: str, **kw) -> FilterConfig:
+    variant, _, chart = name.partition(":")
+    return FilterConfig(noise=from_dataset(dataset), variant=variant, landmark_chart=chart or "cartesian", **kw)
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +40,7 @@ def noiseless():
 
 
 def filter_after(dataset, name: str, n_frames: int) -> SlamFilter:
-    flt = SlamFilter(dataset, FilterConfig(noise=from_dataset(dataset), variant=name), initial_pose(dataset))
+    flt = SlamFilter(dataset, config(dataset, name), initial_pose(dataset))
     for k in range(n_frames):
         flt.step(k)
     return flt
@@ -45,7 +50,7 @@ def harness_errors(variant, state, dx):
     """The harness's errors of the state that ``dx`` (the variant's own error) describes."""
     true = variant.correct(state, dx, state.P)
     xi = se3.log(se3.inverse(state.world_T_imu) @ true.world_T_imu)  # xi = log(mu^-1 T_true)
-    return xi, true.m_world - state.m_world
+    return xi, variant.landmark_points(true) - variant.landmark_points(state)
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -106,6 +111,10 @@ def test_prediction_applies_the_transition_it_reports(noisy, name):
         from visslam.core import sek3
 
         G = sek3.adjoint_pose_columns(after.world_T_imu, after.m_world)
+    elif name.startswith("iekf:"):  # the pose columns of Ad, and each landmark moved against them
+        G = np.zeros((n, 6))
+        G[:6] = se3.adjoint(after.world_T_imu)
+        G[6:] = -(var.chart.motion_jacobian(s.m_world, s.anchors) @ G[:6]).reshape(-1, 6)
     else:
         G = np.zeros((n, 6))
         G[:6] = np.eye(6)
@@ -116,17 +125,17 @@ def test_prediction_applies_the_transition_it_reports(noisy, name):
 @pytest.mark.parametrize("name", NAMES)
 def test_noiseless_slam_recovers_the_truth(noiseless, name):
     gt = noiseless.ground_truth
-    r = run_filter(noiseless, "slam", FilterConfig(noise=from_dataset(noiseless), variant=name))
+    r = run_filter(noiseless, "slam", config(noiseless, name))
     assert np.abs(r.positions_xyz - gt.world_T_imu[:, :3, 3]).max() < 1e-6
     ok = r.landmark_initialized
     assert ok.sum() > 0.9 * noiseless.n_landmarks
     assert np.linalg.norm(r.m_world[ok] - gt.m_world[ok], axis=1).max() < 1e-6
-    assert r.n_rejected.sum() == 0 and r.info["filter"] == name
+    assert r.n_rejected.sum() == 0 and r.info["filter"] == name.split(":")[0]
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_every_variant_keeps_a_positive_definite_covariance_and_counts(noisy, name):
-    flt = SlamFilter(noisy, FilterConfig(noise=from_dataset(noisy), variant=name), initial_pose(noisy))
+    flt = SlamFilter(noisy, config(noisy, name), initial_pose(noisy))
     for k in range(noisy.n_frames):
         flt.step(k)
         P = flt.state.P
@@ -141,18 +150,18 @@ def test_every_variant_keeps_a_positive_definite_covariance_and_counts(noisy, na
 
 @pytest.mark.parametrize("name", NAMES)
 def test_joseph_and_symmetric_forms_agree(noisy, name):
-    a = run_filter(noisy, "slam", FilterConfig(noise=from_dataset(noisy), variant=name))
-    b = run_filter(noisy, "slam", FilterConfig(noise=from_dataset(noisy), variant=name, covariance_update="joseph"))
+    a = run_filter(noisy, "slam", config(noisy, name))
+    b = run_filter(noisy, "slam", config(noisy, name, covariance_update="joseph"))
     assert np.abs(a.world_T_imu - b.world_T_imu).max() < 1e-8
     assert np.abs(a.pose_covariance - b.pose_covariance).max() < 1e-9 * np.abs(a.pose_covariance).max()
 
 
 def test_variants_differ_on_noisy_data(noisy):
     """The three are different filters (the comparison above is not vacuous)."""
-    poses = {n: run_filter(noisy, "slam", FilterConfig(noise=from_dataset(noisy), variant=n)).world_T_imu
-             for n in NAMES}
-    assert np.abs(poses["ekf"] - poses["iekf"]).max() > 1e-4
-    assert np.abs(poses["ekf"] - poses["fej"]).max() > 1e-4
+    poses = {n: run_filter(noisy, "slam", config(noisy, n)).world_T_imu for n in NAMES}
+    for a in NAMES:
+        for b in NAMES:
+            assert a == b or np.abs(poses[a] - poses[b]).max() > 1e-4, (a, b)
 
 
 def test_variant_from_config_file_and_bad_names(tmp_path):

@@ -24,7 +24,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def study_label(mc) -> str:
     """A study's column title: its filter variant (slam) or mode, plus the run count."""
-    return mc.info.get("filter", "ekf") if mc.mode == "slam" else mc.mode
+    if mc.mode != "slam":
+        return mc.mode
+    chart = mc.info.get("landmark_chart", "cartesian")
+    return mc.info.get("filter", "ekf") + ("" if chart == "cartesian" else f"+{chart.replace('inverse_depth', 'idp')}")
 
 
 def format_comparison(labels: list[str], checks_by_study: list[dict], mcs: list) -> str:

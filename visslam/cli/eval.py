@@ -49,7 +49,8 @@ def run(args: argparse.Namespace) -> int:
     ev = evaluate_run(result, dataset.ground_truth, alpha=args.alpha, alignment=args.align,
                       segments_m=args.segments, frame_deltas=args.deltas,
                       checkpoints=default_checkpoints(result.n_frames, args.checkpoints))
-    variant = f", filter {result.info.get('filter', 'ekf')}" if result.mode == "slam" else ""
+    variant = (f", filter {result.info.get('filter', 'ekf')}, landmarks {result.info.get('landmark_chart', 'cartesian')}"
+               if result.mode == "slam" else "")
     print(f"{args.results_dir / 'results.npz'}: mode {result.mode}{variant}, {result.n_frames} frames, "
           f"{int(result.landmark_initialized.sum())} landmarks mapped; truth {args.truth}")
     print(format_evaluation(ev), flush=True)

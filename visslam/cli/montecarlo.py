@@ -69,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
     if args.poses is not None:
         config = replace(config, poses=args.poses)
     config = config.with_options(variant_options(args), source="command line")
-    stem = f"montecarlo_{args.scenario.stem}_{args.mode}" + (f"_{config.variant}" if args.mode == "slam" else "")
+    stem = f"montecarlo_{args.scenario.stem}_{args.mode}" + (f"_{config.variant}_{config.landmark_chart}"
+                                                               if args.mode == "slam" else "")
     out = args.out if args.out is not None else Path(f"{stem}.npz")
     if out.is_dir():
         raise ConfigError(f"{out}: is a directory; --out names the results file (FILE.npz)")

@@ -44,11 +44,14 @@ def add_variant_options(p: argparse.ArgumentParser) -> None:
                         f"(right-invariant EKF); default {DEFAULT_VARIANT} or the config file's [filter] variant")
     p.add_argument("--covariance-update", choices=("symmetric", "joseph"), default=None,
                    help="covariance form of the SLAM update (default symmetric; joseph is the reference form)")
+    p.add_argument("--landmark-chart", choices=("cartesian", "inverse_depth"), default=None,
+                   help="SLAM landmark coordinates: world points or anchored inverse depth "
+                        "(default cartesian or the config file's [filter] landmark_chart)")
 
 
 def variant_options(args: argparse.Namespace) -> dict[str, object]:
     """The variant flags that were given, as FilterConfig options."""
-    return {k: v for k in ("variant", "covariance_update") if (v := getattr(args, k, None)) is not None}
+    return {k: v for k in ("variant", "covariance_update", "landmark_chart") if (v := getattr(args, k, None)) is not None}
 
 
 def build_config(args: argparse.Namespace, dataset: Dataset):
@@ -101,7 +104,9 @@ def summary_lines(result: FilterResult, dataset: Dataset, dead_reckoning: np.nda
     N, M = result.n_frames, int(result.landmark_initialized.shape[0])
     duration = float(dataset.timestamps_s[-1] - dataset.timestamps_s[0]) if N > 1 else 0.0
     wall = result.wall_time_s
-    variant = f", filter {result.info['filter']}" if result.mode == "slam" and "filter" in result.info else ""
+    variant = ""
+    if result.mode == "slam" and "filter" in result.info:
+        variant = f", filter {result.info['filter']}, landmarks {result.info.get('landmark_chart', 'cartesian')}"
     lines = [
         f"mode {result.mode}{variant}: {N} frames, {len(dataset.observations)} observations, {M} landmarks",
         (f"time {wall:.2f} s: {1e3 * wall / max(N, 1):.2f} ms/frame, {N / max(wall, 1e-9):.0f} frames/s, "

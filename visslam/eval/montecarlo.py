@@ -333,7 +333,8 @@ def run_montecarlo(scenario_path: str | os.PathLike[str], runs: int, mode: str,
     info = {"workers": str(workers), "executor": "local" if dask is None else f"dask {dask}",
             "redraw_map": str(redraw_map), "w_scale": f"{w_scale:g}", "v_scale": f"{v_scale:g}",
             "noise_overrides": repr(dict(overrides)), "poses": config.poses,
-            "filter": config.variant, "covariance_update": config.covariance_update}
+            "filter": config.variant, "covariance_update": config.covariance_update,
+            "landmark_chart": config.landmark_chart}
     return _stack(outcomes, tasks[0], seed0, wall, gate, info)
 
 
@@ -361,7 +362,8 @@ def format_summary(mc: MonteCarloResult, checks: list[C.ConsistencyCheck]) -> st
         return f"{np.mean(x):>9.4f} {np.median(x):>9.4f} {np.max(x):>9.4f}"
 
     n_frames = mc.timestamps_s.shape[0]
-    variant = f", filter {mc.info['filter']}" if "filter" in mc.info else ""
+    variant = (f", filter {mc.info['filter']}, landmarks {mc.info.get('landmark_chart', 'cartesian')}"
+               if "filter" in mc.info else "")
     lines = [(f"{mc.scenario}: {mc.n_runs} runs, mode {mc.mode}{variant}, {n_frames} frames, scenario seed "
               f"{mc.scenario_seed}, map {'redrawn per run' if mc.map_seed is None else f'seed {mc.map_seed}'}"),
              (f"wall {mc.wall_time_s:.2f} s ({mc.info.get('executor', '')}, {mc.info.get('workers', '')} workers); "
