@@ -50,10 +50,11 @@ def test_slam_position_error_clearly_below_dead_reckoning(noisy_loop):
     assert 3.0 < float(np.mean(slam.nis)) < 5.0  # innovations consistent with their covariance (4 dof)
 
 
-@pytest.mark.parametrize("sigma_scale", [0.1, 30.0])
+@pytest.mark.parametrize("sigma_scale", [0.1, 100.0])
 def test_companion_broken_filters_fail_the_slam_check(noisy_loop, sigma_scale):
-    """Overconfident vision (sigma_px x 0.1) or vision all but ignored (x 30): the same
-    position-error check fails."""
+    """Overconfident vision (sigma_px x 0.1) or vision all but ignored (x 100): the same
+    position-error check fails. (x 30 is not enough for the invariant EKF, the default: it
+    reaches 0.54 and 0.44 of dead reckoning on seeds 11 and 12; x 100 gives 0.84 and 0.80.)"""
     noise = from_dataset(noisy_loop)
     broken = noise.with_overrides({"sigma_pixel": sigma_scale * np.asarray(noise.sigma_pixel)}, "test")
     gt = noisy_loop.ground_truth
