@@ -37,7 +37,7 @@ def test_compare_prints_one_column_per_study_and_plots(studies, tmp_path, capsys
     png = tmp_path / "cmp.png"
     assert main(["compare", *map(str, studies), "--plot", str(png)]) == 0
     out = capsys.readouterr().out
-    assert "ekf (3 runs)" in out and "iekf (3 runs)" in out
+    assert "ekf+idp (3 runs)" in out and "iekf+idp (3 runs)" in out
     rows = {line.split()[0]: line for line in out.splitlines()[2:] if line.strip()}
     assert {"pose", "position", "rotation", "landmark", "nis"} <= set(rows)
     assert len(rows["pose"].split()) >= 2 + 2 * 2  # quantity, dof, then ANEES + verdict per study

@@ -74,7 +74,7 @@ def test_standard_ekf_slam_is_optimistic_on_a_near_field_run():
     (This replaces a test that asserted the opposite and held only at the run count it used.)
     The invariant EKF on the same study is the next test.
     """
-    v = verdicts(study(NEAR_FIELD_SLAM, "slam", SLAM_RUNS, FilterConfig(variant="ekf")))
+    v = verdicts(study(NEAR_FIELD_SLAM, "slam", SLAM_RUNS, FilterConfig(variant="ekf", landmark_chart="cartesian")))
     assert (v["pose"], v["position"], v["rotation"]) == ("optimistic",) * 3
 
 
@@ -100,7 +100,7 @@ def test_invariant_ekf_slam_is_consistent_on_the_same_near_field_run():
 def test_companion_the_same_slam_with_all_noise_x0_01_is_consistent():
     """The check is not a rubber stamp: the same filter on the same run with every noise sigma
     divided by 100 (linearization error negligible) is consistent in every block."""
-    v = verdicts(study(NEAR_FIELD_SLAM_LOW_NOISE, "slam", SLAM_RUNS, FilterConfig(variant="ekf")))
+    v = verdicts(study(NEAR_FIELD_SLAM_LOW_NOISE, "slam", SLAM_RUNS, FilterConfig(variant="ekf", landmark_chart="cartesian")))
     assert (v["pose"], v["position"], v["rotation"]) == ("consistent",) * 3
 
 
@@ -129,7 +129,7 @@ POSE_BLOCKS = {"rotation": slice(3, 6), "translation": slice(0, 3)}
 def test_sign_error_in_a_pose_jacobian_block_is_caught(monkeypatch, block):
     broken = pose_block_sign_error(filter_update.observation_jacobians, POSE_BLOCKS[block])
     monkeypatch.setattr(filter_update, "observation_jacobians", broken)
-    v = verdicts(study(NEAR_FIELD, "slam", BROKEN_JACOBIAN_RUNS, FilterConfig(variant="ekf")))  # the EKF uses H_pose as patched
+    v = verdicts(study(NEAR_FIELD, "slam", BROKEN_JACOBIAN_RUNS, FilterConfig(variant="ekf", landmark_chart="cartesian")))  # the EKF uses H_pose as patched
     assert v["pose"] == "optimistic" and v["nis"] == "optimistic"
 
 
@@ -141,7 +141,7 @@ def test_sign_error_in_the_landmark_jacobian_is_caught_in_mapping(monkeypatch):
 
 
 def test_sign_error_in_the_invariant_filter_jacobian_is_caught(monkeypatch):
-    """The invariant filter's own pose Jacobian (``H_pose = [-H_m, 0]``) with the wrong sign."""
+    """The invariant filter's own pose Jacobian (``H_pose = [-H_m, 0]``, Cartesian chart) with the wrong sign."""
     from visslam.filter.variants.iekf import RightInvariantEKF
 
     original = RightInvariantEKF.observation_model
@@ -151,5 +151,20 @@ def test_sign_error_in_the_invariant_filter_jacobian_is_caught(monkeypatch):
         return z_hat, -H_pose, H_lm
 
     monkeypatch.setattr(RightInvariantEKF, "observation_model", broken)
-    v = verdicts(study(NEAR_FIELD, "slam", BROKEN_JACOBIAN_RUNS, FilterConfig(variant="iekf")))
+    v = verdicts(study(NEAR_FIELD, "slam", BROKEN_JACOBIAN_RUNS, FilterConfig(variant="iekf", landmark_chart="cartesian")))
+    assert v["pose"] == "optimistic" and v["nis"] == "optimistic"
+
+
+def test_sign_error_in_the_default_filter_jacobian_is_caught(monkeypatch):
+    """The default filter (invariant pose error, inverse-depth landmarks): dz/dtheta with the wrong sign."""
+    from visslam.filter.variants.invariant_pose import InvariantPoseEKF
+
+    original = InvariantPoseEKF.observation_model
+
+    def broken(self, camera, state, slots):
+        z_hat, H_pose, H_lm = original(self, camera, state, slots)
+        return z_hat, H_pose, -H_lm
+
+    monkeypatch.setattr(InvariantPoseEKF, "observation_model", broken)
+    v = verdicts(study(NEAR_FIELD, "slam", BROKEN_JACOBIAN_RUNS, FilterConfig()))
     assert v["pose"] == "optimistic" and v["nis"] == "optimistic"

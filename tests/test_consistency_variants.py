@@ -23,7 +23,9 @@ pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
 
 
 def checks(variant: str, runs: int = RUNS):
-    mc = run_montecarlo(NEAR_FIELD, runs, "slam", FilterConfig(variant=variant), workers=1, progress=False)
+    name, _, chart = variant.partition(":")
+    mc = run_montecarlo(NEAR_FIELD, runs, "slam", FilterConfig(variant=name, landmark_chart=chart or "cartesian"),
+                        workers=1, progress=False)
     return {c.quantity: c for c in consistency_checks(mc, 0.01)}
 
 

@@ -34,7 +34,7 @@ def small():
 
 
 def test_marginalizing_filter_equals_dense_reference(small):
-    cfg = FilterConfig(noise=from_dataset(small), variant="ekf")  # the dense reference is the standard EKF
+    cfg = FilterConfig(noise=from_dataset(small), variant="ekf", landmark_chart="cartesian")  # the dense reference is the standard EKF
     r = run_filter(small, "slam", cfg)
     T, C, _, _ = run_dense_reference(small, cfg, initial_pose(small))
     assert r.n_rejected.sum() > 0  # the gate was exercised, identically in both
@@ -44,9 +44,9 @@ def test_marginalizing_filter_equals_dense_reference(small):
 
 def test_companion_dense_comparison_detects_a_different_filter(small):
     """The comparison is sensitive: a filter with a slightly different V does not match."""
-    cfg = FilterConfig(noise=from_dataset(small), variant="ekf")
+    cfg = FilterConfig(noise=from_dataset(small), variant="ekf", landmark_chart="cartesian")
     noise = cfg.noise.with_overrides({"sigma_pixel": 1.01 * np.asarray(cfg.noise.sigma_pixel)}, "test")
-    r = run_filter(small, "slam", FilterConfig(noise=noise, variant="ekf"))
+    r = run_filter(small, "slam", FilterConfig(noise=noise, variant="ekf", landmark_chart="cartesian"))
     T, _, _, _ = run_dense_reference(small, cfg, initial_pose(small))
     assert np.abs(T - r.world_T_imu).max() > 1e-6
 

@@ -26,9 +26,10 @@ def gen(tmp_path_factory):
 def test_run_and_eval_name_the_filter(gen, tmp_path, capsys, name):
     out = tmp_path / name
     assert main(["run", str(gen), "--filter", name, "--out", str(out), "--fix-extrinsic", "none", "--quiet"]) == 0
-    assert f"filter {name}, landmarks cartesian:" in capsys.readouterr().out
+    assert f"filter {name}, landmarks inverse_depth:" in capsys.readouterr().out
     r = load_result(out / "results.npz")
     assert r.info["filter"] == name and r.info["covariance_update"] == "symmetric"
+    assert r.info["landmark_chart"] == "inverse_depth"
     assert main(["eval", str(out), "--truth", str(gen), "--no-plots"]) == 0
     assert f"mode slam, filter {name}," in capsys.readouterr().out
 

@@ -31,7 +31,8 @@ def study(path: str, mode: str, runs: int, poses: str, w_scale: float, v_scale: 
     patch_iekf = mock.patch.object(RightInvariantEKF, "observation_model", iekf_sign) if bug == "iekf_pose" \
         else mock.patch.object(RightInvariantEKF, "observation_model", RightInvariantEKF.observation_model)
     with mock.patch.object(filter_update, "observation_jacobians", broken.get(bug, broken[None])(original)), patch_iekf:
-        mc = run_montecarlo(path, runs, mode, FilterConfig(poses=poses, variant=variant),
+        v, _, chart = variant.partition(":")
+        mc = run_montecarlo(path, runs, mode, FilterConfig(poses=poses, variant=v, landmark_chart=chart or "cartesian"),
                             workers=WORKERS if bug is None else 1,
                             progress=False, w_scale=w_scale, v_scale=v_scale)
     return {c.quantity: c for c in consistency_checks(mc)}
@@ -39,7 +40,7 @@ def study(path: str, mode: str, runs: int, poses: str, w_scale: float, v_scale: 
 
 def mc_case(test: str, path, mode: str, runs: int, quantity: str, asserted: str, *,
             poses: str = "deadreckoning", w_scale: float = 1.0, v_scale: float = 1.0, bug: str | None = None,
-            note: str = "", variant: str = "ekf") -> Case:
+            note: str = "", variant: str = "ekf:cartesian") -> Case:
     def measure(k: int) -> Measure:
         return from_check(study(str(path), mode, k * runs, poses, w_scale, v_scale, bug, variant)[quantity])
     return Case(test, (f"{quantity} ANEES" if quantity != "nis" else "NIS mean") + note, asserted, measure)

@@ -26,8 +26,8 @@ def study_label(mc) -> str:
     """A study's column title: its filter variant (slam) or mode, plus the run count."""
     if mc.mode != "slam":
         return mc.mode
-    chart = mc.info.get("landmark_chart", "cartesian")
-    return mc.info.get("filter", "ekf") + ("" if chart == "cartesian" else f"+{chart.replace('inverse_depth', 'idp')}")
+    chart = {"cartesian": "xyz", "inverse_depth": "idp"}.get(mc.info.get("landmark_chart", "cartesian"), "?")
+    return f"{mc.info.get('filter', 'ekf')}+{chart}"
 
 
 def format_comparison(labels: list[str], checks_by_study: list[dict], mcs: list) -> str:

@@ -45,8 +45,8 @@ def add_variant_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--covariance-update", choices=("symmetric", "joseph"), default=None,
                    help="covariance form of the SLAM update (default symmetric; joseph is the reference form)")
     p.add_argument("--landmark-chart", choices=("cartesian", "inverse_depth"), default=None,
-                   help="SLAM landmark coordinates: world points or anchored inverse depth "
-                        "(default cartesian or the config file's [filter] landmark_chart)")
+                   help="SLAM landmark coordinates: anchored inverse depth (default) or world points "
+                        "(cartesian); or the config file's [filter] landmark_chart")
 
 
 def variant_options(args: argparse.Namespace) -> dict[str, object]:

@@ -37,8 +37,8 @@ class FilterConfig:
         the covariance positive definite
     variant : SLAM filter variant, "ekf", "fej" or "iekf" (:mod:`visslam.filter.variants`);
         predict and mapping are the same for every variant
-    landmark_chart : SLAM landmark coordinates, "cartesian" or "inverse_depth" (anchored;
-        :mod:`visslam.filter.charts`); ``iekf`` takes "cartesian" only
+    landmark_chart : SLAM landmark coordinates, "inverse_depth" (anchored; the default) or
+        "cartesian" (:mod:`visslam.filter.charts`); every variant takes either
     covariance_update : form of the joint update's covariance, "symmetric" (Cholesky,
         ``P - (L^-1 C')'(L^-1 C')``) or "joseph"; equal in exact arithmetic
     """
@@ -52,7 +52,7 @@ class FilterConfig:
     initial_pose_sigma: float = 1e-6
     variant: str = "iekf"
     covariance_update: str = "symmetric"
-    landmark_chart: str = "cartesian"
+    landmark_chart: str = "inverse_depth"
 
     def __post_init__(self) -> None:
         for name in ("gate_probability", "min_disparity_px", "min_depth_m", "initial_pose_sigma"):

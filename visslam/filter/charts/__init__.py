@@ -23,7 +23,7 @@ from visslam.filter.charts.cartesian import CartesianChart
 from visslam.filter.charts.inverse_depth import InverseDepthChart
 
 CHARTS: dict[str, type[LandmarkChart]] = {"cartesian": CartesianChart, "inverse_depth": InverseDepthChart}
-DEFAULT_CHART = "cartesian"
+DEFAULT_CHART = "inverse_depth"
 
 
 def get_chart(name: str) -> LandmarkChart:

@@ -17,6 +17,7 @@ mapping modes are the same for every variant: they differ only in SLAM.
 from __future__ import annotations
 
 from visslam.errors import ConfigError
+from visslam.filter.charts import DEFAULT_CHART
 from visslam.filter.variants.base import SlamVariant
 from visslam.filter.variants.ekf import StandardEKF
 from visslam.filter.variants.fej import FirstEstimateEKF
@@ -27,7 +28,7 @@ VARIANTS: dict[str, type[SlamVariant]] = {"ekf": StandardEKF, "fej": FirstEstima
 DEFAULT_VARIANT = "iekf"
 
 
-def get_variant(name: str, chart: str = "cartesian") -> SlamVariant:
+def get_variant(name: str, chart: str = DEFAULT_CHART) -> SlamVariant:
     """A new variant component by name ("ekf", "fej", "iekf") with a landmark chart by name
     (see :mod:`visslam.filter.charts`; ``iekf`` takes the Cartesian chart only)."""
     try:
