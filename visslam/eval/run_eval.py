@@ -30,9 +30,11 @@ def gate_probability(result: FilterResult) -> float | None:
 
 def pose_nees_blocks(result: FilterResult, truth: GroundTruth) -> dict[str, NDArray[np.float64]]:
     """Per-frame NEES (N,) of the full pose and its position and rotation blocks; empty when
-    the run held its poses fixed (zero covariance, e.g. mapping)."""
+    the run held its poses fixed (zero covariance, e.g. mapping) or has no pose covariance
+    (NaN, e.g. a batch solved without marginals)."""
     P = result.pose_covariance
-    if not np.any(P):
+    finite = np.isfinite(P)
+    if not finite.any() or not np.any(P[finite]):
         return {}
     return {b: C.pose_nees(result.world_T_imu, truth.world_T_imu, P, b) for b in POSE_DOF}
 

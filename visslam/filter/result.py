@@ -9,6 +9,10 @@ from numpy.typing import NDArray
 
 # Modes of ``visslam run``.
 MODES = ("predict", "mapping", "slam")
+# The batch reference of ``visslam smooth`` (not a filter, but written and evaluated alike).
+BATCH_MODE = "batch"
+# Every mode a results file may carry.
+RESULT_MODES = MODES + (BATCH_MODE,)
 
 
 @dataclass(frozen=True)
@@ -17,7 +21,7 @@ class FilterResult:
 
     Attributes
     ----------
-    mode : "predict", "mapping" or "slam"
+    mode : "predict", "mapping", "slam" (``visslam run``) or "batch" (``visslam smooth``)
     timestamps_s : (N,) frame times
     world_T_imu : (N, 4, 4) pose means after processing frame k
     pose_covariance : (N, 6, 6) covariance of the right-perturbation error

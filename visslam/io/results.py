@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from visslam.errors import DatasetError
-from visslam.filter.result import FilterResult
+from visslam.filter.result import RESULT_MODES, FilterResult
 from visslam.io.atomic import atomic_write
 
 # Fields stored with the stacking axis last, as in the course's (4, 4, N) pose arrays.
@@ -70,6 +70,8 @@ def load_result(path: str | os.PathLike[str]) -> FilterResult:
                 raise DatasetError(p, f.name, f"cannot be read ({exc})") from None
             if f.name == "mode":
                 kwargs["mode"] = str(a)
+                if kwargs["mode"] not in RESULT_MODES:
+                    raise DatasetError(p, "mode", f"unknown mode '{a}' (expected one of {', '.join(RESULT_MODES)})")
             elif f.name == "wall_time_s":
                 kwargs["wall_time_s"] = float(a)
             else:
