@@ -16,8 +16,8 @@ from visslam.filter.result import MODES, FilterResult
 from visslam.io.dataset import Dataset
 
 
-def add_filter_options(p: argparse.ArgumentParser) -> None:
-    """Options shared by ``run`` and ``bench``: config file, noise and gate overrides, extrinsic fix."""
+def add_noise_options(p: argparse.ArgumentParser) -> None:
+    """Options shared by ``run``, ``bench`` and ``smooth``: config file, noise overrides, extrinsic fix."""
     p.add_argument("--config", type=Path, default=None, metavar="TOML",
                    help="filter config file with [noise] and [filter] tables")
     p.add_argument("--sigma-v", type=argtypes.floats, default=None, metavar="S[,S,S]",
@@ -26,12 +26,17 @@ def add_filter_options(p: argparse.ArgumentParser) -> None:
                    help="angular velocity noise std per sample (rad/s), 1 or 3 values")
     p.add_argument("--sigma-px", type=argtypes.floats, default=None, metavar="S[,S,S,S]",
                    help="pixel noise std (px) of uL,vL,uR,vR, 1 or 4 values")
+    p.add_argument("--fix-extrinsic", choices=("auto", "none", "flip"), default=None,
+                   help="mirrored-extrinsic fix: auto (doctor decides; default), none, or flip")
+
+
+def add_filter_options(p: argparse.ArgumentParser) -> None:
+    """Options shared by ``run`` and ``bench``: :func:`add_noise_options` and the filter's gate."""
+    add_noise_options(p)
     p.add_argument("--gate-probability", type=float, default=None, metavar="P",
                    help="chi-square gate probability of the per-landmark NIS test (default 0.999)")
     p.add_argument("--min-disparity", type=float, default=None, metavar="PX",
                    help="skip observations with disparity at or below this (default 1 px)")
-    p.add_argument("--fix-extrinsic", choices=("auto", "none", "flip"), default=None,
-                   help="mirrored-extrinsic fix: auto (doctor decides; default), none, or flip")
 
 
 def build_config(args: argparse.Namespace, dataset: Dataset):
@@ -48,9 +53,9 @@ def build_config(args: argparse.Namespace, dataset: Dataset):
                                ("sigma_pixel", args.sigma_px)) if v is not None}
     config = replace(config, noise=config.noise.with_overrides(flags, source="cli", origin="command line"))
     options: dict[str, object] = {}
-    if args.gate_probability is not None:
+    if getattr(args, "gate_probability", None) is not None:
         options["gate_probability"] = args.gate_probability
-    if args.min_disparity is not None:
+    if getattr(args, "min_disparity", None) is not None:
         options["min_disparity_px"] = args.min_disparity
     options["fix_extrinsic"] = args.fix_extrinsic or toml_fix or "auto"
     if getattr(args, "poses", None):
@@ -128,11 +133,33 @@ def prepare_out_dir(out: Path) -> None:
         raise ConfigError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
 
 
+def write_outputs(out: Path, result: FilterResult, dataset: Dataset, dead_reckoning_world_T_imu: np.ndarray,
+                  title: str) -> None:
+    """Write ``results.npz``, ``trajectory.tum`` and ``topview.png`` into ``out``, each atomically.
+
+    Raises
+    ------
+    ConfigError
+        one line naming the folder when a write fails (e.g. disk full).
+    """
+    from visslam.io.results import save_result, save_tum
+    from visslam.plot.topview import save_topview  # matplotlib only when a plot is wanted
+
+    gt = dataset.ground_truth
+    try:
+        save_result(result, out / "results.npz")
+        save_tum(out / "trajectory.tum", result.timestamps_s, result.world_T_imu)
+        save_topview(out / "topview.png", result, dead_reckoning_world_T_imu=dead_reckoning_world_T_imu,
+                     gt_world_T_imu=None if gt is None else gt.world_T_imu,
+                     gt_m_world=None if gt is None else gt.m_world, title=title)
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: writing the results failed ({exc.strerror or exc})") from None
+
+
 def handle(args: argparse.Namespace) -> int:
     from visslam.filter.predict import dead_reckoning
     from visslam.filter.run import initial_pose, run_filter
     from visslam.io.npz import load_dataset
-    from visslam.io.results import save_result, save_tum
     from visslam.progress import Progress
 
     if args.poses == "truth" and args.mode != "mapping":
@@ -148,18 +175,8 @@ def handle(args: argparse.Namespace) -> int:
     if config.fix_extrinsic == "auto":
         print(f"visslam run: extrinsic {result.info['fix_extrinsic']}", file=sys.stderr)
     dr = dead_reckoning(initial_pose(dataset), dataset.twists_imu, dataset.tau_s)
-    gt = dataset.ground_truth
     if args.out is not None:
-        from visslam.plot.topview import save_topview  # matplotlib only when a plot is wanted
-
-        try:  # each file is written atomically; a failure (e.g. disk full) is one line, never a traceback
-            save_result(result, args.out / "results.npz")
-            save_tum(args.out / "trajectory.tum", result.timestamps_s, result.world_T_imu)
-            save_topview(args.out / "topview.png", result, dead_reckoning_world_T_imu=dr,
-                         gt_world_T_imu=None if gt is None else gt.world_T_imu,
-                         gt_m_world=None if gt is None else gt.m_world, title=f"{Path(args.file).name}: {args.mode}")
-        except OSError as exc:
-            raise ConfigError(f"--out {args.out}: writing the results failed ({exc.strerror or exc})") from None
+        write_outputs(args.out, result, dataset, dr, title=f"{Path(args.file).name}: {args.mode}")
     lines = summary_lines(result, dataset, dr if args.mode != "predict" else None)
     if args.out is not None:
         lines.append(f"wrote {args.out}/results.npz, trajectory.tum, topview.png")
