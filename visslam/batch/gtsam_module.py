@@ -16,3 +16,13 @@ def require_gtsam() -> ModuleType:
     except ImportError:
         raise ConfigError(f"the batch smoother needs gtsam, an optional extra: {INSTALL_HINT}") from None
     return gtsam
+
+
+def gtsam_version() -> str:
+    """The installed gtsam distribution's version ("unknown" when it has no metadata)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("gtsam")
+    except PackageNotFoundError:
+        return "unknown"

@@ -11,7 +11,7 @@ in at least two frames. Measurements:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -97,3 +97,11 @@ def make_problem(dataset: Dataset, noise: NoiseConfig, world_T_imu0: NDArray, in
         frame=np.asarray(obs.frame[use], dtype=np.int64), landmark=np.asarray(obs.landmark[use], dtype=np.int64),
         obs_index=use.astype(np.int64), z3=stereo3.measurement3(obs.z_px[use]),
         sigma3=stereo3.sigma3(noise.sigma_pixel), kept=kept)
+
+
+def restrict_landmarks(problem: BatchProblem, keep: NDArray[np.bool_]) -> BatchProblem:
+    """The problem with only the landmarks in ``keep`` (M,) (and their observations) as unknowns."""
+    kept = problem.kept & np.asarray(keep, dtype=bool)
+    use = kept[problem.landmark]
+    return replace(problem, frame=problem.frame[use], landmark=problem.landmark[use],
+                   obs_index=problem.obs_index[use], z3=problem.z3[use], kept=kept)
