@@ -80,15 +80,22 @@ def stereo_noise(problem: BatchProblem, kernel: str = "none", kernel_threshold: 
     raise ValueError(f"unknown kernel {kernel!r}")
 
 
-def build_factors(problem: BatchProblem, m_world_prior: NDArray, kernel: str = "none",
+def landmark_priors(problem: BatchProblem, m_world: NDArray) -> list[Any]:
+    """Weak priors ``N(m_world[j], landmark_prior_sigma^2 I)`` on every kept landmark."""
+    weak = gtsam.noiseModel.Isotropic.Sigma(3, problem.landmark_prior_sigma)
+    return [gtsam.PriorFactorPoint3(landmark_key(j), np.asarray(m_world[j], dtype=np.float64), weak)
+            for j in np.flatnonzero(problem.kept)]
+
+
+def build_factors(problem: BatchProblem, m_world_prior: NDArray | None = None, kernel: str = "none",
                   kernel_threshold: float = 2.796) -> Factors:
     """Every factor of the problem.
 
     Parameters
     ----------
     problem : BatchProblem
-    m_world_prior : (M, 3) means of the weak landmark priors (the initial landmarks; rows of
-        landmarks that are not kept are ignored)
+    m_world_prior : (M, 3) means of weak landmark priors (rows of landmarks that are not
+        kept are ignored), or None for none
     kernel : "none", "huber" or "cauchy" robust kernel on the stereo factors
     kernel_threshold : the kernel's threshold on the whitened residual
     """
@@ -97,9 +104,8 @@ def build_factors(problem: BatchProblem, m_world_prior: NDArray, kernel: str = "
     for k, cov in enumerate(between_covariances(problem)):
         fixed.append(gtsam.BetweenFactorPose3(pose_key(k), pose_key(k + 1), gtsam.Pose3(problem.imu_T_imu_next[k]),
                                               gtsam.noiseModel.Gaussian.Covariance(cov)))
-    weak = gtsam.noiseModel.Isotropic.Sigma(3, problem.landmark_prior_sigma)
-    for j in np.flatnonzero(problem.kept):
-        fixed.append(gtsam.PriorFactorPoint3(landmark_key(j), np.asarray(m_world_prior[j], dtype=np.float64), weak))
+    if m_world_prior is not None:
+        fixed += landmark_priors(problem, m_world_prior)
     K = problem.camera.K
     cal = gtsam.Cal3_S2Stereo(K[0, 0], K[1, 1], 0.0, K[0, 2], K[1, 2], problem.camera.baseline_m)
     body_P_sensor = gtsam.Pose3(problem.camera.imu_T_cam)

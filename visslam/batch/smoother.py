@@ -4,7 +4,8 @@
 2. the problem with the filter's noise, initial pose and initial pose sigma;
 3. initial poses from dead reckoning, or a filter's estimate; landmarks by
    :func:`visslam.batch.landmarks.initialize_landmarks` with those poses held fixed (a filter's
-   map is one more candidate);
+   map is one more candidate); the weak landmark priors are centred on the initialization at
+   dead reckoning in either case, so the objective is a function of the file alone;
 4. LM with the iterated chi-square gate (:func:`visslam.batch.solve.solve`);
 5. marginals (:mod:`visslam.batch.marginals`).
 
@@ -124,16 +125,19 @@ def smooth(dataset: Dataset, config: FilterConfig, options: SmoothOptions = Smoo
     t_start = time.perf_counter()
     N, M = dataset.n_frames, dataset.n_landmarks
     problem = make_problem(dataset, config.noise, initial_pose(dataset), config.initial_pose_sigma)
+    dr = dead_reckoning(initial_pose(dataset), dataset.twists_imu, dataset.tau_s)
+    prior = initialize_landmarks(problem.camera, dr, problem.frame, problem.landmark, problem.z3, problem.sigma3, M)
     if init is None:
-        poses0 = dead_reckoning(initial_pose(dataset), dataset.twists_imu, dataset.tau_s)
-        given = None
+        poses0, lms = dr, prior
     else:
-        poses0, given = np.array(init.world_T_imu, dtype=float), np.array(init.m_world, dtype=float)
-    lms = initialize_landmarks(problem.camera, poses0, problem.frame, problem.landmark, problem.z3, problem.sigma3,
-                               M, given_m_world=given)
-    problem = restrict_landmarks(problem, lms.initialized)
+        poses0 = np.array(init.world_T_imu, dtype=float)
+        lms = initialize_landmarks(problem.camera, poses0, problem.frame, problem.landmark, problem.z3,
+                                   problem.sigma3, M, given_m_world=np.array(init.m_world, dtype=float))
+    problem = restrict_landmarks(problem, prior.initialized & lms.initialized)
     t_init = time.perf_counter()
-    factors = build_factors(problem, lms.m_world, options.kernel, options.kernel_threshold)
+    # The weak landmark priors are centred on the dead-reckoning initialization whatever the
+    # start: the objective depends on the file alone, --init only changes where LM starts.
+    factors = build_factors(problem, prior.m_world, options.kernel, options.kernel_threshold)
     t_build = time.perf_counter()
     threshold = gate_threshold(config.gate_probability)
     sol = solve(problem, factors, poses0, lms.m_world, threshold=threshold, gate=options.gate,
