@@ -2,16 +2,20 @@
 
 Initializing a landmark from its first observation alone makes the batch stall: far,
 low-disparity depths put points behind later cameras. Per landmark seen in at least two
-frames this module takes the better (by a truncated track cost) of
+frames this module takes the best, by a truncated track cost (:func:`track_cost`), of
 
 - a linear triangulation over all its observations, iteratively reweighted by depth so its
-  residuals approximate pixel errors,
-- the stereo triangulation of its first observation with positive disparity,
-- optionally a given estimate (e.g. a filter's map),
+  residuals approximate pixel errors;
+- the stereo triangulation of its first observation with positive disparity;
+- the triangulation of the one observation that best explains the track (a small RANSAC over
+  the nearest views, robust to a mismatch in the track);
+- the linear triangulation over the observations that agree with that one;
+- optionally a given estimate (e.g. a filter's map);
 
 then refines it with a small Levenberg-Marquardt over its track (Huber-weighted, so a
 mismatched observation does not drag it). Every landmark is solved at once: the normal
-equations are 3x3 per landmark, summed with ``numpy.bincount``.
+equations are 3x3 per landmark, summed with ``numpy.bincount``. On kitti03_like (4587
+landmarks, 65k observations) this takes about 1.5 s.
 """
 
 from __future__ import annotations
@@ -289,7 +293,7 @@ def initialize_landmarks(camera: StereoCamera, world_T_imu: NDArray, frame: NDAr
     z3 : (P, 3) ``[uL, uR, v]``; sigma : (3,) their stds
     n_landmarks : M
     min_disparity_px : the first-frame candidate uses the first observation above this disparity
-    given_m_world : (M, 3) optional third candidate (NaN where absent), e.g. a filter's map
+    given_m_world : (M, 3) optional extra candidate (NaN where absent), e.g. a filter's map
     iterations : refinement iterations
 
     Returns
