@@ -231,6 +231,22 @@ def test_missing_gtsam_is_one_line(noisy_file, monkeypatch, capsys):
     assert err.count("\n") == 1 and "pip install '.[batch]'" in err
 
 
+def test_solver_failure_is_one_line(noisy_file, monkeypatch, capsys):
+    from visslam.batch import solve as solve_module
+
+    class Failing:
+        def __init__(self, *args):
+            pass
+
+        def optimize(self):
+            raise RuntimeError("Indeterminant linear system detected while working near variable 7\nmore text")
+
+    monkeypatch.setattr(solve_module.gtsam, "LevenbergMarquardtOptimizer", Failing)
+    assert main(["smooth", str(noisy_file), "--quiet", "--fix-extrinsic", "none"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Indeterminant" in err and "round 1" in err
+
+
 def test_unknown_mode_in_a_results_file_is_named(noisy, tmp_path):
     r = run_filter(noisy, "predict", config_of(noisy))
     save_result(replace(r, mode="bogus"), tmp_path / "results.npz")

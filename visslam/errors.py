@@ -19,3 +19,7 @@ class DatasetError(VisslamError, ValueError):
 
 class ConfigError(VisslamError, ValueError):
     """A configuration (CLI option, TOML file) is invalid (names file and field)."""
+
+
+class SolverError(VisslamError, RuntimeError):
+    """A numerical solver gave up (e.g. GTSAM's optimizer on an indeterminate system)."""

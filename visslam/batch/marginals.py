@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visslam.batch.graph import TO_GTSAM, landmark_key, pose_key
+from visslam.errors import SolverError
 
 MarginalsChoice = Literal["all", "poses", "none"]
 MARGINALS: tuple[str, ...] = ("all", "poses", "none")
@@ -53,10 +54,13 @@ def marginal_covariances(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values
     lm_cov = np.full((M, 3, 3), np.nan)
     if which == "none":
         return pose_cov, lm_cov
-    marginals = gtsam.Marginals(graph, values)
-    pose_cov = from_gtsam_pose_covariance(np.stack([marginals.marginalCovariance(pose_key(k))
-                                                    for k in range(n_frames)]))
-    if which == "all":
-        for j in np.flatnonzero(landmarks):
-            lm_cov[j] = marginals.marginalCovariance(landmark_key(j))
+    try:
+        marginals = gtsam.Marginals(graph, values)
+        pose_cov = from_gtsam_pose_covariance(np.stack([marginals.marginalCovariance(pose_key(k))
+                                                        for k in range(n_frames)]))
+        if which == "all":
+            for j in np.flatnonzero(landmarks):
+                lm_cov[j] = marginals.marginalCovariance(landmark_key(j))
+    except RuntimeError as exc:  # GTSAM's exceptions arrive as RuntimeError
+        raise SolverError(f"marginals failed: {str(exc).splitlines()[0]} (try --marginals none)") from None
     return pose_cov, lm_cov

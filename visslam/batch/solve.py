@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from visslam.batch import stereo3
 from visslam.batch.graph import Factors, make_values, read_values
 from visslam.batch.problem import BatchProblem
+from visslam.errors import SolverError
 
 INITIAL_GATE = 1000.0
 
@@ -118,7 +119,10 @@ def solve(problem: BatchProblem, factors: Factors, world_T_imu: NDArray, m_world
         graph = factors.graph(accepted)
         t0 = time.perf_counter()
         optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, lm_params(max_iterations, relative_tol))
-        values = optimizer.optimize()
+        try:
+            values = optimizer.optimize()
+        except RuntimeError as exc:  # GTSAM's exceptions arrive as RuntimeError
+            raise SolverError(f"Levenberg-Marquardt failed in gate round {r + 1}: {str(exc).splitlines()[0]}") from None
         T, m = read_values(values, problem.n_frames, problem.kept)
         c2 = observation_chi2(problem, T, m)
         rounds.append(GateRound(iterations=int(optimizer.iterations()), error=float(graph.error(values)),
