@@ -82,6 +82,23 @@ def test_converted_covariance_reproduces_sampled_errors(noisy, name):
         assert np.abs(np.cov(wj) - np.eye(3)).max() < 0.12, j
 
 
+@pytest.mark.parametrize("name", [n for n in NAMES if "inverse_depth" in n])
+def test_chart_covariance_reproduces_sampled_chart_errors(noisy, name):
+    """The covariance of ``theta(m_true) - theta`` (the harness's 'lm (chart)' NEES), by the same
+    sampling: the variant's own error through its retraction, read back in the chart."""
+    flt = filter_after(noisy, name, 40)
+    var, s = flt.variant, flt.state
+    rng = np.random.default_rng(1)
+    L = np.linalg.cholesky(s.P + 1e-18 * np.eye(s.P.shape[0]))
+    e = np.array([var.chart.coordinates(var.landmark_points(var.correct(s, 1e-2 * (L @ rng.normal(size=L.shape[0])),
+                                                                      s.P)), s.anchors) - s.m_world
+                  for _ in range(3000)])
+    C = var.landmark_chart_covariances(s) * 1e-4
+    for j in range(0, s.n_active, max(1, s.n_active // 6)):
+        w = np.linalg.solve(np.linalg.cholesky(C[j]), e[:, j].T)
+        assert np.abs(np.cov(w) - np.eye(3)).max() < 0.15, j
+
+
 def test_companion_conversion_check_catches_an_unconverted_invariant_covariance(noisy):
     """Reporting the invariant filter's raw pose block (no adjoint) fails the same check."""
     flt = filter_after(noisy, "iekf", 40)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from simgen.generate import generate
@@ -30,8 +31,11 @@ def test_run_and_eval_name_the_filter(gen, tmp_path, capsys, name):
     r = load_result(out / "results.npz")
     assert r.info["filter"] == name and r.info["covariance_update"] == "symmetric"
     assert r.info["landmark_chart"] == "inverse_depth"
+    ok = r.landmark_initialized
+    assert np.isfinite(r.landmark_chart_coordinates[ok]).all() and np.isfinite(r.landmark_anchors[ok]).all()
     assert main(["eval", str(out), "--truth", str(gen), "--no-plots"]) == 0
-    assert f"mode slam, filter {name}," in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert f"mode slam, filter {name}," in out and "lm (chart)" in out
 
 
 def test_default_filter_is_the_invariant_ekf(gen, tmp_path, capsys):

@@ -29,7 +29,7 @@ from visslam.errors import ConfigError, VisslamError
 from visslam.eval import consistency as C
 from visslam.eval import metrics
 from visslam.eval.executors import map_dask, map_local
-from visslam.eval.run_eval import POSE_DOF, pose_nees_blocks
+from visslam.eval.run_eval import POSE_DOF, landmark_chart_nees, pose_nees_blocks
 from visslam.filter.config import FilterConfig
 from visslam.filter.noise import NoiseConfig, from_dataset
 from visslam.filter.result import MODES
@@ -123,6 +123,7 @@ class RunOutcome:
     pose_nees : (3, N) NEES of pose, position, rotation blocks per frame (NaN when the
         mode holds poses fixed)
     landmark_nees : (M,) final landmark NEES, NaN where not initialized
+    landmark_chart_nees : (M,) the same in the landmarks' chart (NaN for the Cartesian chart)
     nis : (Q,) NIS of accepted updates
     rpe_translation_m, rpe_rotation_deg : (S,) RPE RMSE per segment length
     """
@@ -132,6 +133,7 @@ class RunOutcome:
     timestamps_s: NDArray[np.float64]
     pose_nees: NDArray[np.float64]
     landmark_nees: NDArray[np.float64]
+    landmark_chart_nees: NDArray[np.float64]
     nis: NDArray[np.float64]
     ate_position_m: float
     ate_rotation_deg: float
@@ -192,11 +194,12 @@ def _simulate_and_filter(task: RunTask) -> RunOutcome:
     pose = (np.stack([blocks[b] for b in POSE_BLOCKS]) if blocks
             else np.full((len(POSE_BLOCKS), result.n_frames), np.nan))
     lm = C.landmark_nees(result.m_world, truth.m_world, result.landmark_covariance, result.landmark_initialized)
+    lm_chart = landmark_chart_nees(result, truth)
     err = metrics.ate(result.world_T_imu, truth.world_T_imu)
     rpe = metrics.rpe(result.world_T_imu, truth.world_T_imu, segments_m=task.segments_m, frame_deltas=())
     return RunOutcome(
         index=task.index, seed=task.seed, timestamps_s=np.asarray(result.timestamps_s, dtype=np.float64),
-        pose_nees=pose, landmark_nees=lm, nis=np.asarray(result.nis, dtype=np.float64),
+        pose_nees=pose, landmark_nees=lm, landmark_chart_nees=lm_chart, nis=np.asarray(result.nis, dtype=np.float64),
         ate_position_m=err.position_rmse_m, ate_rotation_deg=err.rotation_rmse_deg,
         rpe_translation_m=np.array([r.translation_rmse_m for r in rpe]),
         rpe_rotation_deg=np.array([r.rotation_rmse_deg for r in rpe]),
@@ -213,7 +216,8 @@ class MonteCarloResult:
     ----------
     pose_nees : (R, 3, N) pose / position / rotation NEES per frame
     landmark_nees : (L,) final NEES of the landmarks of all runs, ``landmark_run`` (L,) the run
-        of each (the number of landmark columns M varies from run to run: tracks are random)
+        of each (the number of landmark columns M varies from run to run: tracks are random);
+        landmark_chart_nees (L,) the same in the landmarks' chart (NaN for the Cartesian chart)
     nis : (Q,) NIS of all runs, ``nis_run`` (Q,) the run of each
     ate_position_m, ate_rotation_deg : (R,)
     rpe_translation_m, rpe_rotation_deg : (R, S) for ``segments_m`` (S,)
@@ -244,6 +248,7 @@ class MonteCarloResult:
     wall_time_s: float
     gate_probability: float | None
     info: dict[str, str] = field(default_factory=dict)
+    landmark_chart_nees: NDArray[np.float64] | None = None
 
     @property
     def n_runs(self) -> int:
@@ -262,6 +267,7 @@ def _stack(outcomes: list[RunOutcome], task0: RunTask, scenario_seed_: int, wall
         seeds=np.array([o.seed for o in outcomes], dtype=np.int64),
         pose_nees=np.stack([o.pose_nees for o in outcomes]),
         landmark_nees=np.concatenate([o.landmark_nees for o in outcomes]),
+        landmark_chart_nees=np.concatenate([o.landmark_chart_nees for o in outcomes]),
         landmark_run=np.concatenate([np.full(o.landmark_nees.size, i, dtype=np.int64)
                                      for i, o in enumerate(outcomes)]),
         nis=np.concatenate([o.nis for o in outcomes]),
@@ -348,6 +354,8 @@ def consistency_checks(mc: MonteCarloResult, alpha: float = 0.01,
             checks.append(C.checkpoint_test(mc.pose_nees[:, i, :], POSE_DOF[b], b, alpha, checkpoints))
     if np.isfinite(mc.landmark_nees).any():
         checks.append(C.pooled_test(mc.landmark_nees, 3, "landmark", alpha))
+    if mc.landmark_chart_nees is not None and np.isfinite(mc.landmark_chart_nees).any():
+        checks.append(C.pooled_test(mc.landmark_chart_nees, 3, "lm (chart)", alpha))
     if mc.nis.size:
         checks.append(C.pooled_test(mc.nis, 4, "nis", alpha, mc.gate_probability))
     return checks
@@ -381,6 +389,8 @@ def format_summary(mc: MonteCarloResult, checks: list[C.ConsistencyCheck]) -> st
     notes = []
     if have & set(POSE_BLOCKS):
         notes.append("pose rows: ANEES over runs at checkpoints, worst shown, Bonferroni-corrected interval")
+    if "lm (chart)" in have:
+        notes.append("lm (chart): landmark NEES in the chart's own coordinates (where its Gaussian lives)")
     if have & {"landmark", "nis"}:
         gated = "nis" in have and mc.gate_probability is not None
         notes.append("landmark/nis rows: pooled over runs" + (" (nis truncated at the gate)" if gated else ""))
@@ -405,6 +415,8 @@ def save_montecarlo(mc: MonteCarloResult, path: str | os.PathLike[str],
                  "ate_rotation_deg", "segments_m", "rpe_translation_m", "rpe_rotation_deg", "n_rejected",
                  "n_skipped", "filter_time_s", "total_time_s"):
         arrays[name] = np.asarray(getattr(mc, name))
+    if mc.landmark_chart_nees is not None:
+        arrays["landmark_chart_nees"] = np.asarray(mc.landmark_chart_nees)
     if checks:
         arrays["check_quantity"] = np.array([c.quantity for c in checks], dtype=np.str_)
         arrays["check_verdict"] = np.array([c.verdict for c in checks], dtype=np.str_)
@@ -446,4 +458,4 @@ def load_montecarlo(path: str | os.PathLike[str]) -> MonteCarloResult:
         scenario=str(data["scenario"]), mode=str(data["mode"]), scenario_seed=int(data["scenario_seed"]),
         map_seed=None if map_seed < 0 else map_seed, wall_time_s=float(data["wall_time_s"]),
         gate_probability=None if not np.isfinite(gate) else gate, info=info,
-        **{k: data[k] for k in need[6:]})
+        landmark_chart_nees=data.get("landmark_chart_nees"), **{k: data[k] for k in need[6:]})

@@ -39,6 +39,22 @@ def pose_nees_blocks(result: FilterResult, truth: GroundTruth) -> dict[str, NDAr
     return {b: C.pose_nees(result.world_T_imu, truth.world_T_imu, P, b) for b in POSE_DOF}
 
 
+def landmark_chart_nees(result: FilterResult, truth: GroundTruth) -> NDArray[np.float64]:
+    """(M,) NEES of the landmarks in their own chart, ``theta(m_true) - theta`` against the
+    chart covariance; all NaN when the run has no chart data or its chart is Cartesian (then it
+    equals the landmark NEES)."""
+    chart_name = result.info.get("landmark_chart", "cartesian")
+    M = result.m_world.shape[0]
+    if result.landmark_chart_coordinates is None or chart_name == "cartesian":
+        return np.full(M, np.nan)
+    from visslam.filter.charts import get_chart
+
+    chart = get_chart(chart_name)
+    theta_true = chart.coordinates(truth.m_world, result.landmark_anchors)
+    return C.landmark_nees(result.landmark_chart_coordinates, theta_true, result.landmark_chart_covariance,
+                           result.landmark_initialized)
+
+
 def check_match(result: FilterResult, truth: GroundTruth) -> None:
     """Raise ConfigError when the result and the ground truth are of different datasets."""
     if truth.world_T_imu.shape[0] != result.n_frames:
@@ -75,6 +91,9 @@ def evaluate_run(result: FilterResult, truth: GroundTruth, *, alpha: float = 0.0
     checks = [C.checkpoint_test(v[None, :], POSE_DOF[b], b, alpha, checkpoints) for b, v in nees.items()]
     if np.isfinite(lm).any():  # modes without landmarks (predict) have nothing to test here
         checks.append(C.pooled_test(lm, 3, "landmark", alpha))
+    lm_chart = landmark_chart_nees(result, truth)
+    if np.isfinite(lm_chart).any():
+        checks.append(C.pooled_test(lm_chart, 3, "lm (chart)", alpha))
     if result.nis.size:
         checks.append(C.pooled_test(result.nis, 4, "nis", alpha, gate_probability(result)))
     return RunEvaluation(
@@ -111,6 +130,8 @@ def format_evaluation(ev: RunEvaluation) -> str:
     notes = []
     if have & set(POSE_DOF):
         notes.append("pose rows: single-run NEES at checkpoints vs chi2(n) (Bonferroni), worst checkpoint shown")
+    if "lm (chart)" in have:
+        notes.append("lm (chart): landmark NEES in the chart's own coordinates (where its Gaussian lives)")
     if have & {"landmark", "nis"}:
         notes.append("landmark/nis rows: average of all samples" + (" (nis truncated at the gate)" if "nis" in have else ""))
     notes.append(">q99: share of single values above the chi-square 99% quantile (1% expected)")

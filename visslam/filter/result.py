@@ -38,6 +38,9 @@ class FilterResult:
     nis_landmark : (Q,) landmark of each ``nis`` entry
     frame_time_s : (N,) wall time spent on each frame
     wall_time_s : total wall time of the run
+    landmark_chart_coordinates : (M, 3) or None, SLAM landmarks in their chart
+        (``info["landmark_chart"]``), with landmark_chart_covariance (M, 3, 3), the covariance of
+        ``theta(m_true) - theta``, and landmark_anchors (M, 4, 4) (NaN for charts without)
     info : free-form metadata (noise used, fix applied, options); str -> str
     """
 
@@ -58,6 +61,9 @@ class FilterResult:
     frame_time_s: NDArray[np.float64]
     wall_time_s: float
     info: dict[str, str] = field(default_factory=dict)
+    landmark_chart_coordinates: NDArray[np.float64] | None = None
+    landmark_chart_covariance: NDArray[np.float64] | None = None
+    landmark_anchors: NDArray[np.float64] | None = None
 
     @property
     def n_frames(self) -> int:

@@ -76,6 +76,9 @@ class SlamFilter:
         self.state = self.variant.start(JointState.initial(world_T_imu0, config.initial_pose_sigma**2 * np.eye(6)))
         self.m_world = np.full((M, 3), np.nan)
         self.landmark_covariance = np.full((M, 3, 3), np.nan)
+        self.landmark_chart_coordinates = np.full((M, 3), np.nan)  # chart data at marginalization
+        self.landmark_chart_covariance = np.full((M, 3, 3), np.nan)
+        self.landmark_anchors = np.full((M, 4, 4), np.nan)
         self.initialized = np.zeros(M, bool)
         self.counts = FrameCounts(dataset.n_frames)
         self._last = last_observed_frame(dataset)
@@ -95,6 +98,10 @@ class SlamFilter:
         ids = s.ids[mask]
         self.m_world[ids] = self.variant.landmark_points(s)[mask]
         self.landmark_covariance[ids] = self.variant.landmark_covariances(s)[mask]
+        self.landmark_chart_coordinates[ids] = s.m_world[mask]
+        self.landmark_chart_covariance[ids] = self.variant.landmark_chart_covariances(s)[mask]
+        if s.anchors is not None:
+            self.landmark_anchors[ids] = s.anchors[mask]
 
     def pose_covariance(self) -> NDArray[np.float64]:
         """(6, 6) current pose covariance in the harness's convention ``T_true = mu exp(xi^)``."""

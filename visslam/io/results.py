@@ -23,6 +23,8 @@ from visslam.io.atomic import atomic_write
 
 # Fields stored with the stacking axis last, as in the course's (4, 4, N) pose arrays.
 _STACK_LAST = {"world_T_imu", "pose_covariance", "m_world", "landmark_covariance"}
+# Fields a results file may lack (runs without them, older files).
+_OPTIONAL = {"landmark_chart_coordinates", "landmark_chart_covariance", "landmark_anchors"}
 
 
 def save_result(result: FilterResult, path: str | os.PathLike[str]) -> Path:
@@ -35,6 +37,8 @@ def save_result(result: FilterResult, path: str | os.PathLike[str]) -> Path:
             arrays["info_values"] = np.array([str(v) for v in value.values()], dtype=np.str_)
         elif f.name == "mode":
             arrays["mode"] = np.array(value, dtype=np.str_)
+        elif value is None:  # optional (chart data of SLAM runs)
+            continue
         else:
             a = np.asarray(value)
             arrays[f.name] = np.moveaxis(a, 0, -1) if f.name in _STACK_LAST else a
@@ -63,6 +67,8 @@ def load_result(path: str | os.PathLike[str]) -> FilterResult:
                 kwargs["info"] = dict(zip(keys, vals))
                 continue
             if f.name not in z.files:
+                if f.name in _OPTIONAL:
+                    continue
                 raise DatasetError(p, f.name, "missing (not a visslam results file?)")
             try:
                 a = z[f.name]

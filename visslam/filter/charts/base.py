@@ -59,3 +59,7 @@ class LandmarkChart(ABC):
     @abstractmethod
     def transform(self, theta: NDArray, anchors: NDArray | None, G: NDArray) -> NDArray:
         """(L, 3) coordinates of the points moved by the rigid transform ``G`` (4, 4)."""
+
+    @abstractmethod
+    def coordinates(self, m_world: NDArray, anchors: NDArray | None) -> NDArray:
+        """(L, 3) coordinates of world points (L, 3) in this chart (inverse of :meth:`points`)."""

@@ -44,3 +44,6 @@ class CartesianChart(LandmarkChart):
 
     def transform(self, theta, anchors, G):
         return np.asarray(theta) @ G[:3, :3].T + G[:3, 3]
+
+    def coordinates(self, m_world, anchors=None):
+        return np.array(m_world, dtype=float)

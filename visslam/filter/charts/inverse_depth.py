@@ -113,3 +113,8 @@ class InverseDepthChart(LandmarkChart):
         s = np.einsum("ij,lj->li", G, self.homogeneous_world(theta, anchors))
         q = np.einsum("lij,lj->li", se3.inverse(anchors), s)
         return q[:, [0, 1, 3]] / q[:, 2:3]
+
+    def coordinates(self, m_world, anchors):
+        m = np.asarray(m_world, dtype=np.float64)
+        q = np.einsum("lij,lj->li", se3.inverse(anchors), np.column_stack([m, np.ones(m.shape[0])]))
+        return q[:, [0, 1, 3]] / q[:, 2:3]  # (x/z, y/z, 1/z) in the anchor camera

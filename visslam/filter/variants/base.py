@@ -85,6 +85,11 @@ class SlamVariant(ABC):
     def landmark_covariances(self, state: JointState) -> NDArray[np.float64]:
         """(A, 3, 3) landmark covariances in the harness's convention ``m_true = m + e``."""
 
+    def landmark_chart_covariances(self, state: JointState) -> NDArray[np.float64]:
+        """(A, 3, 3) covariance of ``theta(m_true) - theta_hat`` in the landmarks' chart (where a
+        non-Cartesian chart's Gaussian lives); the additive chart error by default."""
+        return state.landmark_blocks().copy()
+
     # --- shared ------------------------------------------------------------------------
     def start(self, state: JointState) -> JointState:
         """Prepare the initial state (variants with linearization points set them here)."""

@@ -94,3 +94,6 @@ class RightInvariantEKF(SlamVariant):
         # J P J' with J = [-m^, I] over (phi, rho_j); m^' = -m^
         cov = state.landmark_blocks() - X - np.swapaxes(X, 1, 2) - Mh @ P_ff @ Mh
         return 0.5 * (cov + np.swapaxes(cov, 1, 2))
+
+    def landmark_chart_covariances(self, state: JointState) -> NDArray:
+        return self.landmark_covariances(state)  # the Cartesian chart: the world point itself

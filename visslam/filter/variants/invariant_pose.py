@@ -103,3 +103,14 @@ class InvariantPoseEKF(SlamVariant):
         X = Mx @ P_xe @ np.swapaxes(J, 1, 2)
         cov = Mx @ P[:6, :6] @ np.swapaxes(Mx, 1, 2) + X + np.swapaxes(X, 1, 2) + J @ state.landmark_blocks() @ np.swapaxes(J, 1, 2)
         return 0.5 * (cov + np.swapaxes(cov, 1, 2))
+
+    def landmark_chart_covariances(self, state: JointState) -> NDArray:
+        n_a = state.n_active
+        if n_a == 0:
+            return np.zeros((0, 3, 3))
+        Mj = self.chart.motion_jacobian(state.m_world, state.anchors)  # theta(m_true) = theta + e + Mj xi
+        P = state.P
+        P_xe = P[:6, 6:].reshape(6, n_a, 3).transpose(1, 0, 2)
+        X = Mj @ P_xe
+        cov = Mj @ P[:6, :6] @ np.swapaxes(Mj, 1, 2) + X + np.swapaxes(X, 1, 2) + state.landmark_blocks()
+        return 0.5 * (cov + np.swapaxes(cov, 1, 2))
