@@ -36,6 +36,7 @@ from visslam.filter.predict import predict_mean
 from visslam.filter.initialize import triangulate_new
 from visslam.filter.state import JointState
 from visslam.filter.variants.base import SlamVariant
+from visslam.filter.variants.invariant_pose import _sqrt_psd
 
 
 class RightInvariantEKF(SlamVariant):
@@ -49,9 +50,9 @@ class RightInvariantEKF(SlamVariant):
 
     def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray) -> JointState:
         mu = predict_mean(state.world_T_imu, u, tau)
-        G = sek3.adjoint_pose_columns(mu, state.m_world)  # (n, 6)
-        P = state.P + (G @ W) @ G.T  # P = F P F' + G W G' with F = I
-        return state.with_mean(mu, state.m_world, 0.5 * (P + P.T))
+        B = sek3.adjoint_pose_columns(mu, state.m_world) @ _sqrt_psd(W)  # G W^(1/2), (n, 6)
+        P = state.P + B @ B.T  # P = F P F' + G W G' with F = I; B B' is a symmetric (syrk) product
+        return state.with_mean(mu, state.m_world, P)
 
     def pose_transition(self, state: JointState, u: NDArray, tau: float) -> NDArray:
         return np.eye(6)

@@ -36,6 +36,14 @@ from visslam.filter.state import JointState
 from visslam.filter.variants.base import SlamVariant
 
 
+def _sqrt_psd(W: NDArray) -> NDArray:
+    """A square root ``L`` of a PSD matrix, ``W = L L'`` (diagonal W: elementwise)."""
+    if np.count_nonzero(W - np.diag(np.diagonal(W))) == 0:
+        return np.diag(np.sqrt(np.maximum(np.diagonal(W), 0.0)))
+    w, V = np.linalg.eigh(W)
+    return V * np.sqrt(np.maximum(w, 0.0))
+
+
 class InvariantPoseEKF(SlamVariant):
     """``iekf`` for charts other than Cartesian: ``P`` is the covariance of ``[xi; e_1..e_A]``."""
 
@@ -56,9 +64,9 @@ class InvariantPoseEKF(SlamVariant):
 
     def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray) -> JointState:
         mu = predict_mean(state.world_T_imu, u, tau)
-        G = self.noise_jacobian(mu, state)
-        P = state.P + (G @ W) @ G.T  # P = F P F' + G W G' with F = I
-        return state.with_mean(mu, state.m_world, 0.5 * (P + P.T))
+        B = self.noise_jacobian(mu, state) @ _sqrt_psd(W)
+        P = state.P + B @ B.T  # P = F P F' + G W G' with F = I; B B' is a symmetric (syrk) product
+        return state.with_mean(mu, state.m_world, P)
 
     def pose_transition(self, state: JointState, u: NDArray, tau: float) -> NDArray:
         return np.eye(6)
