@@ -44,6 +44,8 @@ def test_default_filter_beats_dead_reckoning_threefold_on_every_seed(ratios):
 
 
 def test_companion_the_standard_ekf_fails_the_same_bound(ratios):
-    """The course's EKF on the same data: 0.619, 0.133, 0.838, 0.391 (seeds 5, 6: 0.409, 0.340);
-    it fails on 3 of the 4 seeds (5 of 6), so the check above is not one any filter passes."""
-    assert np.count_nonzero(ratios["standard"] > BOUND) >= 3, ratios["standard"]
+    """The course's EKF on the same data: 0.619, 0.133, 0.838, 0.391 (seeds 5, 6: 0.409, 0.340),
+    failing on 3 of the 4 seeds: the check above is not one any filter passes. Asserted on the
+    mean ratio (0.495; 65 % of the bound above it), which holds with margin at twice the seeds
+    too; "3 of 4" would sit exactly at its edge."""
+    assert np.mean(ratios["standard"]) > BOUND, ratios["standard"]

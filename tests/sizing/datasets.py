@@ -81,6 +81,41 @@ def loop_cases() -> list[Case]:
     ]
 
 
+def accuracy_cases() -> list[Case]:
+    """tests/test_filter_accuracy.py; twice the runs: seeds 1-8 instead of 1-4 (a family)."""
+    from tests import test_filter_accuracy as A
+    from simgen.generate import generate
+    from simgen.scenario import load_scenario, override
+    from visslam.eval.metrics import ate
+    from visslam.filter.config import FilterConfig
+    from visslam.filter.noise import from_dataset
+    from visslam.filter.predict import dead_reckoning
+    from visslam.filter.run import run_filter
+
+    @functools.cache
+    def ratio(seed: int, standard: bool) -> float:
+        ds = generate(override(load_scenario(A.KITTI03), trajectory__n_frames=A.N_FRAMES), seed=seed)
+        gt = ds.ground_truth
+        dr = ate(dead_reckoning(gt.world_T_imu[0], ds.twists_imu, ds.tau_s), gt.world_T_imu).position_rmse_m
+        cfg = (FilterConfig(noise=from_dataset(ds), variant="ekf", landmark_chart="cartesian") if standard
+               else FilterConfig(noise=from_dataset(ds)))
+        return ate(run_filter(ds, "slam", cfg).world_T_imu, gt.world_T_imu).position_rmse_m / dr
+
+    def seeds(k: int) -> list[int]:
+        return [A.SEEDS[0] + i for i in range(k * len(A.SEEDS))]
+
+    def default(k: int) -> list[Measure]:
+        return [threshold(1, ratio(s, False), hi=A.BOUND) for s in seeds(k)]
+
+    def standard_fails(k: int) -> Measure:
+        return threshold(len(seeds(k)), float(np.mean([ratio(s, True) for s in seeds(k)])), hi=A.BOUND)
+
+    return [Case("test_default_filter_beats_dead_reckoning_threefold_on_every_seed",
+                 "ATE slam / dead reckoning (400 frames)", "inside", default),
+            Case("test_companion_the_standard_ekf_fails_the_same_bound", "mean ATE ratio of the course EKF",
+                 "outside", standard_fails)]
+
+
 def simgen_cases() -> list[Case]:
     """Twice the runs: the test's seed pooled with the next one (noise), seeds 0 and 1 (tracks)."""
     from simgen.scenario import TracksConfig
