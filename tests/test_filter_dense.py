@@ -140,3 +140,30 @@ def test_joint_update_equals_textbook_four_row_update_on_noisy_rows_of_unequal_v
     blocks = [S[4 * i:4 * i + 4, 4 * i:4 * i + 4] for i in range(n_lm)]
     expected_nis = [r[4 * i:4 * i + 4] @ np.linalg.solve(blocks[i], r[4 * i:4 * i + 4]) for i in range(n_lm)]
     assert np.allclose(out.nis, expected_nis, rtol=1e-8)
+
+
+def test_default_filter_equals_its_dense_reference(small):
+    """The default filter (invariant pose error, inverse-depth landmarks, marginalizing, fused
+    rows, symmetric covariance form) against the same filter written densely over every
+    landmark with 4-row updates in Joseph form."""
+    from visslam.filter.dense_reference import run_dense_invariant_reference
+
+    cfg = FilterConfig(noise=from_dataset(small))
+    assert (cfg.variant, cfg.landmark_chart) == ("iekf", "inverse_depth")
+    r = run_filter(small, "slam", cfg)
+    T, C, theta = run_dense_invariant_reference(small, cfg, initial_pose(small))
+    assert r.n_rejected.sum() > 0
+    assert np.abs(T - r.world_T_imu).max() < 1e-8
+    assert np.abs(C - r.pose_covariance).max() < 1e-8 * max(1.0, np.abs(C).max())
+    ok = r.landmark_initialized  # each landmark as of its last observation, as the filter keeps it
+    assert np.abs(theta[ok] - r.landmark_chart_coordinates[ok]).max() < 1e-8
+
+
+def test_companion_dense_invariant_comparison_detects_a_different_filter(small):
+    from visslam.filter.dense_reference import run_dense_invariant_reference
+
+    cfg = FilterConfig(noise=from_dataset(small))
+    noise = cfg.noise.with_overrides({"sigma_pixel": 1.01 * np.asarray(cfg.noise.sigma_pixel)}, "test")
+    r = run_filter(small, "slam", FilterConfig(noise=noise))
+    T, _, _ = run_dense_invariant_reference(small, cfg, initial_pose(small))
+    assert np.abs(T - r.world_T_imu).max() > 1e-6

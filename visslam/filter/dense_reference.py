@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visslam.core import se3
-from visslam.core.stereo import camera_points, observation_jacobians, triangulate_world
+from visslam.core.stereo import camera_points, observation_jacobians, observation_jacobians_homogeneous, triangulate_world
 from visslam.filter.config import FilterConfig
 from visslam.filter.threads import single_threaded_blas
 from visslam.io.dataset import Dataset
@@ -106,3 +106,119 @@ def _run(dataset: Dataset, config: FilterConfig, world_T_imu0: NDArray[np.float6
             init[j] = True
         poses[k], covs[k] = mu, P[:6, :6]
     return poses, covs, m, P
+
+
+def run_dense_invariant_reference(
+    dataset: Dataset, config: FilterConfig, world_T_imu0: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The default SLAM filter written densely (6 + 3M, never marginalizing): invariant pose
+    error ``T = exp(xi^) T_hat``, anchored inverse-depth landmarks ``theta = (a, b, rho)`` whose
+    errors the pose error carries (``m = exp(xi^) A [a, b, 1] / rho``), the 4-row update in
+    Joseph form. Plain code with full matrices, sharing no bookkeeping with the filter.
+
+    Returns
+    -------
+    world_T_imu : (N, 4, 4) pose means, pose_covariance : (N, 6, 6) in the harness's
+    convention ``Ad(mu^-1) P_pp Ad(mu^-1)'``, theta : (M, 3) each landmark's chart coordinates
+    after the frame it was last observed in (what a marginalizing filter keeps; the dense one
+    goes on correcting it through its correlations)
+    """
+    with single_threaded_blas():
+        return _run_invariant(dataset, config, world_T_imu0)
+
+
+def _h(theta: NDArray) -> NDArray:
+    return np.array([theta[0], theta[1], 1.0, theta[2]])
+
+
+def _dtheta_dh(h: NDArray) -> NDArray:
+    """Jacobian of ``(h0/h2, h1/h2, h3/h2)``."""
+    return np.array([[1 / h[2], 0, -h[0] / h[2] ** 2, 0], [0, 1 / h[2], -h[1] / h[2] ** 2, 0],
+                     [0, 0, -h[3] / h[2] ** 2, 1 / h[2]]])
+
+
+def _run_invariant(dataset: Dataset, config: FilterConfig, world_T_imu0: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    ds, cam = dataset, dataset.camera
+    N, M = ds.n_frames, ds.n_landmarks
+    n = 6 + 3 * M
+    V = config.noise.pixel_noise()
+    gate = config.gate_threshold
+    K, B = cam.K, cam.baseline_m
+    fsu, fsv, cu, cv = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    mu = np.array(world_T_imu0, dtype=float)
+    theta = np.full((M, 3), np.nan)
+    A = np.full((M, 4, 4), np.nan)
+    init = np.zeros(M, bool)
+    P = np.zeros((n, n))
+    P[:6, :6] = config.initial_pose_sigma**2 * np.eye(6)
+    poses, covs = np.empty((N, 4, 4)), np.empty((N, 6, 6))
+    twists, tau = ds.twists_imu, ds.tau_s
+    last = np.full(M, -1)
+    last[ds.observations.landmark] = ds.observations.frame
+    theta_kept = np.full((M, 3), np.nan)
+    for k in range(N):
+        if k > 0:
+            u, t = twists[k - 1], float(tau[k - 1])
+            mu = mu @ se3.exp(t * u)
+            G = np.zeros((n, 6))
+            G[:6] = se3.adjoint(mu)
+            for j in np.flatnonzero(init):  # a landmark's error moves against the pose noise
+                h = _h(theta[j])
+                motion = _dtheta_dh(h) @ np.linalg.inv(A[j]) @ se3.odot(A[j] @ h)
+                G[6 + 3 * j:9 + 3 * j] = -motion @ G[:6]
+            P = P + G @ config.noise.process_noise(t) @ G.T  # P = P + G W G' (F = I)
+        lm, z = ds.observations.at_frame(k)
+        usable = np.all(np.isfinite(z), axis=1) & (z[:, 0] - z[:, 2] > config.min_disparity_px)
+
+        cand = []
+        for i in range(lm.size):
+            j = lm[i]
+            if not (usable[i] and init[j]):
+                continue
+            s = A[j] @ _h(theta[j])
+            q = cam.cam_T_imu @ se3.inverse(mu) @ s
+            if q[2] > 0 and (s[3] <= 0 or q[2] > config.min_depth_m * s[3]):
+                cand.append(i)
+        accepted, rows_H, rows_r = [], [], []
+        for i in cand:
+            j = lm[i]
+            zh, _, H_s = observation_jacobians_homogeneous(cam, mu, (A[j] @ _h(theta[j]))[None])
+            H = np.zeros((4, n))
+            H[:, 6 + 3 * j:9 + 3 * j] = H_s[0] @ A[j][:, [0, 1, 3]]  # dz/dtheta; dz/dxi = 0
+            r = z[i] - zh[0]
+            if r @ np.linalg.solve(H @ P @ H.T + V, r) <= gate:
+                accepted.append(i)
+                rows_H.append(H)
+                rows_r.append(r)
+        if accepted:
+            H, r = np.vstack(rows_H), np.concatenate(rows_r)
+            R = np.kron(np.eye(len(accepted)), V)
+            S = H @ P @ H.T + R  # S = H P H' + R
+            Kg = P @ H.T @ np.linalg.inv(S)  # K = P H' S^-1
+            I_KH = np.eye(n) - Kg @ H
+            P = I_KH @ P @ I_KH.T + Kg @ R @ Kg.T  # Joseph form
+            P = 0.5 * (P + P.T)
+            dx = Kg @ r
+            E = se3.exp(dx[:6])
+            mu = E @ mu  # T = exp((K r)^) T
+            for j in np.flatnonzero(init):  # landmarks move with the pose correction
+                q = np.linalg.inv(A[j]) @ E @ A[j] @ _h(theta[j] + dx[6 + 3 * j:9 + 3 * j])
+                theta[j] = q[[0, 1, 3]] / q[2]
+
+        for i in range(lm.size):  # initialize: exact in the anchor, uncorrelated with the state
+            j = lm[i]
+            if not usable[i] or init[j]:
+                continue
+            zi = z[i]
+            A[j] = mu @ cam.imu_T_cam
+            theta[j] = [(zi[0] - cu) / fsu, (0.5 * (zi[1] + zi[3]) - cv) / fsv, (zi[0] - zi[2]) / (fsu * B)]
+            Gz = np.array([[1 / fsu, 0, 0, 0], [0, 0.5 / fsv, 0, 0.5 / fsv], [1 / (fsu * B), 0, -1 / (fsu * B), 0]])
+            c = slice(6 + 3 * j, 9 + 3 * j)
+            P[c, :] = 0.0
+            P[:, c] = 0.0
+            P[c, c] = Gz @ V @ Gz.T
+            init[j] = True
+        Ai = se3.adjoint(se3.inverse(mu))
+        poses[k], covs[k] = mu, Ai @ P[:6, :6] @ Ai.T
+        theta_kept[last == k] = theta[last == k]
+    return poses, covs, theta_kept
