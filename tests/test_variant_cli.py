@@ -71,3 +71,30 @@ def test_bench_and_non_slam_note(gen, capsys):
 def test_no_note_when_no_filter_was_asked_for(gen, capsys):
     assert main(["run", str(gen), "--mode", "predict", "--quiet", "--fix-extrinsic", "none"]) == 0
     assert "no effect" not in capsys.readouterr().err
+
+
+def test_outlier_initialized_landmarks_are_the_ones_born_of_a_flagged_observation(tmp_path):
+    """eval's 'lm clean' row leaves out exactly the landmarks whose initializing observation the
+    ground truth flags as an outlier (checked against a plain loop over the observations)."""
+    from visslam.eval.run_eval import evaluate_run, outlier_initialized
+    from visslam.filter.config import FilterConfig
+    from visslam.filter.noise import from_dataset
+    from visslam.filter.run import run_filter
+
+    ds = generate(override(load_scenario(SCENARIO), trajectory__n_frames=120, camera__outlier_fraction=0.05), seed=2)
+    gt = ds.ground_truth
+    r = run_filter(ds, "slam", FilterConfig(noise=from_dataset(ds)))
+    flagged = outlier_initialized(r, gt, ds.observations)
+    obs = ds.observations
+    expected = np.zeros_like(flagged)
+    for q in range(len(obs)):
+        j = obs.landmark[q]
+        if r.landmark_init_frame[j] == obs.frame[q] and gt.outlier[q]:
+            expected[j] = True
+    assert expected.sum() > 0 and np.array_equal(flagged, expected)
+    quantities = [c.quantity for c in evaluate_run(r, gt, observations=obs).checks]
+    assert "lm clean" in quantities
+    clean = generate(override(load_scenario(SCENARIO), trajectory__n_frames=120, camera__outlier_fraction=0.0), seed=2)
+    rc = run_filter(clean, "slam", FilterConfig(noise=from_dataset(clean)))
+    assert not outlier_initialized(rc, clean.ground_truth, clean.observations).any()
+    assert "lm clean" not in [c.quantity for c in evaluate_run(rc, clean.ground_truth, observations=clean.observations).checks]

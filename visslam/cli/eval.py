@@ -48,7 +48,8 @@ def run(args: argparse.Namespace) -> int:
         raise DatasetError(args.truth, None, "has no ground truth (gt_* keys); eval needs a generated file")
     ev = evaluate_run(result, dataset.ground_truth, alpha=args.alpha, alignment=args.align,
                       segments_m=args.segments, frame_deltas=args.deltas,
-                      checkpoints=default_checkpoints(result.n_frames, args.checkpoints))
+                      checkpoints=default_checkpoints(result.n_frames, args.checkpoints),
+                      observations=dataset.observations)
     variant = (f", filter {result.info.get('filter', 'ekf')}, landmarks {result.info.get('landmark_chart', 'cartesian')}"
                if result.mode == "slam" else "")
     print(f"{args.results_dir / 'results.npz'}: mode {result.mode}{variant}, {result.n_frames} frames, "

@@ -29,7 +29,7 @@ from visslam.errors import ConfigError, VisslamError
 from visslam.eval import consistency as C
 from visslam.eval import metrics
 from visslam.eval.executors import map_dask, map_local
-from visslam.eval.run_eval import POSE_DOF, landmark_chart_nees, pose_nees_blocks
+from visslam.eval.run_eval import POSE_DOF, clean_landmark_nees, landmark_chart_nees, pose_nees_blocks
 from visslam.filter.config import FilterConfig
 from visslam.filter.noise import NoiseConfig, from_dataset
 from visslam.filter.result import MODES
@@ -124,6 +124,7 @@ class RunOutcome:
         mode holds poses fixed)
     landmark_nees : (M,) final landmark NEES, NaN where not initialized
     landmark_chart_nees : (M,) the same in the landmarks' chart (NaN for the Cartesian chart)
+    landmark_clean_nees : (M,) the chart's (else Cartesian) NEES without outlier-initialized landmarks
     nis : (Q,) NIS of accepted updates
     rpe_translation_m, rpe_rotation_deg : (S,) RPE RMSE per segment length
     """
@@ -134,6 +135,7 @@ class RunOutcome:
     pose_nees: NDArray[np.float64]
     landmark_nees: NDArray[np.float64]
     landmark_chart_nees: NDArray[np.float64]
+    landmark_clean_nees: NDArray[np.float64]
     nis: NDArray[np.float64]
     ate_position_m: float
     ate_rotation_deg: float
@@ -195,11 +197,12 @@ def _simulate_and_filter(task: RunTask) -> RunOutcome:
             else np.full((len(POSE_BLOCKS), result.n_frames), np.nan))
     lm = C.landmark_nees(result.m_world, truth.m_world, result.landmark_covariance, result.landmark_initialized)
     lm_chart = landmark_chart_nees(result, truth)
+    lm_clean = clean_landmark_nees(result, truth, dataset.observations, lm, lm_chart)
     err = metrics.ate(result.world_T_imu, truth.world_T_imu)
     rpe = metrics.rpe(result.world_T_imu, truth.world_T_imu, segments_m=task.segments_m, frame_deltas=())
     return RunOutcome(
         index=task.index, seed=task.seed, timestamps_s=np.asarray(result.timestamps_s, dtype=np.float64),
-        pose_nees=pose, landmark_nees=lm, landmark_chart_nees=lm_chart, nis=np.asarray(result.nis, dtype=np.float64),
+        pose_nees=pose, landmark_nees=lm, landmark_chart_nees=lm_chart, landmark_clean_nees=lm_clean, nis=np.asarray(result.nis, dtype=np.float64),
         ate_position_m=err.position_rmse_m, ate_rotation_deg=err.rotation_rmse_deg,
         rpe_translation_m=np.array([r.translation_rmse_m for r in rpe]),
         rpe_rotation_deg=np.array([r.rotation_rmse_deg for r in rpe]),
@@ -249,6 +252,7 @@ class MonteCarloResult:
     gate_probability: float | None
     info: dict[str, str] = field(default_factory=dict)
     landmark_chart_nees: NDArray[np.float64] | None = None
+    landmark_clean_nees: NDArray[np.float64] | None = None
 
     @property
     def n_runs(self) -> int:
@@ -268,6 +272,7 @@ def _stack(outcomes: list[RunOutcome], task0: RunTask, scenario_seed_: int, wall
         pose_nees=np.stack([o.pose_nees for o in outcomes]),
         landmark_nees=np.concatenate([o.landmark_nees for o in outcomes]),
         landmark_chart_nees=np.concatenate([o.landmark_chart_nees for o in outcomes]),
+        landmark_clean_nees=np.concatenate([o.landmark_clean_nees for o in outcomes]),
         landmark_run=np.concatenate([np.full(o.landmark_nees.size, i, dtype=np.int64)
                                      for i, o in enumerate(outcomes)]),
         nis=np.concatenate([o.nis for o in outcomes]),
@@ -356,6 +361,10 @@ def consistency_checks(mc: MonteCarloResult, alpha: float = 0.01,
         checks.append(C.pooled_test(mc.landmark_nees, 3, "landmark", alpha))
     if mc.landmark_chart_nees is not None and np.isfinite(mc.landmark_chart_nees).any():
         checks.append(C.pooled_test(mc.landmark_chart_nees, 3, "lm (chart)", alpha))
+    clean = mc.landmark_clean_nees
+    if clean is not None and np.isfinite(clean).any() and \
+            np.count_nonzero(np.isfinite(clean)) < np.count_nonzero(np.isfinite(mc.landmark_nees)):
+        checks.append(C.pooled_test(clean, 3, "lm clean", alpha))
     if mc.nis.size:
         checks.append(C.pooled_test(mc.nis, 4, "nis", alpha, mc.gate_probability))
     return checks
@@ -391,6 +400,8 @@ def format_summary(mc: MonteCarloResult, checks: list[C.ConsistencyCheck]) -> st
         notes.append("pose rows: ANEES over runs at checkpoints, worst shown, Bonferroni-corrected interval")
     if "lm (chart)" in have:
         notes.append("lm (chart): landmark NEES in the chart's own coordinates (where its Gaussian lives)")
+    if "lm clean" in have:
+        notes.append("lm clean: the same without landmarks initialized from a flagged outlier observation")
     if have & {"landmark", "nis"}:
         gated = "nis" in have and mc.gate_probability is not None
         notes.append("landmark/nis rows: pooled over runs" + (" (nis truncated at the gate)" if gated else ""))
@@ -415,8 +426,9 @@ def save_montecarlo(mc: MonteCarloResult, path: str | os.PathLike[str],
                  "ate_rotation_deg", "segments_m", "rpe_translation_m", "rpe_rotation_deg", "n_rejected",
                  "n_skipped", "filter_time_s", "total_time_s"):
         arrays[name] = np.asarray(getattr(mc, name))
-    if mc.landmark_chart_nees is not None:
-        arrays["landmark_chart_nees"] = np.asarray(mc.landmark_chart_nees)
+    for name in ("landmark_chart_nees", "landmark_clean_nees"):
+        if getattr(mc, name) is not None:
+            arrays[name] = np.asarray(getattr(mc, name))
     if checks:
         arrays["check_quantity"] = np.array([c.quantity for c in checks], dtype=np.str_)
         arrays["check_verdict"] = np.array([c.verdict for c in checks], dtype=np.str_)
@@ -458,4 +470,5 @@ def load_montecarlo(path: str | os.PathLike[str]) -> MonteCarloResult:
         scenario=str(data["scenario"]), mode=str(data["mode"]), scenario_seed=int(data["scenario_seed"]),
         map_seed=None if map_seed < 0 else map_seed, wall_time_s=float(data["wall_time_s"]),
         gate_probability=None if not np.isfinite(gate) else gate, info=info,
-        landmark_chart_nees=data.get("landmark_chart_nees"), **{k: data[k] for k in need[6:]})
+        landmark_chart_nees=data.get("landmark_chart_nees"), landmark_clean_nees=data.get("landmark_clean_nees"),
+        **{k: data[k] for k in need[6:]})

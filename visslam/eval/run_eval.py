@@ -11,7 +11,7 @@ from visslam.errors import ConfigError
 from visslam.eval import consistency as C
 from visslam.eval import metrics
 from visslam.filter.result import FilterResult
-from visslam.io.dataset import GroundTruth
+from visslam.io.dataset import GroundTruth, Observations
 
 POSE_DOF = {"pose": 6, "position": 3, "rotation": 3}
 DEFAULT_SEGMENTS_M = (10.0, 20.0, 30.0, 40.0, 50.0)
@@ -55,6 +55,34 @@ def landmark_chart_nees(result: FilterResult, truth: GroundTruth) -> NDArray[np.
                            result.landmark_initialized)
 
 
+def outlier_initialized(result: FilterResult, truth: GroundTruth, observations: Observations) -> NDArray[np.bool_]:
+    """(M,) landmarks the filter initialized from an observation the ground truth flags as an
+    outlier (a mismatch: no gate can reject the observation that creates a landmark)."""
+    M = result.m_world.shape[0]
+    out = np.zeros(M, bool)
+    f = result.landmark_init_frame
+    if f is None or truth.outlier.size != len(observations):
+        return out
+    key = observations.frame * M + observations.landmark
+    order = np.argsort(key, kind="stable")
+    j = np.flatnonzero(f >= 0)
+    pos = np.searchsorted(key[order], f[j] * M + j)
+    pos = np.minimum(pos, max(len(key) - 1, 0))
+    found = key[order][pos] == f[j] * M + j
+    out[j[found]] = truth.outlier[order[pos[found]]]
+    return out
+
+
+def clean_landmark_nees(result: FilterResult, truth: GroundTruth, observations: Observations | None,
+                        lm: NDArray, lm_chart: NDArray) -> NDArray[np.float64]:
+    """The landmark NEES (in the chart when it has one) without the landmarks initialized from a
+    flagged outlier; all NaN when that cannot be told (no observations or init frames)."""
+    if observations is None or result.landmark_init_frame is None:
+        return np.full(result.m_world.shape[0], np.nan)
+    base = lm_chart if np.isfinite(lm_chart).any() else lm
+    return np.where(outlier_initialized(result, truth, observations), np.nan, base)
+
+
 def check_match(result: FilterResult, truth: GroundTruth) -> None:
     """Raise ConfigError when the result and the ground truth are of different datasets."""
     if truth.world_T_imu.shape[0] != result.n_frames:
@@ -80,7 +108,7 @@ def evaluate_run(result: FilterResult, truth: GroundTruth, *, alpha: float = 0.0
                  alignment: metrics.Alignment = "se3",
                  segments_m: tuple[float, ...] = DEFAULT_SEGMENTS_M,
                  frame_deltas: tuple[int, ...] = (1, 10),
-                 checkpoints: NDArray | None = None) -> RunEvaluation:
+                 checkpoints: NDArray | None = None, observations: Observations | None = None) -> RunEvaluation:
     """ATE (unaligned and with ``alignment``), RPE, map error and the single-run consistency
     checks: pose NEES at checkpoints against the chi2(n) interval (N = 1, Bonferroni),
     pooled landmark NEES and pooled (gate-aware) NIS."""
@@ -94,6 +122,9 @@ def evaluate_run(result: FilterResult, truth: GroundTruth, *, alpha: float = 0.0
     lm_chart = landmark_chart_nees(result, truth)
     if np.isfinite(lm_chart).any():
         checks.append(C.pooled_test(lm_chart, 3, "lm (chart)", alpha))
+    lm_clean = clean_landmark_nees(result, truth, observations, lm, lm_chart)
+    if np.isfinite(lm_clean).any() and np.count_nonzero(np.isfinite(lm_clean)) < np.count_nonzero(np.isfinite(lm)):
+        checks.append(C.pooled_test(lm_clean, 3, "lm clean", alpha))
     if result.nis.size:
         checks.append(C.pooled_test(result.nis, 4, "nis", alpha, gate_probability(result)))
     return RunEvaluation(
@@ -132,6 +163,8 @@ def format_evaluation(ev: RunEvaluation) -> str:
         notes.append("pose rows: single-run NEES at checkpoints vs chi2(n) (Bonferroni), worst checkpoint shown")
     if "lm (chart)" in have:
         notes.append("lm (chart): landmark NEES in the chart's own coordinates (where its Gaussian lives)")
+    if "lm clean" in have:
+        notes.append("lm clean: the same without landmarks initialized from a flagged outlier observation")
     if have & {"landmark", "nis"}:
         notes.append("landmark/nis rows: average of all samples" + (" (nis truncated at the gate)" if "nis" in have else ""))
     notes.append(">q99: share of single values above the chi-square 99% quantile (1% expected)")

@@ -41,6 +41,8 @@ class FilterResult:
     landmark_chart_coordinates : (M, 3) or None, SLAM landmarks in their chart
         (``info["landmark_chart"]``), with landmark_chart_covariance (M, 3, 3), the covariance of
         ``theta(m_true) - theta``, and landmark_anchors (M, 4, 4) (NaN for charts without)
+    landmark_init_frame : (M,) int or None, the frame whose observation initialized each
+        landmark (-1: never), so an evaluation can tell landmarks born of a flagged outlier
     info : free-form metadata (noise used, fix applied, options); str -> str
     """
 
@@ -64,6 +66,7 @@ class FilterResult:
     landmark_chart_coordinates: NDArray[np.float64] | None = None
     landmark_chart_covariance: NDArray[np.float64] | None = None
     landmark_anchors: NDArray[np.float64] | None = None
+    landmark_init_frame: NDArray[np.int64] | None = None
 
     @property
     def n_frames(self) -> int:

@@ -132,7 +132,8 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
         wall_time_s=time.perf_counter() - t_start, info=info,
         **({} if mode != "slam" else dict(landmark_chart_coordinates=flt.landmark_chart_coordinates,
                                           landmark_chart_covariance=flt.landmark_chart_covariance,
-                                          landmark_anchors=flt.landmark_anchors)))
+                                          landmark_anchors=flt.landmark_anchors,
+                                          landmark_init_frame=flt.init_frame)))
 
 
 def _loop(flt: MappingFilter | SlamFilter, mode: str, poses: NDArray, pose_cov: NDArray,

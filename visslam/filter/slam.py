@@ -79,6 +79,7 @@ class SlamFilter:
         self.landmark_chart_coordinates = np.full((M, 3), np.nan)  # chart data at marginalization
         self.landmark_chart_covariance = np.full((M, 3, 3), np.nan)
         self.landmark_anchors = np.full((M, 4, 4), np.nan)
+        self.init_frame = np.full(M, -1, np.int64)  # frame whose observation initialized each landmark
         self.initialized = np.zeros(M, bool)
         self.counts = FrameCounts(dataset.n_frames)
         self._last = last_observed_frame(dataset)
@@ -144,6 +145,7 @@ class SlamFilter:
             self.counts.n_skipped[k] += int(np.count_nonzero(~valid))
             self._set_state(s_new)
             self.initialized[lm[new[valid]]] = True
+            self.init_frame[lm[new[valid]]] = k
             self.counts.n_initialized[k] = int(np.count_nonzero(valid))
 
     def finish(self) -> None:

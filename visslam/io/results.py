@@ -24,7 +24,7 @@ from visslam.io.atomic import atomic_write
 # Fields stored with the stacking axis last, as in the course's (4, 4, N) pose arrays.
 _STACK_LAST = {"world_T_imu", "pose_covariance", "m_world", "landmark_covariance"}
 # Fields a results file may lack (runs without them, older files).
-_OPTIONAL = {"landmark_chart_coordinates", "landmark_chart_covariance", "landmark_anchors"}
+_OPTIONAL = {"landmark_chart_coordinates", "landmark_chart_covariance", "landmark_anchors", "landmark_init_frame"}
 
 
 def save_result(result: FilterResult, path: str | os.PathLike[str]) -> Path:
