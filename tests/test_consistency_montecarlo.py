@@ -97,6 +97,24 @@ def test_invariant_ekf_slam_is_consistent_on_the_same_near_field_run():
     assert (v["pose"], v["position"], v["rotation"]) == ("consistent",) * 3
 
 
+def test_default_filter_slam_is_consistent_on_the_same_near_field_run():
+    """The default filter (invariant EKF, inverse-depth landmarks) on the same study:
+
+    ========  ====================  ======================  ========================
+    quantity  20 runs               interval                40 runs (interval)
+    ========  ====================  ======================  ========================
+    pose      5.738 (margin 38 %)   [3.773, 8.880]          7.258 [4.360, 7.967] (20 %)
+    position  2.780 (35 %)          [1.517, 5.135]          3.737 [1.887, 4.440] (27 %)
+    rotation  2.299 (22 %)          [1.517, 5.135]          3.780 [1.887, 4.440] (26 %)
+    ========  ====================  ======================  ========================
+
+    Landmarks not asserted: consistent at 20 runs (3.071; lm (chart) 3.069), optimistic at 40
+    (3.261 against 3.098).
+    """
+    v = verdicts(study(NEAR_FIELD_SLAM, "slam", SLAM_RUNS, FilterConfig()))
+    assert (v["pose"], v["position"], v["rotation"]) == ("consistent",) * 3
+
+
 def test_companion_the_same_slam_with_all_noise_x0_01_is_consistent():
     """The check is not a rubber stamp: the same filter on the same run with every noise sigma
     divided by 100 (linearization error negligible) is consistent in every block."""

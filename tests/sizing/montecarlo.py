@@ -62,6 +62,8 @@ def cases() -> list[Case]:
                     T.SLAM_RUNS, q, "optimistic") for q in ("pose", "position", "rotation")]
     out += [mc_case("test_invariant_ekf_slam_is_consistent_on_the_same_near_field_run", T.NEAR_FIELD_SLAM, "slam",
                     T.SLAM_RUNS, q, "consistent", variant="iekf") for q in ("pose", "position", "rotation")]
+    out += [mc_case("test_default_filter_slam_is_consistent_on_the_same_near_field_run", T.NEAR_FIELD_SLAM, "slam",
+                    T.SLAM_RUNS, q, "consistent", variant="iekf:inverse_depth") for q in ("pose", "position", "rotation")]
     out += [mc_case("test_companion_the_same_slam_with_all_noise_x0_01_is_consistent",
                     T.NEAR_FIELD_SLAM_LOW_NOISE, "slam", T.SLAM_RUNS, q, "consistent")
             for q in ("pose", "position", "rotation")]
