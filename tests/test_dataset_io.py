@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +11,7 @@ import pytest
 
 from visslam.core import se3
 from visslam.errors import DatasetError
-from visslam.io.dataset import Dataset, GroundTruth, NoiseParams, Observations
+from visslam.io.dataset import Dataset, GroundTruth, NoiseParams
 from visslam.io.npz import load_dataset, save_dataset
 from visslam.io.summary import summarize
 

@@ -16,7 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from visslam.core import se3, so3
+from visslam.core import se3
 from visslam.core.stereo import StereoCamera, observe
 from visslam.filter.state import JointState
 from visslam.filter.variants import get_variant

@@ -17,7 +17,7 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from visslam.core import se3
-from visslam.core.stereo import StereoCamera, camera_points, observation_jacobians, observe
+from visslam.core.stereo import StereoCamera, camera_points, observation_jacobians
 
 
 def usable(z: NDArray[np.float64], min_disparity_px: float) -> NDArray[np.bool_]:

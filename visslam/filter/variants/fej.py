@@ -13,7 +13,6 @@ Innovations use the current means; only the Jacobians are frozen.
 
 from __future__ import annotations
 
-import numpy as np
 from numpy.typing import NDArray
 
 from visslam.core import se3

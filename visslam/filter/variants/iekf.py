@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from visslam.core import se3, sek3, so3
+from visslam.core import sek3, so3
 from visslam.core.stereo import StereoCamera
 from visslam.errors import ConfigError
 from visslam.filter import update as _update
@@ -36,7 +36,7 @@ from visslam.filter.predict import predict_mean
 from visslam.filter.initialize import triangulate_new
 from visslam.filter.state import JointState
 from visslam.filter.variants.base import SlamVariant
-from visslam.filter.variants.invariant_pose import _sqrt_psd
+from visslam.filter.variants.invariant_pose import _sqrt_psd, right_perturbation_covariance
 
 
 class RightInvariantEKF(SlamVariant):
@@ -80,8 +80,7 @@ class RightInvariantEKF(SlamVariant):
         return state.m_world.copy()
 
     def pose_covariance(self, state: JointState) -> NDArray:
-        A = se3.adjoint(se3.inverse(state.world_T_imu))
-        return A @ state.P[:6, :6] @ A.T  # Ad(mu^-1) P_pp Ad(mu^-1)'
+        return right_perturbation_covariance(state.world_T_imu, state.P[:6, :6])  # Ad(mu^-1) P_pp Ad(mu^-1)'
 
     def landmark_covariances(self, state: JointState) -> NDArray:
         A = state.n_active

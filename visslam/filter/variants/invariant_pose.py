@@ -44,6 +44,13 @@ def _sqrt_psd(W: NDArray) -> NDArray:
     return V * np.sqrt(np.maximum(w, 0.0))
 
 
+def right_perturbation_covariance(world_T_imu: NDArray, P_pose: NDArray) -> NDArray:
+    """The harness's pose covariance (6, 6) of an invariant pose error ``T = exp(xi^) mu``:
+    ``T = mu exp((Ad(mu^-1) xi)^)``, so ``Ad(mu^-1) P Ad(mu^-1)'`` (exact)."""
+    A = se3.adjoint(se3.inverse(world_T_imu))
+    return A @ P_pose @ A.T
+
+
 class InvariantPoseEKF(SlamVariant):
     """``iekf`` for charts other than Cartesian: ``P`` is the covariance of ``[xi; e_1..e_A]``."""
 
@@ -94,8 +101,7 @@ class InvariantPoseEKF(SlamVariant):
         return self.chart.points(state.m_world, state.anchors)
 
     def pose_covariance(self, state: JointState) -> NDArray:
-        A = se3.adjoint(se3.inverse(state.world_T_imu))
-        return A @ state.P[:6, :6] @ A.T  # Ad(mu^-1) P_pp Ad(mu^-1)'
+        return right_perturbation_covariance(state.world_T_imu, state.P[:6, :6])
 
     def landmark_covariances(self, state: JointState) -> NDArray:
         n_a = state.n_active
