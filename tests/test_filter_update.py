@@ -219,3 +219,18 @@ def test_mapping_update_equals_the_information_form():
         posterior = np.linalg.inv(info)
         np.testing.assert_allclose(Sigma_new[i], posterior, rtol=1e-8, atol=1e-12 * np.abs(posterior).max())
         np.testing.assert_allclose(m_new[i], m[i] + posterior @ H[i].T @ V_inv @ (z[i] - z_hat[i]), rtol=1e-9)
+
+
+def test_mapping_update_with_a_singular_innovation_covariance_rejects_instead_of_raising():
+    """Noise-free rows make S = H Sigma H' + V singular (the vL and vR rows of H are equal; with
+    1e-4 px pixels and a vague prior it is so to round-off): the update rejects such a landmark
+    and keeps the others, it does not raise."""
+    rng = np.random.default_rng(3)
+    cam, mu = rig(), random_pose(rng)
+    m = landmarks_in_front(rng, cam, mu, 4)
+    Sigma = np.stack([1e4 * np.eye(3)] * 4)
+    var = np.array([1e-8, 0.0, 1e-8, 0.0])  # vL and vR exact: rows 2 and 4 of S are equal
+    z = stereo.observe(cam, mu, m)
+    m_new, Sigma_new, out = landmark_update(cam, mu, m, Sigma, z, var, np.inf)
+    assert np.all(np.isfinite(m_new)) and np.all(np.isfinite(Sigma_new))
+    assert not out.accepted.all() and np.array_equal(m_new[~out.accepted], m[~out.accepted])

@@ -262,6 +262,20 @@ def joint_update(
     return mu_new, m_new, P_new, out
 
 
+def _solve_blocks(S: NDArray, B: NDArray) -> NDArray:
+    """``S^-1 B`` for a stack of blocks, NaN for the blocks whose S is singular (rejected later)."""
+    try:
+        return np.linalg.solve(S, B)
+    except np.linalg.LinAlgError:
+        out = np.full(B.shape, np.nan)
+        for i in range(S.shape[0]):
+            try:
+                out[i] = np.linalg.solve(S[i], B[i])
+            except np.linalg.LinAlgError:
+                pass
+        return out
+
+
 def landmark_update(
     camera: StereoCamera,
     mu: NDArray[np.float64],
@@ -288,7 +302,7 @@ def landmark_update(
     HS = H @ Sigma  # (L, 4, 3)
     S = HS @ np.swapaxes(H, 1, 2) + np.diag(pixel_variance)  # S = H Sigma H' + V
     nis, accept = gate(r, S, gate_threshold)
-    K = np.swapaxes(np.linalg.solve(S, HS), 1, 2)  # K = Sigma H' S^-1 (L, 3, 4)
+    K = np.swapaxes(_solve_blocks(S, HS), 1, 2)  # K = Sigma H' S^-1 (L, 3, 4); NaN where S is singular
     A = np.eye(3) - K @ H
     Sigma_new = A @ Sigma @ np.swapaxes(A, 1, 2) + (K * pixel_variance) @ np.swapaxes(K, 1, 2)  # Joseph form
     Sigma_new = 0.5 * (Sigma_new + np.swapaxes(Sigma_new, 1, 2))
