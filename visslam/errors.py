@@ -23,3 +23,7 @@ class ConfigError(VisslamError, ValueError):
 
 class SolverError(VisslamError, RuntimeError):
     """A numerical solver gave up (e.g. GTSAM's optimizer on an indeterminate system)."""
+
+
+class FilterError(VisslamError, RuntimeError):
+    """A filter run produced a non-finite estimate (inputs or options out of any sane range)."""

@@ -192,10 +192,16 @@ def handle(args: argparse.Namespace) -> int:
     config = build_config(args, dataset)
     if args.mode == "mapping" and config.poses == "truth" and dataset.ground_truth is None:
         raise DatasetError(args.file, "gt_world_T_imu", "mapping with --poses truth needs ground truth")
+    created = args.out is not None and not args.out.exists()
     if args.out is not None:  # last check before the run: it creates the folder
         prepare_out_dir(args.out)
-    with Progress(dataset.n_frames, args.mode, enabled=not args.quiet) as bar:
-        result = run_filter(dataset, args.mode, config, progress=lambda done, total: bar.update(done))
+    try:
+        with Progress(dataset.n_frames, args.mode, enabled=not args.quiet) as bar:
+            result = run_filter(dataset, args.mode, config, progress=lambda done, total: bar.update(done))
+    except BaseException:  # a failed or interrupted run leaves no empty folder behind
+        if created and not any(args.out.iterdir()):
+            args.out.rmdir()
+        raise
     if config.fix_extrinsic == "auto":
         print(f"visslam run: extrinsic {result.info['fix_extrinsic']}", file=sys.stderr)
     if args.mode != "slam" and args.variant is not None:

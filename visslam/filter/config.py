@@ -82,8 +82,8 @@ class FilterConfig:
             raise ConfigError(f"landmark_chart must be one of {', '.join(CHARTS)}, got {self.landmark_chart!r}")
         if not isinstance(self.covariance_update, str) or self.covariance_update not in ("symmetric", "joseph"):
             raise ConfigError(f"covariance_update must be symmetric or joseph, got {self.covariance_update!r}")
-        if not self.initial_pose_sigma >= 0.0:
-            raise ConfigError(f"initial_pose_sigma must be >= 0, got {self.initial_pose_sigma}")
+        if not 0.0 <= self.initial_pose_sigma <= 1e3:  # m and rad; beyond, its square overflows nothing useful
+            raise ConfigError(f"initial_pose_sigma must be in [0, 1000], got {self.initial_pose_sigma}")
 
     @property
     def gate_threshold(self) -> float:

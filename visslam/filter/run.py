@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visslam.core.stereo import StereoCamera
-from visslam.errors import ConfigError, DatasetError
+from visslam.errors import ConfigError, DatasetError, FilterError
 from visslam.filter.config import FilterConfig
 from visslam.filter.mapping import MappingFilter
 from visslam.filter.predict import dead_reckoning, predict_covariances
@@ -97,6 +97,7 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
         W = np.stack([config.noise.process_noise(t) for t in tau])
         cov = predict_covariances(config.initial_pose_sigma**2 * np.eye(6), twists, tau, W)
         frame_time[:] = (time.perf_counter() - t_start) / N
+        check_finite(poses, cov, dataset)
         if progress:
             progress(N, N)
         nan3 = np.full((M, 3), np.nan)
@@ -122,6 +123,7 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
     with single_threaded_blas():
         _loop(flt, mode, poses, pose_cov, frame_time, progress, every)
     flt.finish()
+    check_finite(poses, pose_cov, dataset)
     nis, nis_frame, nis_landmark = flt.counts.nis_arrays()
     c = flt.counts
     return FilterResult(
@@ -134,6 +136,21 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
                                           landmark_chart_covariance=flt.landmark_chart_covariance,
                                           landmark_anchors=flt.landmark_anchors,
                                           landmark_init_frame=flt.init_frame)))
+
+
+def check_finite(poses: NDArray, pose_cov: NDArray, dataset: Dataset) -> None:
+    """Refuse a run whose poses or pose covariances are not finite (never hand out NaN).
+
+    Raises
+    ------
+    FilterError
+        naming the dataset and the first frame that went non-finite.
+    """
+    bad = ~(np.all(np.isfinite(poses), axis=(1, 2)) & np.all(np.isfinite(pose_cov), axis=(1, 2)))
+    if np.any(bad):
+        k = int(np.argmax(bad))
+        raise FilterError(f"{dataset.path or '<dataset>'}: the estimate is not finite from frame {k} on "
+                          "(an input or option far out of range: velocities, time stamps, calibration or noise)")
 
 
 def _loop(flt: MappingFilter | SlamFilter, mode: str, poses: NDArray, pose_cov: NDArray,

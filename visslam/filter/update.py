@@ -217,7 +217,23 @@ def gated_joint_update(
 
     if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(P_new))):  # never let NaN/Inf in
         return None, P, rejected
+    if not _stays_positive_definite(P_new, cols[a]):  # an indefinite update (round-off, absurd data): refuse it
+        return None, P, rejected
     return dx, P_new, UpdateOutcome(accept, nis)
+
+
+def _stays_positive_definite(P: NDArray[np.float64], cols: NDArray[np.int64]) -> bool:
+    """Cheap necessary checks on an updated covariance: a positive diagonal, and positive
+    definite pose block and blocks of the landmarks just updated (cols (La, 3))."""
+    if not np.all(np.diagonal(P) > 0):
+        return False
+    blocks = P[cols[:, :, None], cols[:, None, :]]  # (La, 3, 3)
+    try:
+        np.linalg.cholesky(P[:6, :6])
+        np.linalg.cholesky(blocks)
+    except np.linalg.LinAlgError:
+        return False
+    return True
 
 
 def joint_update(

@@ -29,7 +29,9 @@ key                             shape      meaning
 from __future__ import annotations
 
 import os
+import tokenize
 import zipfile
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
@@ -49,6 +51,10 @@ FORMAT_KEYS: dict[str, dict[str, str]] = {
     "A": {"extrinsic": "cam_T_imu", "angular": "rotational_velocity"},
 }
 _BLOCK_BYTES = 8 << 20  # features are streamed in blocks of about this size
+# What a damaged member can raise while it is read (corrupt deflate stream, an encrypted or
+# unknown-compression member, an unparsable or absurd npy header): all become one DatasetError.
+_READ_ERRORS = (ValueError, OSError, zipfile.BadZipFile, EOFError, zlib.error, NotImplementedError, RuntimeError,
+                SyntaxError, tokenize.TokenError, MemoryError, OverflowError)
 
 
 def detect_format(keys: list[str] | set[str]) -> DatasetFormat | None:
@@ -74,7 +80,18 @@ class _Reader:
     def _open(self, key: str) -> IO[bytes]:
         if key not in self.keys:
             raise self.error(key, "missing")
-        return self.zf.open(key + ".npy")
+        try:
+            return self.zf.open(key + ".npy")
+        except _READ_ERRORS as exc:
+            raise self.error(key, f"cannot be read ({type(exc).__name__}: {exc})") from None
+
+    def check_size(self, key: str, shape: tuple[int, ...], dtype: np.dtype) -> None:
+        """Refuse a header that claims more data than the member holds (before allocating it)."""
+        stored = self.zf.getinfo(key + ".npy").file_size
+        claimed = int(np.prod(shape, dtype=object)) * dtype.itemsize
+        if claimed > stored:
+            raise self.error(key, f"header claims shape {tuple(shape)} ({claimed} bytes) but the member holds "
+                                  f"{stored} bytes (damaged file)")
 
     def header(self, fh: IO[bytes], key: str) -> tuple[tuple[int, ...], bool, np.dtype]:
         try:
@@ -85,8 +102,8 @@ class _Reader:
                 shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
             else:
                 raise ValueError(f"unsupported npy version {version}")
-        except ValueError as exc:
-            raise self.error(key, f"not a valid .npy member ({exc})") from None
+        except _READ_ERRORS as exc:
+            raise self.error(key, f"not a valid .npy member ({type(exc).__name__}: {exc})") from None
         if dtype.hasobject:
             raise self.error(key, "holds Python objects and would need allow_pickle=True; refused")
         return shape, fortran, dtype
@@ -94,12 +111,14 @@ class _Reader:
     def array(self, key: str, shape: tuple[int, ...], kind: str = "f") -> NDArray:
         """Read ``key``, checking its shape (``-1`` = any) and dtype kind, finite if float."""
         with self._open(key) as fh:
-            self.header(fh, key)
+            got, _, dtype = self.header(fh, key)
+        self.check_shape(key, got, shape)  # before any data is read
+        self.check_size(key, got, dtype)
         try:
             with self._open(key) as fh:
                 a = np.lib.format.read_array(fh, allow_pickle=False)
-        except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
-            raise self.error(key, f"cannot be read ({exc})") from None
+        except _READ_ERRORS as exc:
+            raise self.error(key, f"cannot be read ({type(exc).__name__}: {exc})") from None
         self.check_shape(key, a.shape, shape)
         if kind == "f" and a.dtype != np.float64:
             raise self.error(key, f"dtype {a.dtype}, expected float64")
@@ -128,13 +147,21 @@ class _Reader:
             if dtype != np.float64:
                 raise self.error(key, f"dtype {dtype}, expected float64")
             _, M, N = shape
-            if fortran:
-                a = np.lib.format.read_array(fh, allow_pickle=False)
-                blocks: Iterator[tuple[int, int, NDArray]] = (
-                    (c, 0, a[c]) for c in range(4))
-            else:
-                blocks = self._row_blocks(fh, dtype, M, N)
-            return self._sparsify(blocks, M, N)
+            self.check_size(key, shape, dtype)
+            try:
+                if fortran:  # the header is consumed: read the data as it lies (column-major), whole
+                    buf = fh.read(4 * M * N * 8)
+                    if len(buf) != 4 * M * N * 8:
+                        raise self.error(key, "truncated data")
+                    a = np.frombuffer(buf, dtype=dtype).reshape((4, M, N), order="F")
+                    blocks: Iterator[tuple[int, int, NDArray]] = ((c, 0, a[c]) for c in range(4))
+                else:
+                    blocks = self._row_blocks(fh, dtype, M, N)
+                return self._sparsify(blocks, M, N)
+            except DatasetError:
+                raise
+            except _READ_ERRORS as exc:
+                raise self.error(key, f"cannot be read ({type(exc).__name__}: {exc})") from None
 
     def _row_blocks(self, fh: IO[bytes], dtype: np.dtype, M: int, N: int) -> Iterator[tuple[int, int, NDArray]]:
         rows = max(1, _BLOCK_BYTES // max(1, N * 8))
@@ -192,6 +219,18 @@ def load_dataset(path: str | os.PathLike[str]) -> Dataset:
         raise DatasetError(p, None, f"corrupt npz archive ({exc})") from None
 
 
+# Magnitudes beyond which a value is refused (finite but absurd: the filter would overflow).
+# Generous: KITTI-like data are 3-4 orders of magnitude below each.
+LIMITS = {"time_stamps": 1e12, "time_step": 1e5, "linear_velocity": 1e4, "angular_velocity": 1e3,
+          "K": 1e7, "b": 1e3, "translation": 1e5}
+
+
+def _check_magnitude(r: _Reader, key: str, a: NDArray, limit: float, unit: str) -> None:
+    big = float(np.max(np.abs(a))) if a.size else 0.0
+    if big > limit:
+        raise r.error(key, f"value {big:.3g} {unit} is out of range (|value| <= {limit:g})")
+
+
 def _load(r: _Reader) -> Dataset:
     fmt = detect_format(r.keys)
     if fmt is None:
@@ -204,17 +243,24 @@ def _load(r: _Reader) -> Dataset:
     if N > 1 and not np.all(np.diff(t) > 0):
         k = int(np.argmax(np.diff(t) <= 0))
         raise r.error("time_stamps", f"not strictly increasing (at column {k + 1})")
+    _check_magnitude(r, "time_stamps", t, LIMITS["time_stamps"], "s")
+    _check_magnitude(r, "time_stamps", np.diff(t), LIMITS["time_step"], "s between frames")
     v = r.array("linear_velocity", (3, N))
+    _check_magnitude(r, "linear_velocity", v, LIMITS["linear_velocity"], "m/s")
     w = r.array(names["angular"], (3, N))
+    _check_magnitude(r, names["angular"], w, LIMITS["angular_velocity"], "rad/s")
     K = r.array("K", (3, 3))
     _check_intrinsics(r, K)
+    _check_magnitude(r, "K", K, LIMITS["K"], "px")
     b = r.array("b", ())
     if not float(b) > 0:
         raise r.error("b", f"baseline must be > 0 m, got {float(b)}")
+    _check_magnitude(r, "b", b, LIMITS["b"], "m")
     ext = r.array(names["extrinsic"], (4, 4))
     if not se3.is_rigid(ext):
         raise r.error(names["extrinsic"], "not a rigid transform (rotation must be orthonormal "
                       "with det +1, last row [0, 0, 0, 1])")
+    _check_magnitude(r, names["extrinsic"], ext[:3, 3], LIMITS["translation"], "m (translation)")
     imu_T_cam = ext if fmt == "B" else se3.inverse(ext)
     obs = r.features(N)
     return Dataset(
@@ -274,6 +320,7 @@ def _load_noise(r: _Reader) -> NoiseParams | None:
     for k, s in sig.items():
         if np.any(s < 0):
             raise r.error(k, "noise sigma must be >= 0")
+        _check_magnitude(r, k, s, 1e4 if k == "noise_sigma_pixel" else 1e2, "(noise sigma)")
     frac = float(r.array("noise_outlier_fraction", ())) if "noise_outlier_fraction" in r.keys else 0.0
     return NoiseParams(
         sigma_linear_velocity=frozen_array(sig["noise_sigma_linear_velocity"]),

@@ -1,0 +1,197 @@
+"""Hardening: damaged or unusual containers and absurd values give one line and exit 2 (or
+load correctly when they are valid), and the filter never writes non-finite results.
+
+Each case builds its file from a valid generated one and checks every command that loads it
+through ``visslam info``: exit status 2, one line on stderr naming the file (and the key where
+there is one), no traceback.
+"""
+
+from __future__ import annotations
+
+import struct
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from simgen.generate import generate
+from simgen.scenario import load_scenario, override
+from visslam.cli.main import main
+from visslam.io.npz import load_dataset, save_dataset
+
+SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "loop_small.toml"
+
+
+@pytest.fixture(scope="module")
+def valid(tmp_path_factory) -> Path:
+    ds = generate(override(load_scenario(SCENARIO), trajectory__n_frames=30), seed=1)
+    return save_dataset(ds, tmp_path_factory.mktemp("valid") / "valid.npz")
+
+
+def members(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path, allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}
+
+
+def one_line_error(capsys, argv: list[str], *needles: str) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    for n in needles:
+        assert n in err, err
+    return err
+
+
+def test_fortran_ordered_features_load_like_c_ordered(valid, tmp_path):
+    arrays = members(valid)
+    arrays["features"] = np.asfortranarray(arrays["features"])
+    f = tmp_path / "fortran.npz"
+    np.savez(f, **arrays)
+    a, b = load_dataset(valid).observations, load_dataset(f).observations
+    assert np.array_equal(a.frame, b.frame) and np.array_equal(a.landmark, b.landmark)
+    assert np.array_equal(a.z_px, b.z_px)
+
+
+def patch_member(src: Path, dst: Path, member: str, local: dict[int, bytes], central: dict[int, bytes]) -> None:
+    """Copy ``src`` to ``dst`` with bytes of one member's local and central headers replaced."""
+    data = bytearray(src.read_bytes())
+    with zipfile.ZipFile(src) as zf:
+        info = zf.getinfo(member)
+    for off, b in local.items():
+        data[info.header_offset + off:info.header_offset + off + len(b)] = b
+    name = member.encode()
+    i = data.find(b"PK\x01\x02")
+    while i >= 0:  # the member's central-directory entry
+        n = struct.unpack("<H", data[i + 28:i + 30])[0]
+        if data[i + 46:i + 46 + n] == name:
+            for off, b in central.items():
+                data[i + off:i + off + len(b)] = b
+            break
+        i = data.find(b"PK\x01\x02", i + 4)
+    dst.write_bytes(bytes(data))
+
+
+def test_encrypted_member_is_one_line(valid, tmp_path, capsys):
+    f = tmp_path / "encrypted.npz"
+    patch_member(valid, f, "K.npy", {6: b"\x01\x00"}, {8: b"\x01\x00"})
+    one_line_error(capsys, ["info", str(f)], "encrypted.npz", "K")
+
+
+def test_unknown_compression_method_is_one_line(valid, tmp_path, capsys):
+    f = tmp_path / "method.npz"
+    patch_member(valid, f, "K.npy", {8: b"\x63\x00"}, {10: b"\x63\x00"})
+    one_line_error(capsys, ["info", str(f)], "method.npz", "K")
+
+
+def test_corrupt_deflate_stream_is_one_line(valid, tmp_path, capsys):
+    with zipfile.ZipFile(valid) as zf:
+        info = zf.getinfo("features.npy")
+        assert info.compress_type == zipfile.ZIP_DEFLATED
+    data = bytearray(valid.read_bytes())
+    start = info.header_offset + 30 + len(info.filename) + len(info.extra)
+    for i in range(start + 10, start + 60):
+        data[i] ^= 0xFF
+    f = tmp_path / "deflate.npz"
+    f.write_bytes(bytes(data))
+    one_line_error(capsys, ["info", str(f)], "deflate.npz")
+
+
+def raw_member(valid: Path, dst: Path, key: str, payload: bytes) -> None:
+    """``valid`` with the member ``key`` replaced by raw .npy bytes."""
+    with zipfile.ZipFile(valid) as src, zipfile.ZipFile(dst, "w") as out:
+        for item in src.infolist():
+            out.writestr(item.filename, payload if item.filename == key + ".npy" else src.read(item.filename))
+
+
+def npy_bytes(header: str, data: bytes = b"\x00" * 16) -> bytes:
+    h = header.encode("latin1")
+    h += b" " * (-(10 + len(h) + 1) % 64) + b"\n"
+    return b"\x93NUMPY\x01\x00" + struct.pack("<H", len(h)) + h + data
+
+
+@pytest.mark.parametrize("key", ["K", "features"])
+def test_a_header_claiming_a_huge_shape_is_refused_before_reading(valid, tmp_path, capsys, key):
+    f = tmp_path / "huge.npz"
+    shape = "(3, 3000000000)" if key == "K" else "(4, 1000000, 1000000)"
+    raw_member(valid, f, key, npy_bytes(f"{{'descr': '<f8', 'fortran_order': False, 'shape': {shape}, }}"))
+    one_line_error(capsys, ["info", str(f)], "huge.npz", key)
+
+
+@pytest.mark.parametrize("header", ["{'descr': '<f8', 'fortran_order': False, 'shape': (3, 3), ",
+                                    "not a dict at all ((((", "{'descr': '<f8', 'shape': (3, 3)}"])
+def test_an_unparsable_npy_header_is_one_line(valid, tmp_path, capsys, header):
+    f = tmp_path / "header.npz"
+    raw_member(valid, f, "K", npy_bytes(header))
+    one_line_error(capsys, ["info", str(f)], "header.npz", "K")
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.sampled_from(["linear_velocity", "b", "K", "imu_T_cam"]), st.floats(1e150, 1e300))
+def test_absurd_finite_values_never_give_non_finite_results(valid, tmp_path_factory, key, big):
+    """Finite but absurd inputs: refused with one line naming the key, or run to finite results."""
+    arrays = members(valid)
+    a = arrays[key].astype(np.float64).copy()
+    if key == "K":
+        a[0, 0] = big
+    elif key == "imu_T_cam":
+        a[0, 3] = big
+    else:
+        a.flat[0] = big
+    arrays[key] = a
+    d = tmp_path_factory.mktemp("absurd")
+    f = d / "absurd.npz"
+    np.savez(f, **arrays)
+    out = d / "out"
+    code = main(["run", str(f), "--out", str(out), "--quiet", "--fix-extrinsic", "none"])
+    if code == 0:
+        with np.load(out / "results.npz", allow_pickle=False) as r:
+            for name in ("world_T_imu", "pose_covariance"):
+                assert np.all(np.isfinite(r[name])), name
+    else:
+        assert code == 2 and not (out / "results.npz").exists()
+
+
+@pytest.mark.parametrize("flag,value,needle", [("--sigma-px", "1e200", "sigma_pixel"), ("--sigma-v", "inf", "sigma_linear_velocity"),
+                                               ("--sigma-w", "1e150", "sigma_angular_velocity")])
+def test_absurd_noise_flags_are_one_line_and_leave_no_folder(valid, tmp_path, capsys, flag, value, needle):
+    out = tmp_path / "out"
+    one_line_error(capsys, ["run", str(valid), flag, value, "--out", str(out), "--quiet"], needle)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("value", ["1e200", "inf"])
+def test_absurd_initial_pose_sigma_in_a_config_file_is_one_line(valid, tmp_path, capsys, value):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f"[filter]\ninitial_pose_sigma = {value}\n")
+    out = tmp_path / "out"
+    one_line_error(capsys, ["run", str(valid), "--config", str(cfg), "--out", str(out), "--quiet"],
+                   "initial_pose_sigma")
+    assert not out.exists()
+
+
+def test_a_non_finite_estimate_is_refused_and_leaves_no_folder(valid, tmp_path, capsys, monkeypatch):
+    """Whatever slips past the range checks: a run whose poses go non-finite exits 2 in one line,
+    writes nothing and removes the --out folder it created."""
+    import visslam.filter.predict as predict
+
+    real = predict.predict_mean
+    monkeypatch.setattr("visslam.filter.variants.invariant_pose.predict_mean",
+                        lambda mu, u, tau: real(mu, u, tau) * np.nan)
+    out = tmp_path / "out"
+    one_line_error(capsys, ["run", str(valid), "--out", str(out), "--quiet", "--fix-extrinsic", "none"],
+                   "valid.npz", "not finite from frame 1")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("key,value", [("noise_sigma_pixel", 1e200), ("time_stamps", 1e300)])
+def test_absurd_values_in_the_file_name_their_key(valid, tmp_path, capsys, key, value):
+    arrays = members(valid)
+    a = arrays[key].astype(np.float64).copy()
+    a.flat[-1] = value
+    arrays[key] = a
+    f = tmp_path / "absurd.npz"
+    np.savez(f, **arrays)
+    one_line_error(capsys, ["info", str(f)], "absurd.npz", key)
