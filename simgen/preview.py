@@ -36,8 +36,9 @@ def draw_preview(scenario: Scenario, seed: int | None = None) -> Figure:
     p = gt.world_T_imu[:, :3, 3]
     fig, ax = plt.subplots(figsize=(9, 8), dpi=110)
     m_obs = gt.m_world[obs.landmark]
-    hb = ax.hexbin(m_obs[:, 0], m_obs[:, 1], gridsize=60, bins="log", cmap="viridis", mincnt=1, alpha=0.8)
-    fig.colorbar(hb, ax=ax, label="observations per cell (log)", shrink=0.7)
+    if m_obs.shape[0]:  # a scenario without observations has no density to show (and no colour scale)
+        hb = ax.hexbin(m_obs[:, 0], m_obs[:, 1], gridsize=60, bins="log", cmap="viridis", mincnt=1, alpha=0.8)
+        fig.colorbar(hb, ax=ax, label="observations per cell (log)", shrink=0.7)
     ax.scatter(
         world.m_world[:, 0],
         world.m_world[:, 1],

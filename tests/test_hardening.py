@@ -195,3 +195,28 @@ def test_absurd_values_in_the_file_name_their_key(valid, tmp_path, capsys, key, 
     f = tmp_path / "absurd.npz"
     np.savez(f, **arrays)
     one_line_error(capsys, ["info", str(f)], "absurd.npz", key)
+
+
+def test_montecarlo_on_a_binary_scenario_is_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(b"\xff\xfe\x00bad")
+    one_line_error(capsys, ["montecarlo", str(bad), "--runs", "2", "--mode", "predict", "--no-progress",
+                            "--out", str(tmp_path / "mc.npz")], "bad.toml", "UTF-8")
+
+
+def test_preview_of_a_scenario_without_observations_writes_a_png(tmp_path):
+    from simgen.cli import main as simgen_main
+
+    sc = tmp_path / "empty.toml"
+    sc.write_text('seed = 1\n[trajectory]\nkind = "loop"\nn_frames = 5\n[landmarks]\ncorridor_density_per_m = 0.0\n')
+    assert simgen_main(["preview", str(sc), "-o", str(tmp_path / "p.png")]) == 0
+    assert (tmp_path / "p.png").stat().st_size > 1000
+
+
+def test_eval_takes_the_results_file_as_well_as_its_folder(valid, tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", str(valid), "--out", str(out), "--quiet", "--fix-extrinsic", "none"]) == 0
+    assert main(["run", str(valid), "--quiet", "--fix-extrinsic", "none"]) == 0
+    assert "nothing written" in capsys.readouterr().out
+    assert main(["eval", str(out / "results.npz"), "--truth", str(valid), "--no-plots"]) == 0
+    assert str(out / "results.npz") in capsys.readouterr().out

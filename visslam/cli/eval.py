@@ -40,9 +40,15 @@ def run(args: argparse.Namespace) -> int:
     from visslam.io.npz import load_dataset
     from visslam.io.results import load_result
 
-    if not args.results_dir.is_dir():
-        raise ConfigError(f"{args.results_dir}: not a directory (expected the --out DIR of visslam run)")
-    result = load_result(args.results_dir / "results.npz")
+    if args.results_dir.is_file():  # the results file itself; plots go beside it
+        results_path = args.results_dir
+        args.results_dir = args.results_dir.parent
+    elif args.results_dir.is_dir():
+        results_path = args.results_dir / "results.npz"
+    else:
+        raise ConfigError(f"{args.results_dir}: not a directory (expected the --out DIR of visslam run, "
+                          "or its results.npz)")
+    result = load_result(results_path)
     dataset = load_dataset(args.truth)
     if dataset.ground_truth is None:
         raise DatasetError(args.truth, None, "has no ground truth (gt_* keys); eval needs a generated file")
@@ -52,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
                       observations=dataset.observations)
     variant = (f", filter {result.info.get('filter', 'ekf')}, landmarks {result.info.get('landmark_chart', 'cartesian')}"
                if result.mode == "slam" else "")
-    print(f"{args.results_dir / 'results.npz'}: mode {result.mode}{variant}, {result.n_frames} frames, "
+    print(f"{results_path}: mode {result.mode}{variant}, {result.n_frames} frames, "
           f"{int(result.landmark_initialized.sum())} landmarks mapped; truth {args.truth}")
     print(format_evaluation(ev), flush=True)
     if not args.no_plots:

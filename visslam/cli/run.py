@@ -213,5 +213,7 @@ def handle(args: argparse.Namespace) -> int:
     lines = summary_lines(result, dataset, dr if args.mode != "predict" else None)
     if args.out is not None:
         lines.append(f"wrote {args.out}/results.npz, trajectory.tum, topview.png")
+    else:
+        lines.append("nothing written (give --out DIR to keep results.npz, trajectory.tum and topview.png)")
     print("\n".join(lines))
     return 0

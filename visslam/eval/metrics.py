@@ -13,6 +13,8 @@ Alignment (estimate mapped onto ground truth, least squares on positions, Umeyam
 
 from __future__ import annotations
 
+import warnings
+
 from dataclasses import dataclass
 from typing import Literal
 
@@ -63,8 +65,11 @@ def umeyama_alignment(src_xyz: NDArray, dst_xyz: NDArray, mode: Alignment = "se3
         if src.shape[0] < 3:
             R = np.eye(3)
         else:
-            # Kabsch/Umeyama SVD solution (proper rotation, reflections excluded)
-            R = Rotation.align_vectors(b, a)[0].as_matrix()
+            # Kabsch/Umeyama SVD solution (proper rotation, reflections excluded); a nearly straight
+            # track leaves the rotation about it poorly defined: any solution aligns it, so no warning
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                R = Rotation.align_vectors(b, a)[0].as_matrix()
     else:
         # closed-form yaw: maximize sum b_xy . Rz(theta) a_xy
         s = np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])

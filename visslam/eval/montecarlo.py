@@ -83,8 +83,12 @@ def scenario_seed(scenario_path: str | os.PathLike[str]) -> int:
             doc = tomllib.load(fh)
     except FileNotFoundError:
         raise ConfigError(f"{p}: no such scenario file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{p}: is a directory, not a scenario file") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{p}: not a text file (TOML must be UTF-8)") from None
     except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigError(f"{p}: not a valid TOML file ({exc})") from None
+        raise ConfigError(f"{p}: not a valid TOML file ({exc.strerror if isinstance(exc, OSError) else exc})") from None
     seed = doc.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigError(f"{p}: field 'seed' must be an integer >= 0, got {seed!r}")
