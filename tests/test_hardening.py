@@ -220,3 +220,21 @@ def test_eval_takes_the_results_file_as_well_as_its_folder(valid, tmp_path, caps
     assert "nothing written" in capsys.readouterr().out
     assert main(["eval", str(out / "results.npz"), "--truth", str(valid), "--no-plots"]) == 0
     assert str(out / "results.npz") in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("key,make", [
+    ("world_T_imu", lambda a: a[..., :-1]),                       # one frame fewer than the stamps
+    ("world_T_imu", lambda a: np.where(np.arange(a.shape[-1]) == 3, np.nan, a)),
+    ("wall_time_s", lambda a: np.array("fast")),
+    ("wall_time_s", lambda a: np.array([1.0, 2.0])),
+    ("mode", lambda a: np.array([1, 2])),
+    ("n_updates", lambda a: a.astype(np.float64) + 0.5),
+])
+def test_eval_on_a_malformed_results_file_is_one_line(valid, tmp_path, capsys, key, make):
+    out = tmp_path / "run"
+    assert main(["run", str(valid), "--out", str(out), "--quiet", "--fix-extrinsic", "none"]) == 0
+    capsys.readouterr()
+    arrays = members(out / "results.npz")
+    arrays[key] = make(arrays[key])
+    np.savez(out / "results.npz", **arrays)
+    one_line_error(capsys, ["eval", str(out), "--truth", str(valid), "--no-plots"], "results.npz", key)

@@ -23,6 +23,40 @@ from visslam.io.atomic import atomic_write
 
 # Fields stored with the stacking axis last, as in the course's (4, 4, N) pose arrays.
 _STACK_LAST = {"world_T_imu", "pose_covariance", "m_world", "landmark_covariance"}
+# Expected shapes in the file (N frames, M landmarks, Q NIS values; None = scalar) and dtype kind.
+_SPEC: dict[str, tuple[tuple[str, ...] | None, str]] = {
+    "timestamps_s": (("N",), "f"), "world_T_imu": (("4", "4", "N"), "f"), "pose_covariance": (("6", "6", "N"), "f"),
+    "m_world": (("3", "M"), "f"), "landmark_covariance": (("3", "3", "M"), "f"), "landmark_initialized": (("M",), "b"),
+    "n_updates": (("N",), "i"), "n_rejected": (("N",), "i"), "n_skipped": (("N",), "i"), "n_initialized": (("N",), "i"),
+    "nis": (("Q",), "f"), "nis_frame": (("Q",), "i"), "nis_landmark": (("Q",), "i"), "frame_time_s": (("N",), "f"),
+    "wall_time_s": (None, "f"), "landmark_chart_coordinates": (("M", "3"), "f"),
+    "landmark_chart_covariance": (("M", "3", "3"), "f"), "landmark_anchors": (("M", "4", "4"), "f"),
+    "landmark_init_frame": (("M",), "i"),
+}
+
+
+def _check(p: Path, name: str, a: NDArray, sizes: dict[str, int]) -> None:
+    """Shape and dtype of one member against :data:`_SPEC`, binding N, M, Q on first sight."""
+    dims, kind = _SPEC[name]
+    if kind == "f" and a.dtype.kind not in "fiu" or kind == "i" and a.dtype.kind not in "iu" \
+            or kind == "b" and a.dtype.kind != "b":
+        raise DatasetError(p, name, f"dtype {a.dtype}, expected {'a number' if kind == 'f' else 'an integer' if kind == 'i' else 'bool'}")
+    if dims is None:
+        if a.shape != ():
+            raise DatasetError(p, name, f"shape {a.shape}, expected a scalar")
+        return
+    if a.ndim != len(dims):
+        raise DatasetError(p, name, f"shape {a.shape}, expected ({', '.join(dims)})")
+    for got, want in zip(a.shape, dims):
+        if want.isdigit():
+            ok = got == int(want)
+        else:
+            ok = sizes.setdefault(want, got) == got
+        if not ok:
+            raise DatasetError(p, name, f"shape {a.shape}, expected ({', '.join(dims)}) with "
+                                        f"{', '.join(f'{k}={v}' for k, v in sizes.items())}")
+
+
 # Fields a results file may lack (runs without them, older files).
 _OPTIONAL = {"landmark_chart_coordinates", "landmark_chart_covariance", "landmark_anchors", "landmark_init_frame"}
 
@@ -59,6 +93,7 @@ def load_result(path: str | os.PathLike[str]) -> FilterResult:
     if not zipfile.is_zipfile(p):
         raise DatasetError(p, None, "not an npz archive")
     kwargs: dict[str, object] = {}
+    sizes: dict[str, int] = {}
     with np.load(p, allow_pickle=False) as z:
         for f in fields(FilterResult):
             if f.name == "info":
@@ -72,9 +107,15 @@ def load_result(path: str | os.PathLike[str]) -> FilterResult:
                 raise DatasetError(p, f.name, "missing (not a visslam results file?)")
             try:
                 a = z[f.name]
-            except ValueError as exc:
+            except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
                 raise DatasetError(p, f.name, f"cannot be read ({exc})") from None
+            if f.name in _SPEC:
+                _check(p, f.name, a, sizes)
+            if f.name in ("world_T_imu", "timestamps_s") and not np.all(np.isfinite(a)):
+                raise DatasetError(p, f.name, "has non-finite values (NaN or Inf)")
             if f.name == "mode":
+                if a.dtype.kind != "U" or a.shape != ():
+                    raise DatasetError(p, "mode", f"must be a string, got dtype {a.dtype} shape {a.shape}")
                 kwargs["mode"] = str(a)
                 if kwargs["mode"] not in RESULT_MODES:
                     raise DatasetError(p, "mode", f"unknown mode '{a}' (expected one of {', '.join(RESULT_MODES)})")
