@@ -238,3 +238,29 @@ def test_eval_on_a_malformed_results_file_is_one_line(valid, tmp_path, capsys, k
     arrays[key] = make(arrays[key])
     np.savez(out / "results.npz", **arrays)
     one_line_error(capsys, ["eval", str(out), "--truth", str(valid), "--no-plots"], "results.npz", key)
+
+
+def test_stale_temporaries_of_a_killed_writer_are_removed_on_the_next_write(tmp_path):
+    import os
+    import time
+
+    from visslam.io.atomic import atomic_write
+
+    target = tmp_path / "results.npz"
+    old = tmp_path / ".results.npz.abc123.tmp"
+    old.write_bytes(b"x" * 100)
+    fresh = tmp_path / ".results.npz.def456.tmp"  # another writer's, in progress
+    fresh.write_bytes(b"y")
+    two_hours_ago = time.time() - 7200
+    os.utime(old, (two_hours_ago, two_hours_ago))
+    atomic_write(target, lambda fh: fh.write(b"new"))
+    assert target.read_bytes() == b"new" and not old.exists() and fresh.exists()
+
+
+def test_a_rerun_replaces_the_whole_set(valid, tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", str(valid), "--out", str(out), "--quiet", "--fix-extrinsic", "none"]) == 0
+    stale = out / "trajectory.tum"
+    before = stale.stat().st_mtime_ns
+    assert main(["run", str(valid), "--out", str(out), "--quiet", "--fix-extrinsic", "none"]) == 0
+    assert stale.stat().st_mtime_ns >= before and (out / "topview.png").exists()

@@ -43,7 +43,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(signum: int, frame: object) -> None:
+    """SIGTERM / SIGHUP unwind like Ctrl-C, so temporary files and empty folders are cleaned up."""
+    raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    import signal
+
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        try:
+            signal.signal(sig, _terminate)
+        except (ValueError, OSError, AttributeError):  # not the main thread, or no such signal here
+            pass
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -171,6 +171,9 @@ def write_outputs(out: Path, result: FilterResult, dataset: Dataset, dead_reckon
 
     gt = dataset.ground_truth
     try:
+        # the previous run's set goes first, so an interrupted write never leaves a mix of two runs
+        for name in ("trajectory.tum", "topview.png"):
+            (out / name).unlink(missing_ok=True)
         save_result(result, out / "results.npz")
         save_tum(out / "trajectory.tum", result.timestamps_s, result.world_T_imu)
         save_topview(out / "topview.png", result, dead_reckoning_world_T_imu=dead_reckoning_world_T_imu,

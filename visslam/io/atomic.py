@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
@@ -27,6 +28,7 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], None]
     """
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(p)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
@@ -40,3 +42,21 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], None]
             os.unlink(tmp)
         raise
     return p
+
+
+STALE_AFTER_S = 3600.0  # a temporary older than this was left by a killed process
+
+
+def remove_stale_temporaries(path: Path, older_than_s: float = STALE_AFTER_S) -> int:
+    """Delete temporaries of :func:`atomic_write` for ``path`` that a killed process left behind
+    (``.NAME.*.tmp`` older than ``older_than_s``); returns how many were removed."""
+    removed = 0
+    now = time.time()
+    for t in path.parent.glob(f".{path.name}.*.tmp"):
+        try:
+            if now - t.stat().st_mtime > older_than_s:
+                t.unlink()
+                removed += 1
+        except OSError:  # raced with another writer, or not ours to remove: leave it
+            pass
+    return removed
