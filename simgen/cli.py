@@ -91,13 +91,20 @@ def _bench(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``simgen`` parser with its ``generate``, ``preview`` and ``bench`` commands."""
+    from importlib.metadata import PackageNotFoundError, version
+
     p = argparse.ArgumentParser(
         prog="simgen", description="synthetic stereo + IMU datasets from scenario files"
     )
+    try:
+        v = version("visslam")  # simgen ships in the visslam distribution
+    except PackageNotFoundError:
+        v = "unknown"
+    p.add_argument("--version", action="version", version=f"simgen {v}")
     sub = p.add_subparsers(dest="command", required=True)
     g = sub.add_parser("generate", help="write the dataset of a scenario as a course npz file")
     g.add_argument("scenario", help="scenario TOML file")
-    g.add_argument("-o", "--output", required=True, help="output .npz (written atomically)")
+    g.add_argument("-o", "--output", "--out", required=True, help="output .npz (written atomically)")
     g.add_argument("--seed", type=seed_type, default=None, help="seed (default: the scenario's)")
     g.add_argument(
         "--map-seed",
@@ -116,7 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.set_defaults(handler=_generate)
     v = sub.add_parser("preview", help="draw a top view (trajectory, landmarks, buildings, observations)")
     v.add_argument("scenario", help="scenario TOML file")
-    v.add_argument("-o", "--output", required=True, help="output image (.png)")
+    v.add_argument("-o", "--output", "--out", required=True, help="output image (.png)")
     v.add_argument("--seed", type=seed_type, default=None, help="seed (default: the scenario's)")
     v.set_defaults(handler=_preview)
     b = sub.add_parser("bench", help="time generation of a scenario (median wall time, peak memory)")

@@ -154,8 +154,8 @@ def test_absurd_finite_values_never_give_non_finite_results(valid, tmp_path_fact
         assert code == 2 and not (out / "results.npz").exists()
 
 
-@pytest.mark.parametrize("flag,value,needle", [("--sigma-px", "1e200", "sigma_pixel"), ("--sigma-v", "inf", "sigma_linear_velocity"),
-                                               ("--sigma-w", "1e150", "sigma_angular_velocity")])
+@pytest.mark.parametrize("flag,value,needle", [("--sigma-px", "1e200", "--sigma-px"), ("--sigma-v", "inf", "--sigma-v"),
+                                               ("--sigma-w", "1e150", "--sigma-w"), ("--sigma-px", "1,2", "--sigma-px")])
 def test_absurd_noise_flags_are_one_line_and_leave_no_folder(valid, tmp_path, capsys, flag, value, needle):
     out = tmp_path / "out"
     one_line_error(capsys, ["run", str(valid), flag, value, "--out", str(out), "--quiet"], needle)
@@ -264,3 +264,15 @@ def test_a_rerun_replaces_the_whole_set(valid, tmp_path, capsys):
     before = stale.stat().st_mtime_ns
     assert main(["run", str(valid), "--out", str(out), "--quiet", "--fix-extrinsic", "none"]) == 0
     assert stale.stat().st_mtime_ns >= before and (out / "topview.png").exists()
+
+
+def test_spellings_are_one_convention_with_aliases(valid, tmp_path, capsys):
+    """-o/--out and -q/--quiet on every command that writes or shows progress; --repeat(s)."""
+    from simgen.cli import main as simgen_main
+
+    assert main(["run", str(valid), "-q", "-o", str(tmp_path / "a"), "--fix-extrinsic", "none"]) == 0
+    assert (tmp_path / "a" / "results.npz").is_file()
+    assert main(["bench", str(valid), "--repeat", "1", "--fix-extrinsic", "none"]) == 0
+    with pytest.raises(SystemExit) as e:
+        simgen_main(["--version"])
+    assert e.value.code == 0 and "simgen" in capsys.readouterr().out

@@ -25,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="time the filter on dataset files (ms/frame, real-time factor, memory)")
     p.add_argument("files", nargs="+", type=Path, help="course npz files (real or generated)")
     p.add_argument("--mode", choices=MODES, default="slam", help="filter mode (default slam)")
-    p.add_argument("--repeats", type=int, default=3, help="runs per file; the median is reported (default 3)")
+    p.add_argument("--repeats", "--repeat", type=int, default=3, help="runs per file; the median is reported (default 3)")
     add_filter_options(p)
     p.set_defaults(handler=handle, poses=None)
 

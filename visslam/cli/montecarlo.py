@@ -33,10 +33,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scale-v", type=argtypes.positive_float, default=1.0, metavar="S",
                    help="multiply the dataset's matched pixel noise V")
     p.add_argument("--alpha", type=argtypes.probability, default=0.01, help="family-wise significance (default 0.01)")
-    p.add_argument("--out", type=Path, default=None, metavar="FILE.npz",
+    p.add_argument("-o", "--out", type=Path, default=None, metavar="FILE.npz",
                    help="results (default montecarlo_<scenario>_<mode>.npz in the current directory)")
     p.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write ANEES/NIS PNGs into DIR")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("-q", "--quiet", "--no-progress", dest="no_progress", action="store_true",
+                   help="no progress bar")
     p.add_argument("--checkpoints", type=argtypes.positive_int, default=10, metavar="K",
                    help="number of evenly spaced frames where pose NEES is tested (default 10, Bonferroni)")
     p.set_defaults(handler=run)

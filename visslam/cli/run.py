@@ -69,9 +69,17 @@ def build_config(args: argparse.Namespace, dataset: Dataset):
     if args.config is not None:
         config = load_config(args.config, config)
         toml_fix = read_toml(args.config).get("filter", {}).get("fix_extrinsic")
-    flags = {k: v for k, v in (("sigma_linear_velocity", args.sigma_v), ("sigma_angular_velocity", args.sigma_w),
-                               ("sigma_pixel", args.sigma_px)) if v is not None}
-    config = replace(config, noise=config.noise.with_overrides(flags, source="cli", origin="command line"))
+    noise = config.noise
+    for field_name, flag, value in (("sigma_linear_velocity", "--sigma-v", args.sigma_v),
+                                    ("sigma_angular_velocity", "--sigma-w", args.sigma_w),
+                                    ("sigma_pixel", "--sigma-px", args.sigma_px)):
+        if value is None:
+            continue
+        try:
+            noise = noise.with_overrides({field_name: value}, source="cli", origin=flag)
+        except ConfigError as exc:  # name the flag the user typed, not the internal field
+            raise ConfigError(str(exc).replace(f"noise field '{field_name}'", "value")) from None
+    config = replace(config, noise=noise)
     options: dict[str, object] = {}
     if getattr(args, "gate_probability", None) is not None:
         options["gate_probability"] = args.gate_probability
@@ -90,9 +98,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mode", choices=MODES, default="slam", help="predict, mapping or slam (default slam)")
     p.add_argument("--poses", choices=("deadreckoning", "truth"), default=None,
                    help="mapping mode: hold poses at dead reckoning (default) or the file's ground truth")
-    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+    p.add_argument("-o", "--out", type=Path, default=None, metavar="DIR",
                    help="write results.npz, trajectory.tum and topview.png here")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     add_filter_options(p)
     p.set_defaults(handler=handle)
 

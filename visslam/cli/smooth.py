@@ -15,7 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("smooth", help="batch MAP reference (GTSAM Levenberg-Marquardt) over all poses and landmarks",
                        description=__doc__)
     p.add_argument("file", help="course npz file (format A or B, real or generated)")
-    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+    p.add_argument("-o", "--out", type=Path, default=None, metavar="DIR",
                    help="write results.npz, trajectory.tum and topview.png here")
     p.add_argument("--init", type=Path, default=None, metavar="FILE_OR_DIR",
                    help="start from a filter's results.npz (or the --out DIR of visslam run); default dead reckoning")
@@ -32,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="LM iterations per round at most (default 100)")
     p.add_argument("--marginals", choices=("all", "poses", "none"), default="all",
                    help="marginal covariances to compute (default all; landmarks take most of the time)")
-    p.add_argument("--quiet", action="store_true", help="no per-round lines on stderr")
+    p.add_argument("-q", "--quiet", action="store_true", help="no per-round lines on stderr")
     add_noise_options(p)
     p.set_defaults(handler=handle)
 
