@@ -15,10 +15,10 @@ from visslam.filter.result import MODES
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("montecarlo", help="Monte Carlo study: ATE, RPE, ANEES with chi-square verdicts",
-                       description=__doc__)
-    p.add_argument("scenario", type=Path, metavar="SCENARIO.toml")
+                       description=__doc__.replace("``", ""))
+    p.add_argument("scenario", type=Path, metavar="SCENARIO.toml", help="scenario file of the generator (simgen)")
     p.add_argument("--runs", type=argtypes.positive_int, required=True, help="number of runs N")
-    p.add_argument("--mode", choices=MODES, required=True)
+    p.add_argument("--mode", choices=MODES, required=True, help="filter mode of every run")
     p.add_argument("--workers", type=argtypes.positive_int, default=None, help="local processes (default: CPU count)")
     p.add_argument("--redraw-map", action="store_true", help="draw a new map per run (default: fixed map)")
     p.add_argument("--dask", default=None, metavar="ADDRESS|local",

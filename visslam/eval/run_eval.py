@@ -146,8 +146,10 @@ def format_errors(ate: list[metrics.TrajectoryError], rpe: list[metrics.Relative
         lines.append(f"  align {a.alignment:<7} {a.position_rmse_m:>17.4f} {a.rotation_rmse_deg:>21.4f}")
     lines.append("RPE            pairs   trans RMSE [m]   rot RMSE [deg]   trans [%]   rot [deg/m]")
     for r in rpe:
+        pct = f"{r.translation_percent:>11.3f}" if np.isfinite(r.translation_percent) else f"{'-':>11}"
+        per_m = f"{r.rotation_deg_per_m:>13.5f}" if np.isfinite(r.rotation_deg_per_m) else f"{'-':>13}"
         lines.append(f"  {r.label:<11} {r.n_pairs:>6} {r.translation_rmse_m:>16.4f} {r.rotation_rmse_deg:>16.4f}"
-                     f" {r.translation_percent:>11.3f} {r.rotation_deg_per_m:>13.5f}")
+                     f" {pct} {per_m}")  # frame-delta rows have no length to normalize by
     if map_err is not None:
         lines.append(f"map            {map_err.n_mapped} landmarks: RMSE {map_err.rmse_m:.4f} m, median "
                      f"{map_err.median_m:.4f} m, 90% {map_err.p90_m:.4f} m, max {map_err.max_m:.4f} m")
