@@ -505,7 +505,10 @@ def parse_scenario(text: str, source: str, base_dir: str = ".") -> Scenario:
     allowed = ["seed", *SECTIONS]
     unknown = sorted(set(data) - set(allowed))
     if unknown:
-        raise ScenarioError(source, unknown[0], f"unknown field or section (allowed: {', '.join(allowed)})")
+        from simgen.schema import did_you_mean
+
+        raise ScenarioError(source, unknown[0], f"unknown field or section{did_you_mean(unknown[0], allowed)} "
+                                                f"(allowed: {', '.join(allowed)})")
     seed_spec = fields(TopLevel)[0].metadata["spec"]
     seed = convert(source, "seed", seed_spec, data["seed"]) if "seed" in data else 0
     sections = {name: parse_section(cls, data.get(name, {}), source, name) for name, cls in SECTIONS.items()}

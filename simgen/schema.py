@@ -132,6 +132,14 @@ def convert(source: str, name: str, s: Spec, x: Any) -> Any:
         raise _fail(source, name, s, x) from None
 
 
+def did_you_mean(name: str, allowed) -> str:
+    """`` (did you mean 'x'?)`` for the closest allowed name, or nothing."""
+    import difflib
+
+    close = difflib.get_close_matches(name, list(allowed), n=1, cutoff=0.6)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
 def parse_section(cls: type, table: Any, source: str, section: str) -> Any:
     """Build section dataclass ``cls`` from TOML ``table``; unknown keys are errors."""
     if not isinstance(table, dict):
@@ -140,7 +148,8 @@ def parse_section(cls: type, table: Any, source: str, section: str) -> Any:
     unknown = sorted(set(table) - set(fields))
     if unknown:
         raise ScenarioError(
-            source, f"{section}.{unknown[0]}", f"unknown field (allowed in [{section}]: {', '.join(fields)})"
+            source, f"{section}.{unknown[0]}", f"unknown field{did_you_mean(unknown[0], fields)} "
+            f"(allowed in [{section}]: {', '.join(fields)})"
         )
     values = {k: convert(source, f"{section}.{k}", fields[k].metadata["spec"], v) for k, v in table.items()}
     return cls(**values)

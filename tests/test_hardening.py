@@ -276,3 +276,26 @@ def test_spellings_are_one_convention_with_aliases(valid, tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         simgen_main(["--version"])
     assert e.value.code == 0 and "simgen" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", ["ekf:cartesian", "iekf:inverse_depth"])
+def test_a_near_zero_disparity_never_makes_the_covariance_indefinite(valid, name):
+    """With --min-disparity 0 an observation at disparity 1e-6 px is used: every pose covariance
+    stays positive definite (an indefinite update is refused), whatever the filter."""
+    from dataclasses import replace
+
+    from visslam.filter.config import FilterConfig
+    from visslam.filter.noise import from_dataset
+    from visslam.filter.run import run_filter
+    from visslam.io.dataset import Observations
+
+    ds = load_dataset(valid)
+    obs = ds.observations
+    z = obs.z_px.copy()
+    z[5, 2] = z[5, 0] - 1e-6  # one observation at disparity 1e-6 px
+    ds = replace(ds, observations=Observations.from_arrays(obs.frame, obs.landmark, z, obs.n_frames, obs.n_landmarks))
+    variant, chart = name.split(":")
+    r = run_filter(ds, "slam", FilterConfig(noise=from_dataset(ds), variant=variant, landmark_chart=chart,
+                                            min_disparity_px=0.0))
+    assert np.all(np.isfinite(r.world_T_imu))
+    assert all(np.linalg.eigvalsh(C).min() > 0 for C in r.pose_covariance)

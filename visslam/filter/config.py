@@ -98,7 +98,11 @@ class FilterConfig:
         known = {f.name for f in fields(self)} - {"noise"}
         unknown = set(options) - known
         if unknown:
-            raise ConfigError(f"{source}: unknown filter option(s) {sorted(unknown)}; expected {sorted(known)}")
+            import difflib
+
+            hints = [m[0] for u in sorted(unknown) if (m := difflib.get_close_matches(u, known, n=1, cutoff=0.6))]
+            hint = f" (did you mean {', '.join(repr(h) for h in hints)}?)" if hints else ""
+            raise ConfigError(f"{source}: unknown filter option(s) {sorted(unknown)}{hint}; expected {sorted(known)}")
         try:
             return replace(self, **options)
         except ConfigError as exc:  # name where the bad value came from

@@ -208,8 +208,12 @@ def load_dataset(path: str | os.PathLike[str]) -> Dataset:
     p = Path(path)
     if p.is_dir():
         raise DatasetError(p, None, "is a directory, not an npz file")
-    if not p.is_file():
+    if not p.exists():
         raise DatasetError(p, None, "no such file")
+    if not p.is_file():
+        raise DatasetError(p, None, "not a regular file (a device, pipe or socket), not an npz file")
+    if not os.access(p, os.R_OK):
+        raise DatasetError(p, None, "cannot be read (permission denied)")
     if not zipfile.is_zipfile(p):
         raise DatasetError(p, None, "not an npz archive (not a zip file)")
     try:
