@@ -81,7 +81,7 @@ def test_errors_are_one_line_and_leave_existing_output_alone(tmp_path, capsys):
 @pytest.mark.parametrize(
     "text,needle",
     [
-        ("[camera]\nfxx = 1.0\n", "field 'camera.fxx': unknown field (allowed in [camera]: fx, "),
+        ("[camera]\nfxx = 1.0\n", "field 'camera.fxx': unknown field (did you mean 'fx'?) (allowed in [camera]: fx, "),
         ('[camera]\nfx = "big"\n', "field 'camera.fx': must be a number in (0, 1000000], got 'big'"),
         (
             "[camera]\noutlier_fraction = 2.0\n",
