@@ -104,7 +104,11 @@ def test_bad_scenario_seed_names_the_field(tmp_path):
         scenario_seed(p)
 
 
-def test_a_failing_run_in_a_worker_is_one_line_naming_the_field(tmp_path, capsys):
+def test_a_failing_run_in_a_worker_is_one_line_naming_the_field(tmp_path, capsys, monkeypatch):
+    """A generator without a validate hook: the scenario fails in the workers, as one line."""
+    import simgen.plugin
+
+    monkeypatch.delattr(simgen.plugin.generate, "validate")
     bad = tmp_path / "bad.toml"
     bad.write_text("seed = 1\n[trajectory]\nn_frames = -5\n")
     assert main(["montecarlo", str(bad), "--runs", "3", "--mode", "predict", "--workers", "2",
@@ -112,6 +116,15 @@ def test_a_failing_run_in_a_worker_is_one_line_naming_the_field(tmp_path, capsys
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "n_frames" in err and "run " in err
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_a_malformed_scenario_fails_before_any_worker_starts(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("seed = 1\n[trajectory]\nn_frams = 5\n")
+    assert main(["montecarlo", str(bad), "--runs", "3", "--mode", "predict", "--workers", "2",
+                 "--no-progress", "--out", str(tmp_path / "x.npz")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "did you mean 'n_frames'" in err and "run " not in err
 
 
 def test_missing_dask_is_one_line(monkeypatch, tmp_path, capsys):

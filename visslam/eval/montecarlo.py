@@ -329,7 +329,15 @@ def run_montecarlo(scenario_path: str | os.PathLike[str], runs: int, mode: str,
         raise ConfigError(f"noise scales must be > 0, got W x{w_scale}, V x{v_scale}")
     path = str(Path(scenario_path))
     seed0 = scenario_seed(path)
-    find_generator(generator)  # fail early, in this process, when none is installed
+    gen = find_generator(generator)  # fail early, in this process, when none is installed
+    check = getattr(gen, "validate", None)
+    if check is not None:  # and when the scenario is malformed: before any worker starts
+        try:
+            check(str(path))
+        except VisslamError:
+            raise
+        except Exception as exc:  # noqa: BLE001 -- a generator's own error type, as one line
+            raise ConfigError(f"{path}: {exc}") from None
     config = FilterConfig() if config is None else config
     map_seed = None if redraw_map else seed0
     overrides = tuple(sorted((noise_overrides or {}).items()))
