@@ -299,3 +299,23 @@ def test_a_near_zero_disparity_never_makes_the_covariance_indefinite(valid, name
                                             min_disparity_px=0.0))
     assert np.all(np.isfinite(r.world_T_imu))
     assert all(np.linalg.eigvalsh(C).min() > 0 for C in r.pose_covariance)
+
+
+def test_sigterm_during_a_monte_carlo_study_is_one_line_and_writes_nothing(tmp_path):
+    """Terminated while its workers start (the worst moment): no worker traceback, exit 130."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "mc.npz"
+    proc = subprocess.Popen([sys.executable, "-m", "visslam.cli.main", "montecarlo", str(SCENARIO), "--runs", "40",
+                             "--mode", "slam", "--workers", "2", "-q", "-o", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(1.5)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert err.strip().splitlines()[-1].endswith("interrupted")
+    assert not out.exists() and not any(p.name.startswith(".mc.npz") for p in tmp_path.iterdir())
+

@@ -19,6 +19,15 @@ R = TypeVar("R")
 _THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
+def _ignore_interrupts() -> None:
+    """Worker initializer: Ctrl-C (and a terminal's SIGTERM/SIGHUP) is the parent's to handle;
+    a worker killed mid-import would print its own traceback."""
+    import signal
+
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
+
+
 def map_local(fn: Callable[[T], R], tasks: list[T], workers: int) -> Iterator[R]:
     """``fn(task)`` for every task in ``workers`` local processes, yielded as they finish.
 
@@ -37,7 +46,7 @@ def map_local(fn: Callable[[T], R], tasks: list[T], workers: int) -> Iterator[R]
         # forkserver: workers start from a clean interpreter (single-threaded BLAS), not a
         # copy of a parent that may hold threads or large arrays
         ctx = multiprocessing.get_context("forkserver")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_ignore_interrupts) as pool:
             futures = [pool.submit(fn, t) for t in tasks]
             try:
                 for fut in as_completed(futures):
