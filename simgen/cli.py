@@ -60,8 +60,12 @@ def _preview(args: argparse.Namespace) -> int:
     from simgen.preview import preview
     from simgen.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
+    from visslam.errors import ConfigError
+
     _check_output(args.output)
+    if not str(args.output).lower().endswith(".png"):  # the preview is a PNG: never PNG bytes under .jpg
+        raise ConfigError(f"-o {args.output}: the preview is written as PNG; name it *.png")
+    scenario = load_scenario(args.scenario)
     path = preview(scenario, args.output, seed=args.seed)
     print(path)
     return 0

@@ -319,3 +319,12 @@ def test_sigterm_during_a_monte_carlo_study_is_one_line_and_writes_nothing(tmp_p
     assert err.strip().splitlines()[-1].endswith("interrupted")
     assert not out.exists() and not any(p.name.startswith(".mc.npz") for p in tmp_path.iterdir())
 
+
+
+def test_preview_refuses_a_name_that_is_not_png(tmp_path, capsys):
+    from simgen.cli import main as simgen_main
+
+    assert simgen_main(["preview", str(SCENARIO), "-o", str(tmp_path / "p.jpg")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "p.jpg" in err and ".png" in err
+    assert not (tmp_path / "p.jpg").exists()
