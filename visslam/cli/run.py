@@ -16,10 +16,20 @@ from visslam.filter.result import MODES, FilterResult
 from visslam.io.dataset import Dataset
 
 
+def _defaults() -> str:
+    from visslam.filter import noise
+
+    return (f"{noise.DEFAULT_SIGMA_LINEAR_VELOCITY:g} m/s, {noise.DEFAULT_SIGMA_ANGULAR_VELOCITY:g} rad/s, "
+            f"{noise.DEFAULT_SIGMA_PIXEL:g} px")
+
+
 def add_noise_options(p: argparse.ArgumentParser) -> None:
     """Options shared by ``run``, ``bench`` and ``smooth``: config file, noise overrides, extrinsic fix."""
     p.add_argument("--config", type=Path, default=None, metavar="TOML",
-                   help="filter config file with [noise] and [filter] tables")
+                   help="config file: [noise] sigma_linear_velocity, sigma_angular_velocity, sigma_pixel "
+                        "(1 or 3/4 values); [filter] variant, landmark_chart, covariance_update, "
+                        "gate_probability, min_disparity_px, min_depth_m, fix_extrinsic, initial_pose_sigma. "
+                        f"Files without noise parameters (the real ones) default to {_defaults()}")
     p.add_argument("--sigma-v", type=argtypes.floats, default=None, metavar="S[,S,S]",
                    help="linear velocity noise std per sample (m/s), 1 or 3 values")
     p.add_argument("--sigma-w", type=argtypes.floats, default=None, metavar="S[,S,S]",
