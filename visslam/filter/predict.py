@@ -34,7 +34,12 @@ def predict_joint_covariance(
     -------
     (6 + 3L, 6 + 3L) new array
     """
-    F = se3.transition(u, tau)
+    return propagate_pose_rows(P, se3.transition(u, tau), W)
+
+
+def propagate_pose_rows(P: NDArray[np.float64], F: NDArray[np.float64], W: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``P_pp <- F P_pp F' + W``, ``P_pl <- F P_pl`` (new array) for any pose transition F (6, 6);
+    P (6 + 3L, 6 + 3L), W (6, 6)."""
     out = P.copy()
     FP = F @ P[:6]  # (6, n): F P_pp and F P_pl
     out[:6] = FP

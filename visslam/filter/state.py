@@ -29,8 +29,7 @@ class JointState:
     P : (6 + 3A, 6 + 3A) joint covariance of the variant's error, pose block first
     world_T_imu_lin : (4, 4) or None, the pose a variant linearizes at when that is not the
         mean (first-estimate Jacobians)
-    m_lin : (A, ...) or None, per-landmark linearization data: first estimates (A, 3) for
-        ``fej``, the unobservable-direction blocks (A, 3, 6) for ``iekf`` with a non-Cartesian chart
+    m_lin : (A, 3) or None, the landmarks' first estimates (``fej``'s linearization points)
     anchors : (A, 4, 4) or None, the chart's constant per-landmark frames
     """
 

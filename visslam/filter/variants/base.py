@@ -14,6 +14,7 @@ from abc import ABC, abstractmethod
 import numpy as np
 from numpy.typing import NDArray
 
+from visslam.core import se3
 from visslam.core.stereo import StereoCamera
 from visslam.filter import update as _update
 from visslam.filter.initialize import augment
@@ -125,3 +126,18 @@ class SlamVariant(ABC):
         """Drop the landmarks where ``keep`` is False (marginalizing a Gaussian in any chart)."""
         return state.keep(keep)
 
+
+def sqrt_psd(W: NDArray) -> NDArray:
+    """A square root ``L`` of a PSD matrix, ``W = L L'`` (diagonal W: elementwise); used for the
+    process noise ``G W G' = (G L)(G L)'``, a symmetric product."""
+    if np.count_nonzero(W - np.diag(np.diagonal(W))) == 0:
+        return np.diag(np.sqrt(np.maximum(np.diagonal(W), 0.0)))
+    w, V = np.linalg.eigh(W)
+    return V * np.sqrt(np.maximum(w, 0.0))
+
+
+def right_perturbation_covariance(world_T_imu: NDArray, P_pose: NDArray) -> NDArray:
+    """The harness's pose covariance (6, 6) of an invariant pose error ``T = exp(xi^) mu``:
+    ``T = mu exp((Ad(mu^-1) xi)^)``, so ``Ad(mu^-1) P Ad(mu^-1)'`` (exact)."""
+    A = se3.adjoint(se3.inverse(world_T_imu))
+    return A @ P_pose @ A.T

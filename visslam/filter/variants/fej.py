@@ -17,20 +17,9 @@ from numpy.typing import NDArray
 
 from visslam.core import se3
 from visslam.core.stereo import StereoCamera
-from visslam.filter.predict import predict_mean
+from visslam.filter.predict import predict_mean, propagate_pose_rows
 from visslam.filter.state import JointState
 from visslam.filter.variants.ekf import StandardEKF, _take
-
-
-def propagate_pose_rows(P: NDArray, F: NDArray, W: NDArray) -> NDArray:
-    """``P_pp <- F P_pp F' + W``, ``P_pl <- F P_pl`` (new array) for any pose transition F (6, 6)."""
-    out = P.copy()
-    FP = F @ P[:6]
-    out[:6] = FP
-    out[:, :6] = FP.T
-    out[:6, :6] = FP[:, :6] @ F.T + W  # P_pp = F P_pp F' + W
-    out[:6, :6] = 0.5 * (out[:6, :6] + out[:6, :6].T)
-    return out
 
 
 class FirstEstimateEKF(StandardEKF):
@@ -47,14 +36,12 @@ class FirstEstimateEKF(StandardEKF):
                           state.m_world.copy(), state.anchors)
 
     def pose_transition(self, state: JointState, u: NDArray, tau: float) -> NDArray:
-        mu_next = predict_mean(state.world_T_imu, u, tau)
-        return se3.adjoint(se3.inverse(mu_next) @ state.world_T_imu_lin)  # Ad(T_{k+1|k}^-1 T_{k|k-1})
+        return _transition(predict_mean(state.world_T_imu, u, tau), state)
 
     def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray) -> JointState:
         mu_next = predict_mean(state.world_T_imu, u, tau)
-        F = se3.adjoint(se3.inverse(mu_next) @ state.world_T_imu_lin)
-        return JointState(mu_next, state.ids, state.m_world, propagate_pose_rows(state.P, F, W), mu_next.copy(),
-                          state.m_lin, state.anchors)
+        P = propagate_pose_rows(state.P, _transition(mu_next, state), W)
+        return JointState(mu_next, state.ids, state.m_world, P, mu_next.copy(), state.m_lin, state.anchors)
 
     def observation_model(self, camera: StereoCamera, state: JointState, slots: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         anchors = _take(state.anchors, slots)
@@ -67,3 +54,8 @@ class FirstEstimateEKF(StandardEKF):
         m, _, _, valid = self.chart.initialize(camera, state.world_T_imu, z, min_disparity_px, anchors)
         m_lin, G_pose, G_z, valid_lin = self.chart.initialize(camera, state.world_T_imu_lin, z, min_disparity_px, anchors)
         return m, G_pose, G_z, valid & valid_lin, m_lin, anchors
+
+
+def _transition(mu_next: NDArray, state: JointState) -> NDArray:
+    """``F_k = Ad(T_{k+1|k}^-1 T_{k|k-1})``: the transition between the linearization points."""
+    return se3.adjoint(se3.inverse(mu_next) @ state.world_T_imu_lin)

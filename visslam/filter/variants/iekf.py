@@ -35,8 +35,7 @@ from visslam.filter import update as _update
 from visslam.filter.predict import predict_mean
 from visslam.filter.initialize import triangulate_new
 from visslam.filter.state import JointState
-from visslam.filter.variants.base import SlamVariant
-from visslam.filter.variants.invariant_pose import _sqrt_psd, right_perturbation_covariance
+from visslam.filter.variants.base import SlamVariant, right_perturbation_covariance, sqrt_psd
 
 
 class RightInvariantEKF(SlamVariant):
@@ -50,7 +49,7 @@ class RightInvariantEKF(SlamVariant):
 
     def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray) -> JointState:
         mu = predict_mean(state.world_T_imu, u, tau)
-        B = sek3.adjoint_pose_columns(mu, state.m_world) @ _sqrt_psd(W)  # G W^(1/2), (n, 6)
+        B = sek3.adjoint_pose_columns(mu, state.m_world) @ sqrt_psd(W)  # G W^(1/2), (n, 6)
         P = state.P + B @ B.T  # P = F P F' + G W G' with F = I; B B' is a symmetric (syrk) product
         return state.with_mean(mu, state.m_world, P)
 

@@ -33,22 +33,7 @@ from visslam.core.stereo import StereoCamera
 from visslam.filter.charts import LandmarkChart, get_chart
 from visslam.filter.predict import predict_mean
 from visslam.filter.state import JointState
-from visslam.filter.variants.base import SlamVariant
-
-
-def _sqrt_psd(W: NDArray) -> NDArray:
-    """A square root ``L`` of a PSD matrix, ``W = L L'`` (diagonal W: elementwise)."""
-    if np.count_nonzero(W - np.diag(np.diagonal(W))) == 0:
-        return np.diag(np.sqrt(np.maximum(np.diagonal(W), 0.0)))
-    w, V = np.linalg.eigh(W)
-    return V * np.sqrt(np.maximum(w, 0.0))
-
-
-def right_perturbation_covariance(world_T_imu: NDArray, P_pose: NDArray) -> NDArray:
-    """The harness's pose covariance (6, 6) of an invariant pose error ``T = exp(xi^) mu``:
-    ``T = mu exp((Ad(mu^-1) xi)^)``, so ``Ad(mu^-1) P Ad(mu^-1)'`` (exact)."""
-    A = se3.adjoint(se3.inverse(world_T_imu))
-    return A @ P_pose @ A.T
+from visslam.filter.variants.base import SlamVariant, right_perturbation_covariance, sqrt_psd
 
 
 class InvariantPoseEKF(SlamVariant):
@@ -71,7 +56,7 @@ class InvariantPoseEKF(SlamVariant):
 
     def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray) -> JointState:
         mu = predict_mean(state.world_T_imu, u, tau)
-        B = self.noise_jacobian(mu, state) @ _sqrt_psd(W)
+        B = self.noise_jacobian(mu, state) @ sqrt_psd(W)
         P = state.P + B @ B.T  # P = F P F' + G W G' with F = I; B B' is a symmetric (syrk) product
         return state.with_mean(mu, state.m_world, P)
 
