@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tempfile
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -157,8 +157,14 @@ def summary_lines(result: FilterResult, dataset: Dataset, dead_reckoning: np.nda
     return lines
 
 
+RUN_SET = ("results.npz", "trajectory.tum", "topview.png")
+# what ``visslam eval`` writes beside a run: products of the old run, dropped when it is replaced
+EVAL_PLOTS = ("pose_errors.png", "nees.png", "nis.png", "landmark_errors.png")
+
+
 def prepare_out_dir(out: Path) -> None:
-    """Create ``out`` and check it is writable, before any work (so a run is never lost at the end).
+    """Check, before any work, that the output set can be committed at ``out`` (so a run is
+    never lost at the end). Nothing is created: the folder appears only with a complete set.
 
     Raises
     ------
@@ -167,36 +173,40 @@ def prepare_out_dir(out: Path) -> None:
     """
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: exists and is not a directory")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out):
-            pass
-    except OSError as exc:
-        raise ConfigError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+    base = out.resolve().parent
+    while not base.exists():
+        base = base.parent
+    if not base.is_dir():
+        raise ConfigError(f"--out {out}: cannot write there ({base} is not a directory)")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise ConfigError(f"--out {out}: cannot write there (no permission to write in {base})")
 
 
 def write_outputs(out: Path, result: FilterResult, dataset: Dataset, dead_reckoning_world_T_imu: np.ndarray,
                   title: str) -> None:
-    """Write ``results.npz``, ``trajectory.tum`` and ``topview.png`` into ``out``, each atomically.
+    """Write ``results.npz``, ``trajectory.tum`` and ``topview.png`` into ``out`` as one unit
+    (:func:`visslam.io.output_set.commit_output_set`): a reader sees the previous set or this one.
 
     Raises
     ------
     ConfigError
         one line naming the folder when a write fails (e.g. disk full).
     """
+    from visslam.io.output_set import commit_output_set
     from visslam.io.results import save_result, save_tum
     from visslam.plot.topview import save_topview  # matplotlib only when a plot is wanted
 
     gt = dataset.ground_truth
-    try:
-        # the previous run's set goes first, so an interrupted write never leaves a mix of two runs
-        for name in ("trajectory.tum", "topview.png"):
-            (out / name).unlink(missing_ok=True)
-        save_result(result, out / "results.npz")
-        save_tum(out / "trajectory.tum", result.timestamps_s, result.world_T_imu)
-        save_topview(out / "topview.png", result, dead_reckoning_world_T_imu=dead_reckoning_world_T_imu,
+
+    def write(folder: Path) -> None:
+        save_result(result, folder / "results.npz")
+        save_tum(folder / "trajectory.tum", result.timestamps_s, result.world_T_imu)
+        save_topview(folder / "topview.png", result, dead_reckoning_world_T_imu=dead_reckoning_world_T_imu,
                      gt_world_T_imu=None if gt is None else gt.world_T_imu,
                      gt_m_world=None if gt is None else gt.m_world, title=title)
+
+    try:
+        commit_output_set(out, write, RUN_SET + EVAL_PLOTS)
     except OSError as exc:
         raise ConfigError(f"--out {out}: writing the results failed ({exc.strerror or exc})") from None
 
@@ -213,16 +223,10 @@ def handle(args: argparse.Namespace) -> int:
     config = build_config(args, dataset)
     if args.mode == "mapping" and config.poses == "truth" and dataset.ground_truth is None:
         raise DatasetError(args.file, "gt_world_T_imu", "mapping with --poses truth needs ground truth")
-    created = args.out is not None and not args.out.exists()
-    if args.out is not None:  # last check before the run: it creates the folder
+    if args.out is not None:  # last check before the run
         prepare_out_dir(args.out)
-    try:
-        with Progress(dataset.n_frames, args.mode, enabled=not args.quiet) as bar:
-            result = run_filter(dataset, args.mode, config, progress=lambda done, total: bar.update(done))
-    except BaseException:  # a failed or interrupted run leaves no empty folder behind
-        if created and not any(args.out.iterdir()):
-            args.out.rmdir()
-        raise
+    with Progress(dataset.n_frames, args.mode, enabled=not args.quiet) as bar:
+        result = run_filter(dataset, args.mode, config, progress=lambda done, total: bar.update(done))
     if config.fix_extrinsic == "auto":
         print(f"visslam run: extrinsic {result.info['fix_extrinsic']}", file=sys.stderr)
     if args.mode != "slam" and args.variant is not None:
