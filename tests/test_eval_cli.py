@@ -134,17 +134,24 @@ def test_eval_cli_bad_inputs_are_one_line_exit_2(tmp_path, capsys, case):
     assert err.count("\n") == 1 and needle in err and "Traceback" not in err
 
 
-def test_generate_run_eval_end_to_end(tmp_path, capsys):
+def test_generate_run_eval_end_to_end(tmp_path, capsys, caplog):
+    """generate -> run -> eval works, and a successful run shows the user no warnings (numpy's,
+    or matplotlib's logged ones)."""
+    import logging
+    import warnings
     from pathlib import Path
 
     from simgen.plugin import generate
 
     scenario = Path(__file__).resolve().parent / "data" / "mc_near_field.toml"
     save_dataset(generate(str(scenario), seed=3), tmp_path / "nf.npz")
-    assert main(["run", str(tmp_path / "nf.npz"), "--mode", "slam", "--out", str(tmp_path / "run"), "--quiet",
-                 "--fix-extrinsic", "none"]) == 0
-    capsys.readouterr()
-    assert main(["eval", str(tmp_path / "run"), "--truth", str(tmp_path / "nf.npz"), "--segments", "10"]) == 0
+    with warnings.catch_warnings(record=True) as caught, caplog.at_level(logging.WARNING):
+        warnings.simplefilter("always")
+        assert main(["run", str(tmp_path / "nf.npz"), "--mode", "slam", "--out", str(tmp_path / "run"), "--quiet",
+                     "--fix-extrinsic", "none"]) == 0
+        capsys.readouterr()
+        assert main(["eval", str(tmp_path / "run"), "--truth", str(tmp_path / "nf.npz"), "--segments", "10"]) == 0
+    assert [str(w.message) for w in caught] == [] and caplog.records == []
     text = capsys.readouterr().out
     quantities = [line.split()[0] for line in text.splitlines()
                   if line.split()[:1] and line.split()[0] in ("pose", "position", "rotation", "landmark", "nis")

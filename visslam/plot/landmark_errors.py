@@ -67,7 +67,7 @@ def landmark_error_figure(m_world_est: NDArray, landmark_covariance: NDArray, in
                          "wider than 5 % of the view)")
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
-    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_aspect("equal", adjustable="box")  # both limits are fixed: the box adapts
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.legend(loc="best", fontsize=8)
