@@ -35,10 +35,15 @@ def draw_preview(scenario: Scenario, seed: int | None = None) -> Figure:
     obs = d.observations
     p = gt.world_T_imu[:, :3, 3]
     fig, ax = plt.subplots(figsize=(9, 8), dpi=110)
+    ax.set_aspect("equal")
     m_obs = gt.m_world[obs.landmark]
     if m_obs.shape[0]:  # a scenario without observations has no density to show (and no colour scale)
+        from mpl_toolkits.axes_grid1 import make_axes_locatable
+
         hb = ax.hexbin(m_obs[:, 0], m_obs[:, 1], gridsize=60, bins="log", cmap="viridis", mincnt=1, alpha=0.8)
-        fig.colorbar(hb, ax=ax, label="observations per cell (log)", shrink=0.7)
+        # an axis made by the divider follows the equal-aspect plot's real height
+        cax = make_axes_locatable(ax).append_axes("right", size="3%", pad=0.1)
+        fig.colorbar(hb, cax=cax, label="observations per cell (log)")
     ax.scatter(
         world.m_world[:, 0],
         world.m_world[:, 1],
@@ -57,6 +62,7 @@ def draw_preview(scenario: Scenario, seed: int | None = None) -> Figure:
         )
     ax.plot(p[:, 0], p[:, 1], "r-", lw=1.2, zorder=4, label="trajectory")
     ax.plot(p[0, 0], p[0, 1], "ko", ms=4, zorder=5, label="start")
+    ax.plot(p[-1, 0], p[-1, 1], "ks", ms=4, mfc="none", zorder=5, label="end")
     counts = obs.per_frame_counts()
     ax.set_title(
         f"{Path(scenario.source).name}: {d.n_frames} frames, {d.n_landmarks} columns, "
@@ -64,7 +70,6 @@ def draw_preview(scenario: Scenario, seed: int | None = None) -> Figure:
     )
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_aspect("equal")
     ax.legend(loc="best", fontsize=7, markerscale=2, framealpha=0.8)
     return fig
 

@@ -160,7 +160,10 @@ def test_preview_shows_trajectory_landmarks_buildings_and_observation_density():
     try:
         ax = fig.axes[0]
         labels = {t.get_text() for t in ax.get_legend().get_texts()}
-        assert {"trajectory", "landmarks", "buildings", "start"} <= labels
+        assert {"trajectory", "landmarks", "buildings", "start", "end"} <= labels
+        fig.canvas.draw()  # the colour bar is exactly as tall as the equal-aspect plot
+        plot_box, bar_box = (a.get_position() for a in fig.axes[:2])
+        assert abs(bar_box.height - plot_box.height) < 1e-6 and abs(bar_box.y0 - plot_box.y0) < 1e-6
         d = generate(s)
         hexbin = next(
             c for c in ax.collections if isinstance(c, PolyCollection) and c.get_array() is not None
