@@ -12,8 +12,9 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from visslam.cli import argtypes
 from visslam.cli.argtypes import positive_int
-from visslam.errors import VisslamError
+from visslam.errors import ConfigError, VisslamError, describe_os_error
 from visslam.progress import Progress
 
 _SEED_MAX = 2**63 - 1  # seeds are stored as int64 in the file
@@ -24,7 +25,7 @@ def seed_type(text: str) -> int:
     try:
         v = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got '{text}'") from None
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
     if not 0 <= v <= _SEED_MAX:
         raise argparse.ArgumentTypeError(f"must be in [0, {_SEED_MAX}], got {v}")
     return v
@@ -33,7 +34,7 @@ def seed_type(text: str) -> int:
 def _check_output(path: str) -> None:
     """Fail before any work when the output path cannot be a file."""
     if Path(path).is_dir():
-        raise OSError(f"{path}: is a directory (expected an output file name)")
+        raise ConfigError(f"-o {path}: is a directory (expected an output file name)")
 
 
 def _generate(args: argparse.Namespace) -> int:
@@ -140,17 +141,24 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``simgen`` with ``argv`` (default: ``sys.argv[1:]``); returns the exit status."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    argtypes.check_single_values(parser, args)
     try:
         return int(args.handler(args))
     except VisslamError as exc:
-        print(f"simgen: error: {exc}", file=sys.stderr)
+        print(f"simgen {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader went away (``| head``): stop quietly, as other tools do
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except OSError as exc:
-        print(f"simgen: error: {exc}", file=sys.stderr)
+        print(f"simgen {args.command}: error: {describe_os_error(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("simgen: interrupted", file=sys.stderr)
+        print(f"simgen {args.command}: interrupted", file=sys.stderr)
         return 130
 
 

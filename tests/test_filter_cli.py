@@ -62,7 +62,7 @@ def test_run_mapping_with_true_poses_and_overrides(files, tmp_path, capsys):
     (["run", "{gen}", "--config", "{tmp}/nope.toml"], "nope.toml"),
     (["run", "{gen}", "--sigma-px", "0"], "--sigma-px"),
     (["run", "{gen}", "--sigma-px", "1,2"], "--sigma-px"),
-    (["run", "{gen}", "--gate-probability", "1.5"], "gate_probability"),
+    (["run", "{gen}", "--gate-probability", "1.5"], "--gate-probability"),
     (["run", "{tmp}/junk.npz"], "junk.npz"),
     (["run", "{gen}", "--config", "{tmp}/syntax.toml"], "syntax.toml"),
     (["run", "{gen}", "--config", "{tmp}/binary.toml"], "binary.toml: not a valid TOML file"),
@@ -86,7 +86,7 @@ def test_bad_input_is_one_line_exit_2(files, tmp_path, capsys, args, needle):
                        ("short_sigma", "[noise]\nsigma_pixel = [1, 2]\n")]:
         (tmp_path / f"{name}.toml").write_text(text)
     argv = [a.format(tmp=tmp_path, gen=gen, bare=bare) for a in args] + ["--quiet"]
-    if needle.startswith("--sigma-v"):  # argparse's own error: exit 2 as well
+    if needle.startswith(("--sigma-v", "--gate-probability")):  # argparse's own error: exit 2 as well
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 2
@@ -127,5 +127,6 @@ def test_bench_prints_figures(files, capsys):
 
 
 def test_bench_bad_repeats(files, capsys):
-    assert main(["bench", str(files[0]), "--repeats", "0"]) == 2
-    assert "--repeats" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:  # argparse's own error names the flag
+        main(["bench", str(files[0]), "--repeats", "0"])
+    assert exc.value.code == 2 and "--repeats" in capsys.readouterr().err

@@ -312,7 +312,12 @@ def test_sigterm_during_a_monte_carlo_study_is_one_line_and_writes_nothing(tmp_p
     proc = subprocess.Popen([sys.executable, "-m", "visslam.cli.main", "montecarlo", str(SCENARIO), "--runs", "40",
                              "--mode", "slam", "--workers", "2", "-q", "-o", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(1.5)
+    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:  # until the first worker exists
+        if children.exists() and children.read_text().strip():
+            break
+        time.sleep(0.05)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "Traceback" not in err, err

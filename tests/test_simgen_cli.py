@@ -61,7 +61,7 @@ def test_an_error_mid_generation_starts_its_own_line(tmp_path, capsys):
     (tmp_path / "s.toml").write_text('[landmarks]\nmesh_file = "junk.stl"\n[trajectory]\nn_frames = 5\n')
     assert main(["generate", str(tmp_path / "s.toml"), "-o", str(tmp_path / "o.npz")]) == 2
     lines = capsys.readouterr().err.split("\n")
-    assert "%" in lines[0] and lines[1].startswith("simgen: error: ") and "landmarks.mesh_file" in lines[1]
+    assert "%" in lines[0] and lines[1].startswith("simgen generate: error: ") and "landmarks.mesh_file" in lines[1]
     assert lines[2:] == [""] and not (tmp_path / "o.npz").exists()
 
 
@@ -98,7 +98,7 @@ def test_bad_scenario_files_give_one_line_and_exit_2(tmp_path, capsys, text, nee
     out = tmp_path / ("o.npz" if command == "generate" else "o.png")
     assert main([command, str(bad), "-o", str(out)]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"simgen: error: {bad}: ") and needle in err, err
+    assert err.startswith(f"simgen {command}: error: {bad}: ") and needle in err, err
     assert err.count("\n") == 1 and not out.exists()
 
 

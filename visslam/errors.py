@@ -27,3 +27,13 @@ class SolverError(VisslamError, RuntimeError):
 
 class FilterError(VisslamError, RuntimeError):
     """A filter run produced a non-finite estimate (inputs or options out of any sane range)."""
+
+
+def describe_os_error(exc: OSError) -> str:
+    """``exc`` as "path: reason" (or "path -> other: reason"), without Python's ``[Errno N]``."""
+    reason = exc.strerror or str(exc)
+    if exc.filename is not None and exc.filename2 is not None:
+        return f"{exc.filename} -> {exc.filename2}: {reason}"
+    if exc.filename is not None:
+        return f"{exc.filename}: {reason}"
+    return reason

@@ -63,7 +63,7 @@ class LandmarkInit:
 
 def sum_by(index: NDArray[np.int64], values: NDArray, n: int) -> NDArray[np.float64]:
     """Sum rows of ``values`` (P, ...) into ``n`` bins by ``index`` (P,) -> (n, ...)."""
-    flat = values.reshape(values.shape[0], -1)
+    flat = values.reshape(values.shape[0], int(np.prod(values.shape[1:], dtype=np.int64)))  # P may be 0
     out = np.empty((n, flat.shape[1]))
     for c in range(flat.shape[1]):
         out[:, c] = np.bincount(index, weights=flat[:, c], minlength=n)

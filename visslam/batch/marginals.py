@@ -62,5 +62,6 @@ def marginal_covariances(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values
             for j in np.flatnonzero(landmarks):
                 lm_cov[j] = marginals.marginalCovariance(landmark_key(j))
     except RuntimeError as exc:  # GTSAM's exceptions arrive as RuntimeError
-        raise SolverError(f"marginals failed: {str(exc).splitlines()[0]} (try --marginals none)") from None
+        reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise SolverError(f"marginals failed: {reason} (try --marginals none)") from None
     return pose_cov, lm_cov

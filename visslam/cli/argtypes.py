@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def positive_int(text: str) -> int:
@@ -10,7 +11,7 @@ def positive_int(text: str) -> int:
     try:
         v = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got '{text}'") from None
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
     if v < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
     return v
@@ -21,7 +22,7 @@ def positive_float(text: str) -> float:
     try:
         v = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
     if not 0 < v < float("inf"):
         raise argparse.ArgumentTypeError(f"must be > 0, got {v}")
     return v
@@ -47,5 +48,85 @@ def positive_floats(text: str) -> tuple[float, ...]:
     """Comma-separated numbers, each > 0 (e.g. segment lengths in metres)."""
     values = tuple(floats(text))
     if not values or min(values) <= 0:
-        raise argparse.ArgumentTypeError(f"values must be > 0, got '{text}'")
+        raise argparse.ArgumentTypeError(f"values must be > 0, got {text!r}")
     return values
+
+
+def nonnegative_float(text: str) -> float:
+    """A finite number >= 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0 <= v < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {v}")
+    return v
+
+
+def gate_probability(text: str) -> float:
+    """A probability in (0, 1] (1 = no gate)."""
+    v = positive_float(text)
+    if v > 1:
+        raise argparse.ArgumentTypeError(f"must be in (0, 1], got {v}")
+    return v
+
+
+def path(text: str) -> Path:
+    """A file or folder name: not empty (an empty name would silently mean the current folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"expected a file or folder name, got {text!r}")
+    return Path(text)
+
+
+# x100 in covariance = x10 in sigma keeps any scenario's noise within the filter's maxima;
+# x1e-6 = x1e-3 in sigma keeps it above the smallest non-zero sigma
+NOISE_SCALE_RANGE = (1e-6, 100.0)
+
+
+def noise_scale(text: str) -> float:
+    """A covariance scale in [1e-6, 100] for ``montecarlo --scale-w/--scale-v``."""
+    v = positive_float(text)
+    lo, hi = NOISE_SCALE_RANGE
+    if not lo <= v <= hi:
+        raise argparse.ArgumentTypeError(f"must be in [{lo:g}, {hi:g}], got {v:g}")
+    return v
+
+
+def check_can_create(folder: Path, flag: str) -> None:
+    """Raise a one-line ConfigError naming ``flag`` when ``folder`` is not a folder that exists
+    or could be created and written; creates nothing (so a failed command leaves nothing behind)."""
+    import os
+
+    from visslam.errors import ConfigError
+
+    if folder.exists() and not folder.is_dir():
+        raise ConfigError(f"{flag} {folder}: exists and is not a directory")
+    base = folder.resolve()
+    while not base.exists():
+        base = base.parent
+    if not base.is_dir():
+        raise ConfigError(f"{flag} {folder}: cannot write there ({base} is not a directory)")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise ConfigError(f"{flag} {folder}: cannot write there (no permission to write in {base})")
+
+
+def check_single_values(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Refuse ``--flag=--`` in one line: Python 3.11's argparse drops the ``--`` and stores an
+    empty list without calling the option's type, so the command would get a list for a name."""
+    sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+    command = getattr(args, "command", None)
+    sub_parser = sub.choices.get(command) if sub is not None and command else parser
+    for action in sub_parser._actions:
+        if action.option_strings and action.nargs is None and getattr(args, action.dest, None) == []:
+            sub_parser.error(f"argument {'/'.join(action.option_strings)}: expected one value")
+
+
+SIGNIFICANCE_MIN = 1e-12  # below this the chi-square bounds are no longer finite numbers
+
+
+def significance(text: str) -> float:
+    """A significance level alpha in [1e-12, 1)."""
+    v = probability(text)
+    if v < SIGNIFICANCE_MIN:
+        raise argparse.ArgumentTypeError(f"must be in [{SIGNIFICANCE_MIN:g}, 1), got {v:g}")
+    return v

@@ -14,8 +14,8 @@ import statistics
 import sys
 import time
 from dataclasses import replace
-from pathlib import Path
 
+from visslam.cli import argtypes
 from visslam.filter.result import MODES
 
 
@@ -23,21 +23,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     from visslam.cli.run import add_filter_options
 
     p = sub.add_parser("bench", help="time the filter on dataset files (ms/frame, real-time factor, memory)")
-    p.add_argument("files", nargs="+", type=Path, help="course npz files (real or generated)")
+    p.add_argument("files", nargs="+", type=argtypes.path, help="course npz files (real or generated)")
     p.add_argument("--mode", choices=MODES, default="slam", help="filter mode (default slam)")
-    p.add_argument("--repeats", "--repeat", type=int, default=3, help="runs per file; the median is reported (default 3)")
+    p.add_argument("--repeats", "--repeat", type=argtypes.positive_int, default=3, help="runs per file; the median is reported (default 3)")
     add_filter_options(p)
     p.set_defaults(handler=handle, poses=None)
 
 
 def handle(args: argparse.Namespace) -> int:
     from visslam.cli.run import build_config
-    from visslam.errors import ConfigError
     from visslam.filter.run import resolve_extrinsic, run_filter
     from visslam.io.npz import load_dataset
 
-    if args.repeats < 1:
-        raise ConfigError(f"--repeats must be >= 1, got {args.repeats}")
     header = (f"{'file':<22} {'frames':>6} {'obs/fr':>6} {'load s':>6} {'wall s':>7} {'ms/frame':>8} "
               f"{'frames/s':>8} {'RT x':>6} {'cpu s':>6} {'peak RSS MB':>11}")
     print(f"visslam bench: mode {args.mode}, median of {args.repeats} runs")

@@ -13,10 +13,10 @@ from visslam.errors import ConfigError
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("compare", help="Monte Carlo studies side by side: ANEES and verdicts per study, ATE, "
                                        "one NEES figure", description=__doc__)
-    p.add_argument("studies", nargs="+", type=Path, metavar="MC.npz", help="files written by visslam montecarlo --out")
-    p.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
+    p.add_argument("studies", nargs="+", type=argtypes.path, metavar="MC.npz", help="files written by visslam montecarlo --out")
+    p.add_argument("--plot", type=argtypes.path, default=None, metavar="FILE.png",
                    help="write ANEES over time, one line per study, with the chi-square band")
-    p.add_argument("--alpha", type=argtypes.probability, default=0.01, help="family-wise significance (default 0.01)")
+    p.add_argument("--alpha", type=argtypes.significance, default=0.01, help="family-wise significance (default 0.01)")
     p.add_argument("--checkpoints", type=argtypes.positive_int, default=10, metavar="K",
                    help="evenly spaced frames where pose NEES is tested (default 10, Bonferroni)")
     p.set_defaults(handler=run)

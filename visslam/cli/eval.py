@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from visslam.cli import argtypes
 from visslam.errors import ConfigError, DatasetError
@@ -18,9 +17,9 @@ def _frame_deltas(text: str) -> tuple[int, ...]:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="evaluate a run against ground truth (ATE, RPE, NEES/NIS verdicts, plots)",
                        description=__doc__)
-    p.add_argument("results_dir", type=Path, metavar="RESULTS_DIR", help="directory with results.npz")
-    p.add_argument("--truth", type=Path, required=True, metavar="DATA.npz", help="dataset with ground truth")
-    p.add_argument("--plots", type=Path, default=None, metavar="DIR", help="where to write PNGs (default RESULTS_DIR)")
+    p.add_argument("results_dir", type=argtypes.path, metavar="RESULTS_DIR", help="directory with results.npz")
+    p.add_argument("--truth", type=argtypes.path, required=True, metavar="DATA.npz", help="dataset with ground truth")
+    p.add_argument("--plots", type=argtypes.path, default=None, metavar="DIR", help="where to write PNGs (default RESULTS_DIR)")
     p.add_argument("--no-plots", action="store_true", help="print the table only")
     p.add_argument("--align", choices=("none", "se3", "posyaw"), default="se3",
                    help="alignment for the second ATE row (the first is always unaligned)")
@@ -28,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="RPE segment lengths in metres (default 10,20,30,40,50)")
     p.add_argument("--deltas", type=_frame_deltas, default=(1, 10), metavar="K,K,...",
                    help="RPE frame deltas (default 1,10)")
-    p.add_argument("--alpha", type=argtypes.probability, default=0.01, help="significance of the chi-square tests (default 0.01)")
+    p.add_argument("--alpha", type=argtypes.significance, default=0.01, help="significance of the chi-square tests (default 0.01)")
     p.add_argument("--checkpoints", type=argtypes.positive_int, default=10, metavar="K",
                    help="number of evenly spaced frames where pose NEES is tested (default 10, Bonferroni)")
     p.set_defaults(handler=run)

@@ -13,7 +13,8 @@ import sys
 from collections.abc import Callable, Sequence
 
 from visslam import __version__
-from visslam.errors import VisslamError
+from visslam.cli import argtypes
+from visslam.errors import VisslamError, describe_os_error
 
 EXIT_USAGE = 2  # bad input: a file, key, field or option
 
@@ -58,13 +59,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             pass
     parser = build_parser()
     args = parser.parse_args(argv)
+    argtypes.check_single_values(parser, args)
     try:
         return int(args.handler(args) or 0)
     except VisslamError as exc:
         print(f"visslam {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:  # the reader went away (``| head``): stop quietly, as other tools do
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except OSError as exc:  # an output path the user named cannot be created or written
-        print(f"visslam {args.command}: error: {exc}", file=sys.stderr)
+        print(f"visslam {args.command}: error: {describe_os_error(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print(f"visslam {args.command}: interrupted", file=sys.stderr)

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
 from visslam.cli import argtypes
+from visslam.cli.argtypes import check_can_create
 from visslam.cli.run import add_variant_options
 from visslam.errors import ConfigError
 from visslam.filter.result import MODES
@@ -16,7 +16,7 @@ from visslam.filter.result import MODES
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("montecarlo", help="Monte Carlo study: ATE, RPE, ANEES with chi-square verdicts",
                        description=__doc__.replace("``", ""))
-    p.add_argument("scenario", type=Path, metavar="SCENARIO.toml", help="scenario file of the generator (simgen)")
+    p.add_argument("scenario", type=argtypes.path, metavar="SCENARIO.toml", help="scenario file of the generator (simgen)")
     p.add_argument("--runs", type=argtypes.positive_int, required=True, help="number of runs N")
     p.add_argument("--mode", choices=MODES, required=True, help="filter mode of every run")
     p.add_argument("--workers", type=argtypes.positive_int, default=None, help="local processes (default: CPU count)")
@@ -24,18 +24,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dask", default=None, metavar="ADDRESS|local",
                    help="run on a Dask cluster (scheduler address, or 'local' for a LocalCluster)")
     p.add_argument("--generator", default=None, help="entry point in visslam.generators (default: the installed one)")
-    p.add_argument("--config", type=Path, default=None, metavar="TOML", help="filter config ([noise], [filter])")
+    p.add_argument("--config", type=argtypes.path, default=None, metavar="TOML", help="filter config ([noise], [filter])")
     p.add_argument("--poses", choices=("deadreckoning", "truth"), default=None,
                    help="pose source in mapping mode")
     add_variant_options(p)
-    p.add_argument("--scale-w", type=argtypes.positive_float, default=1.0, metavar="S",
-                   help="multiply the dataset's matched process noise W (to see the harness catch it)")
-    p.add_argument("--scale-v", type=argtypes.positive_float, default=1.0, metavar="S",
-                   help="multiply the dataset's matched pixel noise V")
-    p.add_argument("--alpha", type=argtypes.probability, default=0.01, help="family-wise significance (default 0.01)")
-    p.add_argument("-o", "--out", type=Path, default=None, metavar="FILE.npz",
+    p.add_argument("--scale-w", type=argtypes.noise_scale, default=1.0, metavar="S",
+                   help="multiply the dataset's matched process noise W, in [1e-6, 100] "
+                        "(to see the harness catch a mistuned filter)")
+    p.add_argument("--scale-v", type=argtypes.noise_scale, default=1.0, metavar="S",
+                   help="multiply the dataset's matched pixel noise V, in [1e-6, 100]")
+    p.add_argument("--alpha", type=argtypes.significance, default=0.01, help="family-wise significance (default 0.01)")
+    p.add_argument("-o", "--out", type=argtypes.path, default=None, metavar="FILE.npz",
                    help="results (default montecarlo_<scenario>_<mode>.npz in the current directory)")
-    p.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write ANEES/NIS PNGs into DIR")
+    p.add_argument("--plots", type=argtypes.path, default=None, metavar="DIR", help="write ANEES/NIS PNGs into DIR")
     p.add_argument("-q", "--quiet", "--no-progress", dest="no_progress", action="store_true",
                    help="no progress bar")
     p.add_argument("--checkpoints", type=argtypes.positive_int, default=10, metavar="K",
@@ -44,13 +45,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _check_writable(folder: Path, what: str) -> None:
-    """Fail before a long study, not after it, when ``folder`` cannot take the outputs."""
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"{folder}: cannot create the folder for {what} ({exc.strerror or exc})") from None
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise ConfigError(f"{folder}: folder for {what} is not writable")
+    """Fail before a long study, not after it, when ``folder`` cannot take the outputs
+    (nothing is created: a study that fails leaves no empty folder)."""
+    check_can_create(folder, what)
 
 
 def run(args: argparse.Namespace) -> int:

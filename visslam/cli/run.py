@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -25,7 +24,7 @@ def _defaults() -> str:
 
 def add_noise_options(p: argparse.ArgumentParser) -> None:
     """Options shared by ``run``, ``bench`` and ``smooth``: config file, noise overrides, extrinsic fix."""
-    p.add_argument("--config", type=Path, default=None, metavar="TOML",
+    p.add_argument("--config", type=argtypes.path, default=None, metavar="TOML",
                    help="config file: [noise] sigma_linear_velocity, sigma_angular_velocity, sigma_pixel "
                         "(1 or 3/4 values); [filter] variant, landmark_chart, covariance_update, "
                         "gate_probability, min_disparity_px, min_depth_m, fix_extrinsic, initial_pose_sigma. "
@@ -43,9 +42,9 @@ def add_noise_options(p: argparse.ArgumentParser) -> None:
 def add_filter_options(p: argparse.ArgumentParser) -> None:
     """Options shared by ``run`` and ``bench``: :func:`add_noise_options` and the filter's gate."""
     add_noise_options(p)
-    p.add_argument("--gate-probability", type=float, default=None, metavar="P",
+    p.add_argument("--gate-probability", type=argtypes.gate_probability, default=None, metavar="P",
                    help="chi-square gate probability of the per-landmark NIS test (default 0.999)")
-    p.add_argument("--min-disparity", type=float, default=None, metavar="PX",
+    p.add_argument("--min-disparity", type=argtypes.nonnegative_float, default=None, metavar="PX",
                    help="skip observations with disparity at or below this (default 1 px)")
     add_variant_options(p)
 
@@ -90,16 +89,15 @@ def build_config(args: argparse.Namespace, dataset: Dataset):
         except ConfigError as exc:  # name the flag the user typed, not the internal field
             raise ConfigError(str(exc).replace(f"noise field '{field_name}'", "value")) from None
     config = replace(config, noise=noise)
-    options: dict[str, object] = {}
-    if getattr(args, "gate_probability", None) is not None:
-        options["gate_probability"] = args.gate_probability
-    if getattr(args, "min_disparity", None) is not None:
-        options["min_disparity_px"] = args.min_disparity
-    options["fix_extrinsic"] = args.fix_extrinsic or toml_fix or "auto"
-    options.update(variant_options(args))
-    if getattr(args, "poses", None):
-        options["poses"] = args.poses
-    return config.with_options(options, source="command line")
+    fix = args.fix_extrinsic or toml_fix or "auto"
+    config = config.with_options({"fix_extrinsic": fix}, source="--fix-extrinsic" if args.fix_extrinsic else
+                                 (str(args.config) if toml_fix else "default"))
+    for field_name, flag, value in (("gate_probability", "--gate-probability", getattr(args, "gate_probability", None)),
+                                    ("min_disparity_px", "--min-disparity", getattr(args, "min_disparity", None)),
+                                    ("poses", "--poses", getattr(args, "poses", None))):
+        if value is not None:  # one at a time, so an error names the flag that was typed
+            config = config.with_options({field_name: value}, source=flag)
+    return config.with_options(variant_options(args), source="command line")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -108,7 +106,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mode", choices=MODES, default="slam", help="predict, mapping or slam (default slam)")
     p.add_argument("--poses", choices=("deadreckoning", "truth"), default=None,
                    help="mapping mode: hold poses at dead reckoning (default) or the file's ground truth")
-    p.add_argument("-o", "--out", type=Path, default=None, metavar="DIR",
+    p.add_argument("-o", "--out", type=argtypes.path, default=None, metavar="DIR",
                    help="write results.npz, trajectory.tum and topview.png here")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     add_filter_options(p)
@@ -171,15 +169,8 @@ def prepare_out_dir(out: Path) -> None:
     ConfigError
         one line naming the folder when it cannot be created or written.
     """
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out}: exists and is not a directory")
-    base = out.resolve().parent
-    while not base.exists():
-        base = base.parent
-    if not base.is_dir():
-        raise ConfigError(f"--out {out}: cannot write there ({base} is not a directory)")
-    if not os.access(base, os.W_OK | os.X_OK):
-        raise ConfigError(f"--out {out}: cannot write there (no permission to write in {base})")
+    argtypes.check_can_create(out, "--out")
+    argtypes.check_can_create(out.resolve().parent, "--out")  # the set is staged beside the folder
 
 
 def write_outputs(out: Path, result: FilterResult, dataset: Dataset, dead_reckoning_world_T_imu: np.ndarray,

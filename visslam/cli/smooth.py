@@ -15,9 +15,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("smooth", help="batch MAP reference (GTSAM Levenberg-Marquardt) over all poses and landmarks",
                        description=__doc__)
     p.add_argument("file", help="course npz file (format A or B, real or generated)")
-    p.add_argument("-o", "--out", type=Path, default=None, metavar="DIR",
+    p.add_argument("-o", "--out", type=argtypes.path, default=None, metavar="DIR",
                    help="write results.npz, trajectory.tum and topview.png here")
-    p.add_argument("--init", type=Path, default=None, metavar="FILE_OR_DIR",
+    p.add_argument("--init", type=argtypes.path, default=None, metavar="FILE_OR_DIR",
                    help="start from a filter's results.npz (or the --out DIR of visslam run); default dead reckoning")
     p.add_argument("--gate-probability", type=argtypes.probability, default=None, metavar="P",
                    help="probability of the iterated chi-square gate per observation (3 dof; default 0.999)")

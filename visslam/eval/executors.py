@@ -28,6 +28,29 @@ def _ignore_interrupts() -> None:
         signal.signal(sig, signal.SIG_IGN)
 
 
+def _submit_uninterrupted(pool: ProcessPoolExecutor, fn: Callable[[T], R], tasks: list[T]) -> list:
+    """Submit every task with interrupts held back: the submits start the workers, and an
+    interrupt while a worker is still being started frees the queues it is about to open (it
+    then dies with a traceback on the user's terminal). A held interrupt is raised right after,
+    when shutting the pool down waits for every started worker. (A signal mask would not do:
+    a process-directed signal goes to any thread that does not block it.)"""
+    import signal
+
+    held: list[int] = []
+    sigs = [s for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)]
+    try:
+        previous = {s: signal.signal(s, lambda signum, frame: held.append(signum)) for s in sigs}
+    except ValueError:  # not the main thread: signals are not ours to handle
+        return [pool.submit(fn, t) for t in tasks]
+    try:
+        return [pool.submit(fn, t) for t in tasks]
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        if held:
+            raise KeyboardInterrupt
+
+
 def map_local(fn: Callable[[T], R], tasks: list[T], workers: int) -> Iterator[R]:
     """``fn(task)`` for every task in ``workers`` local processes, yielded as they finish.
 
@@ -47,8 +70,8 @@ def map_local(fn: Callable[[T], R], tasks: list[T], workers: int) -> Iterator[R]
         # copy of a parent that may hold threads or large arrays
         ctx = multiprocessing.get_context("forkserver")
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_ignore_interrupts) as pool:
-            futures = [pool.submit(fn, t) for t in tasks]
             try:
+                futures = _submit_uninterrupted(pool, fn, tasks)
                 for fut in as_completed(futures):
                     yield fut.result()
             except BaseException:  # first failure (or Ctrl-C): do not start the remaining runs

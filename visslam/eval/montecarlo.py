@@ -71,7 +71,7 @@ def find_generator(name: str | None = None) -> Callable[..., Any]:
         if name not in eps:
             raise ConfigError(f"several generators installed ({', '.join(sorted(eps))}); choose one with --generator")
     if name not in eps:
-        raise ConfigError(f"generator '{name}' not installed (available: {', '.join(sorted(eps))})")
+        raise ConfigError(f"--generator '{name}': not installed (available: {', '.join(sorted(eps))})")
     return eps[name].load()
 
 

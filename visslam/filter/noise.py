@@ -51,6 +51,7 @@ DEFAULT_SIGMA_PIXEL = 1.5  # px, per channel
 _SIZES = {"sigma_linear_velocity": 3, "sigma_angular_velocity": 3, "sigma_pixel": 4}
 # Largest accepted noise std per field (m/s, rad/s, px): beyond, squares and products overflow
 # or the filter carries no information; far above any real sensor.
+_MINIMUM = 1e-12  # smallest non-zero sigma
 _MAXIMA = {"sigma_linear_velocity": 1e3, "sigma_angular_velocity": 1e2, "sigma_pixel": 1e4}
 
 
@@ -129,6 +130,8 @@ def _as_vector(value: Any, size: int, name: str) -> NDArray[np.float64]:
         raise ConfigError(f"noise field '{name}' must be 1 or {size} finite numbers >= 0, got {v.tolist()}")
     if np.any(v > _MAXIMA[name]):
         raise ConfigError(f"noise field '{name}' must be <= {_MAXIMA[name]:g}, got {v.tolist()}")
+    if np.any((v > 0) & (v < _MINIMUM)):  # its square's inverse (an information) would overflow
+        raise ConfigError(f"noise field '{name}' must be 0 or >= {_MINIMUM:g}, got {v.tolist()}")
     return v
 
 
