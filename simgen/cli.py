@@ -133,7 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(handler=_preview)
     b = sub.add_parser("bench", help="time generation of a scenario (median wall time, peak memory)")
     b.add_argument("scenario", help="scenario TOML file")
-    b.add_argument("--repeat", type=positive_int, default=3, help="number of runs (default 3)")
+    b.add_argument("--repeats", "--repeat", dest="repeat", type=positive_int, default=3,
+                   help="number of runs; the median is reported (default 3)")
     b.add_argument("--seed", type=seed_type, default=None, help="seed (default: the scenario's)")
     b.set_defaults(handler=_bench)
     return p

@@ -83,7 +83,7 @@ def _base(prog: str, cmd: str, inputs: dict[str, Path], work: Path) -> list[str]
         ("visslam", "bench"): [data, "--repeats", "1", "--fix-extrinsic", "none"],
         ("simgen", "generate"): [scenario, "-q", "-o", str(work / "gen.npz")],
         ("simgen", "preview"): [scenario, "-o", str(work / "preview.png")],
-        ("simgen", "bench"): [scenario, "--repeat", "1"],
+        ("simgen", "bench"): [scenario, "--repeats", "1"],
     }[(prog, cmd)]
 
 
