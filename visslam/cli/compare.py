@@ -63,6 +63,10 @@ def run(args: argparse.Namespace) -> int:
     from visslam.eval.montecarlo import POSE_BLOCKS, consistency_checks, load_montecarlo
     from visslam.eval.run_eval import POSE_DOF
 
+    if args.plot is not None:  # before the work, not after the table
+        if args.plot.is_dir():
+            raise ConfigError(f"--plot {args.plot}: is a directory (expected a file name)")
+        argtypes.check_can_create(args.plot.resolve().parent, "--plot")
     mcs = [load_montecarlo(p) for p in args.studies]
     n_frames = {m.timestamps_s.shape[0] for m in mcs}
     if len(n_frames) != 1:

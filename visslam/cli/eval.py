@@ -47,6 +47,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         raise ConfigError(f"{args.results_dir}: not a directory (expected the --out DIR of visslam run, "
                           "or its results.npz)")
+    if not args.no_plots and args.plots is not None:  # before the work, not after the table
+        argtypes.check_can_create(args.plots, "--plots")
     result = load_result(results_path)
     dataset = load_dataset(args.truth)
     if dataset.ground_truth is None:
