@@ -128,7 +128,7 @@ def test_eval_cli_bad_inputs_are_one_line_exit_2(tmp_path, capsys, case):
     else:
         (tmp_path / "afile").write_text("x")
         argv += ["--plots", str(tmp_path / "afile" / "plots")]
-        needle = "cannot write plots"
+        needle = "--plots"
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and needle in err and "Traceback" not in err
