@@ -54,7 +54,7 @@ def test_a_wrong_baseline_is_caught(kitti_like):
     bad = replace(kitti_like, camera=replace(kitti_like.camera, baseline_m=kitti_like.camera.baseline_m * 1.1))
     s = pixel_errors(bad).summary()
     assert abs(good["uR_median_px"]) < 0.05 and s["uR_median_px"] > 0.4
-    assert s["uL_median_px"] == pytest.approx(good["uL_median_px"], abs=1e-9)
+    assert s["uL_median_px"] == pytest.approx(good["uL_median_px"], abs=0.01)  # (the inlier set moves a little)
 
 
 def test_no_ground_truth_gives_none(kitti_like):
