@@ -27,3 +27,7 @@ class SolverError(VisslamError, RuntimeError):
 
 class FilterError(VisslamError, RuntimeError):
     """A filter run produced a non-finite estimate (inputs or options out of any sane range)."""
+
+
+class ImageError(VisslamError, ValueError):
+    """An image folder or image file is missing, unreadable or inconsistent (names the file)."""

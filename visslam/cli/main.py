@@ -23,7 +23,7 @@ def _commands() -> list[Callable[[argparse._SubParsersAction], None]]:
 
     registrars = [info.register]
     # Optional commands register themselves when their modules exist.
-    for name in ("run", "smooth", "doctor", "eval", "montecarlo", "compare", "bench"):
+    for name in ("run", "smooth", "doctor", "eval", "montecarlo", "compare", "bench", "track"):
         try:
             module = __import__(f"visslam.cli.{name}", fromlist=["register"])
         except ModuleNotFoundError as exc:

@@ -1,0 +1,102 @@
+"""Synthetic images for the front-end tests: a band-limited periodic texture, shifted exactly.
+
+The texture is white noise low-passed in the Fourier domain, so it is periodic and (to the
+Gaussian's tail) band-limited: a shift by any real amount is a phase ramp, exact to floating
+point, with no interpolation error. ``shifted(t, du, dv)(u, v) = t(u + du, v + dv)``: a point
+at ``(u, v)`` of ``t`` appears at ``(u - du, v - dv)``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+
+def spectrum(shape: tuple[int, int], seed: int, blur_px: float = 1.5) -> NDArray[np.complex128]:
+    """Fourier transform (H, W) of a random texture blurred by a Gaussian of ``blur_px``."""
+    H, W = shape
+    rng = np.random.default_rng(seed)
+    noise = rng.standard_normal((H, W))
+    fy = np.fft.fftfreq(H)[:, None]
+    fx = np.fft.fftfreq(W)[None, :]
+    gauss = np.exp(-2.0 * (np.pi * blur_px) ** 2 * (fx ** 2 + fy ** 2))
+    return np.fft.fft2(noise) * gauss
+
+
+def shifted(spec: NDArray[np.complex128], du: float = 0.0, dv: float = 0.0, contrast: float = 30.0
+            ) -> NDArray[np.uint8]:
+    """The texture of ``spec`` sampled at ``(u + du, v + dv)``, as 8-bit grey (mean 128)."""
+    H, W = spec.shape
+    fy = np.fft.fftfreq(H)[:, None]
+    fx = np.fft.fftfreq(W)[None, :]
+    img = np.fft.ifft2(spec * np.exp(2j * np.pi * (fx * du + fy * dv))).real
+    ref = np.fft.ifft2(spec).real  # the same scaling for every shift of one texture
+    img = 128.0 + contrast * img / ref.std()
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def stereo_sequence(shape: tuple[int, int], seed: int, disparity_px: float, step_px: tuple[float, float],
+                    n_frames: int) -> list[tuple[NDArray[np.uint8], NDArray[np.uint8]]]:
+    """A fronto-parallel textured plane at one disparity, the camera moving sideways.
+
+    Frame ``k``'s left image is the texture shifted by ``k * step``; its right image is the
+    left one shifted by ``disparity_px`` (``uR = uL - d``).
+    """
+    spec = spectrum(shape, seed)
+    out = []
+    for k in range(n_frames):
+        du, dv = k * step_px[0], k * step_px[1]
+        out.append((shifted(spec, du, dv), shifted(spec, du + disparity_px, dv)))
+    return out
+
+
+def write_folder(root: Path, pairs: list[tuple[NDArray[np.uint8], NDArray[np.uint8]]], first: int = 0,
+                 layout: tuple[str, str] = ("left", "right"), colour: bool = False,
+                 manifest: dict | None = None) -> Path:
+    """Write ``pairs`` as frames ``first, first + 1, ...`` in a folder layout (``left``/``right`` or KITTI's)."""
+    for name in layout:
+        (root / name).mkdir(parents=True, exist_ok=True)
+    for i, (left, right) in enumerate(pairs):
+        for name, img in zip(layout, (left, right)):
+            out = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if colour else img
+            cv2.imwrite(str(root / name / f"{first + i:06d}.png"), out)
+    if manifest is not None:
+        (root / "render.json").write_text(json.dumps(manifest))
+    return root
+
+
+def small_dataset(n_frames: int, fmt: str = "B", truth: bool = False, shape: tuple[int, int] = (240, 320)):
+    """A course dataset of ``n_frames`` whose camera fits ``shape`` images (one old track in it).
+
+    With ``truth``, ground truth and noise parameters as a generator writes them.
+    """
+    from visslam.core import se3
+    from visslam.core.stereo import StereoCamera
+    from visslam.io.dataset import Dataset, GroundTruth, NoiseParams, Observations, frozen_array
+
+    H, W = shape
+    K = np.array([[200.0, 0.0, (W - 1) / 2], [0.0, 200.0, (H - 1) / 2], [0.0, 0.0, 1.0]])
+    # camera looking along the IMU's x axis (x forward, y left, z up -> optical x right, y down, z forward)
+    imu_T_cam = np.eye(4)
+    imu_T_cam[:3, :3] = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    t = 1.0e9 + 0.1 * np.arange(n_frames)
+    v = np.tile([0.0, -1.0, 0.0], (n_frames, 1))  # sideways (to the right)
+    w = np.zeros((n_frames, 3))
+    old = Observations.from_arrays([0, 1], [0, 0], [[10.0, 10.0, 5.0, 10.0]] * 2, n_frames, 1)
+    gt = noise = None
+    if truth:
+        T = np.stack([se3.exp(np.array([0.0, -0.1 * k, 0.0, 0.0, 0.0, 0.0])) for k in range(n_frames)])
+        gt = GroundTruth(world_T_imu=frozen_array(T), m_world=frozen_array([[20.0, 1.0, 0.0]]),
+                         linear_velocity_imu=frozen_array(v), angular_velocity_imu=frozen_array(w),
+                         outlier=frozen_array([False, True], np.bool_))
+        noise = NoiseParams(sigma_linear_velocity=frozen_array([0.1] * 3), sigma_angular_velocity=frozen_array([0.01] * 3),
+                            sigma_pixel=frozen_array([0.5] * 4), outlier_fraction=0.5)
+    return Dataset(timestamps_s=frozen_array(t), linear_velocity_imu=frozen_array(v),
+                   angular_velocity_imu=frozen_array(w),
+                   camera=StereoCamera(K=frozen_array(K), baseline_m=0.5, imu_T_cam=frozen_array(imu_T_cam)),
+                   observations=old, format=fmt, ground_truth=gt, noise=noise,
+                   scenario_toml="# test" if truth else None, seed=7 if truth else None)

@@ -1,0 +1,207 @@
+"""The stereo front end, frame by frame: images -> tracks -> course observations.
+
+Per frame ``k`` (left image ``L_k``, right image ``R_k``):
+
+1. the tracks of frame ``k - 1`` are followed into ``L_k`` by Lucas-Kanade, keeping those that
+   come back within ``fb_threshold_px`` when tracked from ``L_k`` to ``L_(k-1)``;
+2. RANSAC on the fundamental matrix between ``L_(k-1)`` and ``L_k`` drops the ones that do not
+   fit one rigid motion (:mod:`visslam.frontend.ransac`);
+3. new Shi-Tomasi corners are detected in ``L_k`` away from the surviving tracks, up to the cap;
+4. every track (surviving and new) is matched into ``R_k`` afresh (:mod:`visslam.frontend.stereo`),
+   a surviving one starting at its previous disparity; a track without a right match ends
+   there (a column is one contiguous run), a corner without one is not started.
+
+The right point is matched in every frame rather than tracked in time: each stereo observation
+is then checked by the same rectification tests, independent of the previous one, and no drift
+of the right track can build up; the previous disparity as the starting point makes it as
+cheap and as robust as temporal tracking.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from visslam.frontend.detect import DetectParams, detect
+from visslam.frontend.flow import FlowParams, forward_backward
+from visslam.frontend.ransac import RansacParams, epipolar_inliers
+from visslam.frontend.stereo import StereoParams, match_right
+from visslam.frontend.tracks import (FrameObservations, TrackState, advance, check_columns, frame_observations,
+                                     to_observations)
+from visslam.io.dataset import Observations
+
+
+@dataclass(frozen=True)
+class FrontendParams:
+    """Every setting of the front end (defaults and their reasons in docs/frontend.md).
+
+    Attributes
+    ----------
+    detect : DetectParams (cap, minimum distance, quality)
+    stereo : StereoParams (row check, disparity, back check, left-right flow)
+    flow : FlowParams of the temporal left-left tracking
+    fb_threshold_px : largest forward-backward round trip of a temporal track
+    ransac : RansacParams
+    """
+
+    detect: DetectParams = field(default_factory=DetectParams)
+    stereo: StereoParams = field(default_factory=StereoParams)
+    flow: FlowParams = field(default_factory=FlowParams)
+    fb_threshold_px: float = 0.5
+    ransac: RansacParams = field(default_factory=RansacParams)
+
+
+@dataclass(frozen=True)
+class FrameStats:
+    """What happened to the tracks in one frame.
+
+    Attributes
+    ----------
+    tracks : tracks observed in the frame (continued + new)
+    continued : tracks carried over from the previous frame
+    lost_flow : lost by the temporal flow or its forward-backward check
+    lost_ransac : rejected by RANSAC
+    lost_stereo : followed in the left image but without a right match (ended)
+    detected : new corners found; ``new`` of them got a right match and started a track
+    new : tracks started
+    model : RANSAC model used ("fundamental", "homography", "none"; "" on the first frame)
+    """
+
+    tracks: int
+    continued: int
+    lost_flow: int
+    lost_ransac: int
+    lost_stereo: int
+    detected: int
+    new: int
+    model: str = ""
+
+
+def _new_tracks(state: TrackState, keep_left: NDArray[np.bool_], left_pts: NDArray[np.float32],
+                left: NDArray[np.uint8], right: NDArray[np.uint8], params: FrontendParams
+                ) -> tuple[TrackState, int, int, int]:
+    """Detect around the kept tracks, match all into the right image, and advance the state.
+
+    Returns the new state, and the numbers lost in stereo, detected and started.
+    """
+    survivors = left_pts[keep_left]
+    corners = detect(left, survivors, params.detect)
+    pts = np.concatenate([survivors, corners]).astype(np.float32)
+    guess = np.concatenate([state.disparity_px[keep_left], np.zeros(corners.shape[0], np.float32)])
+    pts_right, ok = match_right(left, right, pts, guess, params.stereo)
+    S = survivors.shape[0]
+    keep = keep_left.copy()
+    keep[keep_left] = ok[:S]
+    right_all = np.zeros_like(left_pts)
+    right_all[keep_left] = pts_right[:S]
+    new_ok = ok[S:]
+    nxt = advance(state, keep, left_pts, right_all, corners[new_ok], pts_right[S:][new_ok])
+    return nxt, int(S - ok[:S].sum()), int(corners.shape[0]), int(new_ok.sum())
+
+
+def first_frame(left: NDArray[np.uint8], right: NDArray[np.uint8], params: FrontendParams
+                ) -> tuple[TrackState, FrameStats]:
+    """Start tracks in the first frame: detection and the right match.
+
+    Parameters
+    ----------
+    left, right : (H, W) uint8 rectified images
+    params : FrontendParams
+    """
+    empty = TrackState.empty()
+    state, _, detected, new = _new_tracks(empty, np.zeros(0, bool), np.zeros((0, 2), np.float32), left, right,
+                                          params)
+    return state, FrameStats(len(state), 0, 0, 0, 0, detected, new)
+
+
+def step(state: TrackState, prev_left: NDArray[np.uint8], left: NDArray[np.uint8], right: NDArray[np.uint8],
+         params: FrontendParams) -> tuple[TrackState, FrameStats]:
+    """Follow ``state`` (tracks of the previous frame) into this frame and top it up.
+
+    Parameters
+    ----------
+    state : tracks after the previous frame
+    prev_left : (H, W) uint8 the previous left image
+    left, right : (H, W) uint8 this frame's rectified images
+    params : FrontendParams
+
+    Returns
+    -------
+    the tracks after this frame, and its FrameStats
+    """
+    moved, ok_flow, _ = forward_backward(prev_left, left, state.left, None, params.flow, params.fb_threshold_px)
+    idx = np.flatnonzero(ok_flow)
+    rs = epipolar_inliers(state.left[idx], moved[idx], params.ransac)
+    keep = np.zeros(len(state), bool)
+    keep[idx[rs.inliers]] = True
+    nxt, lost_stereo, detected, new = _new_tracks(state, keep, moved, left, right, params)
+    continued = int(keep.sum()) - lost_stereo
+    return nxt, FrameStats(len(nxt), continued, int(len(state) - ok_flow.sum()), int((~rs.inliers).sum()),
+                           lost_stereo, detected, new, rs.model)
+
+
+@dataclass(frozen=True)
+class FrontendResult:
+    """Tracks of a whole sequence.
+
+    Attributes
+    ----------
+    observations : Observations, frames 0..N-1 of the sequence, one column per track
+    stats : (N,) FrameStats
+    read_time_s : (N,) seconds spent getting each frame's images (I/O and decoding)
+    step_time_s : (N,) seconds of front-end work per frame
+    """
+
+    observations: Observations
+    stats: list[FrameStats]
+    read_time_s: NDArray[np.float64]
+    step_time_s: NDArray[np.float64]
+
+
+def track_sequence(pairs: Iterable[tuple[NDArray[np.uint8], NDArray[np.uint8]]], n_frames: int,
+                   params: FrontendParams | None = None,
+                   progress: Callable[[int], None] | None = None) -> FrontendResult:
+    """Run the front end over ``n_frames`` stereo pairs.
+
+    Parameters
+    ----------
+    pairs : yields ``(left, right)`` (H, W) uint8 images, frame 0 first (read lazily: its time
+        is reported separately from the front end's)
+    n_frames : number of pairs to take
+    params : FrontendParams (None: defaults)
+    progress : called with the number of frames done
+
+    Returns
+    -------
+    FrontendResult
+    """
+    params = params or FrontendParams()
+    frames: list[FrameObservations] = []
+    stats: list[FrameStats] = []
+    read_s = np.zeros(n_frames)
+    step_s = np.zeros(n_frames)
+    it = iter(pairs)
+    state = TrackState.empty()
+    prev_left: NDArray[np.uint8] | None = None
+    for k in range(n_frames):
+        t0 = time.perf_counter()
+        left, right = next(it)
+        t1 = time.perf_counter()
+        if prev_left is None:
+            state, st = first_frame(left, right, params)
+        else:
+            state, st = step(state, prev_left, left, right, params)
+        step_s[k] = time.perf_counter() - t1
+        read_s[k] = t1 - t0
+        frames.append(frame_observations(k, state))
+        stats.append(st)
+        prev_left = left
+        if progress is not None:
+            progress(k + 1)
+    obs = to_observations(frames, n_frames, state.next_column)
+    check_columns(obs)
+    return FrontendResult(obs, stats, read_s, step_s)
