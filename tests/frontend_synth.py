@@ -69,34 +69,84 @@ def write_folder(root: Path, pairs: list[tuple[NDArray[np.uint8], NDArray[np.uin
     return root
 
 
-def small_dataset(n_frames: int, fmt: str = "B", truth: bool = False, shape: tuple[int, int] = (240, 320)):
-    """A course dataset of ``n_frames`` whose camera fits ``shape`` images (one old track in it).
+FX_PX = 200.0  # focal length of small_dataset's camera
+BASELINE_M = 0.5
+DT_S = 0.1
 
-    With ``truth``, ground truth and noise parameters as a generator writes them.
+
+def plane_depth_m(disparity_px: float) -> float:
+    """Depth of the fronto-parallel plane that has ``disparity_px`` in small_dataset's rig."""
+    return FX_PX * BASELINE_M / disparity_px
+
+
+def small_dataset(n_frames: int, fmt: str = "B", truth: bool = False, shape: tuple[int, int] = (240, 320),
+                  disparity_px: float = 6.0, step_px: float = 2.0):
+    """A course dataset of ``n_frames`` that fits :func:`stereo_sequence` images of ``shape``: a plane
+    at the depth of ``disparity_px``, the rig moving to the right by ``step_px`` of image motion per
+    frame (IMU x forward, y left, z up; the camera looks along x). Its old features are one track.
+
+    With ``truth``, ground truth (poses, twists, landmarks, outlier flags) and noise parameters as a
+    generator writes them.
     """
     from visslam.core import se3
     from visslam.core.stereo import StereoCamera
     from visslam.io.dataset import Dataset, GroundTruth, NoiseParams, Observations, frozen_array
 
     H, W = shape
-    K = np.array([[200.0, 0.0, (W - 1) / 2], [0.0, 200.0, (H - 1) / 2], [0.0, 0.0, 1.0]])
-    # camera looking along the IMU's x axis (x forward, y left, z up -> optical x right, y down, z forward)
-    imu_T_cam = np.eye(4)
+    K = np.array([[FX_PX, 0.0, (W - 1) / 2], [0.0, FX_PX, (H - 1) / 2], [0.0, 0.0, 1.0]])
+    imu_T_cam = np.eye(4)  # optical x right, y down, z forward in the IMU's x forward, y left, z up
     imu_T_cam[:3, :3] = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-    t = 1.0e9 + 0.1 * np.arange(n_frames)
-    v = np.tile([0.0, -1.0, 0.0], (n_frames, 1))  # sideways (to the right)
+    t = 1.0e9 + DT_S * np.arange(n_frames)
+    speed = step_px * plane_depth_m(disparity_px) / FX_PX / DT_S
+    v = np.tile([0.0, -speed, 0.0], (n_frames, 1))  # to the right
     w = np.zeros((n_frames, 3))
     old = Observations.from_arrays([0, 1], [0, 0], [[10.0, 10.0, 5.0, 10.0]] * 2, n_frames, 1)
     gt = noise = None
     if truth:
-        T = np.stack([se3.exp(np.array([0.0, -0.1 * k, 0.0, 0.0, 0.0, 0.0])) for k in range(n_frames)])
+        T = np.stack([se3.exp(np.array([0.0, -speed * DT_S * k, 0.0, 0.0, 0.0, 0.0])) for k in range(n_frames)])
         gt = GroundTruth(world_T_imu=frozen_array(T), m_world=frozen_array([[20.0, 1.0, 0.0]]),
                          linear_velocity_imu=frozen_array(v), angular_velocity_imu=frozen_array(w),
                          outlier=frozen_array([False, True], np.bool_))
-        noise = NoiseParams(sigma_linear_velocity=frozen_array([0.1] * 3), sigma_angular_velocity=frozen_array([0.01] * 3),
+        noise = NoiseParams(sigma_linear_velocity=frozen_array([0.1] * 3),
+                            sigma_angular_velocity=frozen_array([0.01] * 3),
                             sigma_pixel=frozen_array([0.5] * 4), outlier_fraction=0.5)
     return Dataset(timestamps_s=frozen_array(t), linear_velocity_imu=frozen_array(v),
                    angular_velocity_imu=frozen_array(w),
-                   camera=StereoCamera(K=frozen_array(K), baseline_m=0.5, imu_T_cam=frozen_array(imu_T_cam)),
+                   camera=StereoCamera(K=frozen_array(K), baseline_m=BASELINE_M, imu_T_cam=frozen_array(imu_T_cam)),
                    observations=old, format=fmt, ground_truth=gt, noise=noise,
                    scenario_toml="# test" if truth else None, seed=7 if truth else None)
+
+
+def write_depth(root: Path, n_frames: int, shape: tuple[int, int], depth_m: float, first: int = 0) -> None:
+    """``depth/NNNNNN.npz`` of a fronto-parallel plane at ``depth_m`` (the render layout)."""
+    (root / "depth").mkdir(parents=True, exist_ok=True)
+    for k in range(first, first + n_frames):
+        np.savez_compressed(root / "depth" / f"{k:06d}.npz", depth_m=np.full(shape, depth_m, np.float32))
+
+
+def driving_sequence(shape: tuple[int, int], seed: int, n_frames: int, speed: float = 0.01
+                     ) -> list[tuple[NDArray[np.uint8], NDArray[np.uint8]]]:
+    """A KITTI-sized stand-in for benchmarks (not for accuracy): the texture zooms about the
+    principal point (forward motion) and the right image is shifted by a ground-plane-like
+    disparity (a few px above the horizon, growing to 60 px at the bottom row)."""
+    H, W = shape
+    big = shifted(spectrum((2 * H, 2 * W), seed, blur_px=2.0))
+    cx, cy = (W - 1) / 2, (H - 1) / 2
+    u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+    disparity = 3.0 + 57.0 * np.clip((v - cy) / (H - 1 - cy), 0, 1)
+    out = []
+    for k in range(n_frames):
+        s = 1.0 / (1.0 + speed * k)
+        mx = (cx + (u - cx) * s + W / 2).astype(np.float32)
+        my = (cy + (v - cy) * s + H / 2).astype(np.float32)
+        left = cv2.remap(big, mx, my, cv2.INTER_LINEAR)
+        right = cv2.remap(big, mx + (disparity * s).astype(np.float32), my, cv2.INTER_LINEAR)
+        out.append((left, right))
+    return out
+
+
+if __name__ == "__main__":  # python tests/frontend_synth.py DIR N: benchmark images, 1241 x 376
+    import sys
+
+    root, n = Path(sys.argv[1]), int(sys.argv[2])
+    write_folder(root, driving_sequence((376, 1241), 0, n))

@@ -134,18 +134,19 @@ def _percentiles(ms: np.ndarray) -> str:
     return f"median {np.median(ms):6.2f}  p90 {np.percentile(ms, 90):6.2f}  max {np.max(ms):7.2f}"
 
 
-def bench_lines(result, threads: int, load_before: tuple[float, float, float], shape: tuple[int, int]) -> list[str]:
-    """The ``--bench`` table: ms per frame without and with reading the images."""
-    read = 1e3 * result.read_time_s
+def bench_lines(result, read_s: np.ndarray, threads: int, load_before: tuple[float, float, float],
+                shape: tuple[int, int]) -> list[str]:
+    """The ``--bench`` table: ms per frame of the front end, of reading, and of both (wall clock)."""
     work = 1e3 * result.step_time_s
+    wall = work + 1e3 * result.wait_time_s
     load_after = os.getloadavg()
     H, W = shape
     return [
         f"bench: {len(work)} frames of {W} x {H} px, cv2.setNumThreads({threads}), {os.cpu_count()} cores, "
         f"load average {load_before[0]:.2f} before, {load_after[0]:.2f} after (1 min)",
-        f"  front end (ms/frame)          {_percentiles(work)}",
-        f"  reading images (ms/frame)     {_percentiles(read)}",
-        f"  total with I/O (ms/frame)     {_percentiles(read + work)}",
+        f"  front end, images in memory   {_percentiles(work)}  ms/frame",
+        f"  reading one pair (PNG decode) {_percentiles(1e3 * read_s)}  ms/pair, in a reader thread",
+        f"  with I/O (wall clock)         {_percentiles(wall)}  ms/frame, {wall.sum() / 1e3:.2f} s in all",
     ]
 
 
@@ -166,9 +167,9 @@ def summary_lines(result, n_frames: int) -> list[str]:
         f"disparity median {s.disparity_median_px:.2f} px; |vL - vR| median {s.row_diff_median_px:.3f} px",
         f"tracks ended: {lost['lost_flow']} by the flow / forward-backward check, {lost['lost_ransac']} by RANSAC, "
         f"{lost['lost_stereo']} without a right match; RANSAC fell back on {fallback} of {len(models)} frame pairs",
-        f"time: front end median {1e3 * statistics.median(result.step_time_s):.2f} ms/frame, reading images "
-        f"median {1e3 * statistics.median(result.read_time_s):.2f} ms/frame, "
-        f"{float(result.step_time_s.sum() + result.read_time_s.sum()):.1f} s in all",
+        f"time: front end median {1e3 * statistics.median(result.step_time_s):.2f} ms/frame, with I/O median "
+        f"{1e3 * statistics.median(result.step_time_s + result.wait_time_s):.2f} ms/frame, "
+        f"{float(result.step_time_s.sum() + result.wait_time_s.sum()):.1f} s in all",
     ]
 
 
@@ -195,9 +196,12 @@ def handle(args: argparse.Namespace) -> int:
         print(f"visslam track: warning: {line}", file=sys.stderr)
     params = params_from_args(args)
 
+    read_s: list[float] = []
+
     def pairs():
-        for k in frames:
-            yield images.read_pair(folder, k, shape)
+        for pair, seconds in images.prefetch(lambda k: images.read_pair(folder, k, shape), frames):
+            read_s.append(seconds)
+            yield pair
 
     threads_before = cv2.getNumThreads()
     cv2.setNumThreads(args.threads)  # deliberate: see --threads
@@ -211,7 +215,7 @@ def handle(args: argparse.Namespace) -> int:
     if source != "all":
         lines.insert(0, f"frames {frames.start}..{frames.stop - 1} (from {source})")
     if args.bench:
-        lines += bench_lines(result, args.threads, load_before, shape)
+        lines += bench_lines(result, np.asarray(read_s), args.threads, load_before, shape)
     if args.out is not None:
         truth = None
         if folder.depth_dir is not None and dataset.ground_truth is not None:

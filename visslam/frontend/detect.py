@@ -20,13 +20,15 @@ class DetectParams:
     quality : corners weaker than ``quality`` times the strongest one are dropped
     block_size : window of the corner measure (px)
     border_px : no corner this close to the image edge (the flow window must fit)
+    candidate_factor : corners found per frame, in multiples of ``max_features`` (see :func:`candidates`)
     """
 
-    max_features: int = 300
+    max_features: int = 200
     min_distance_px: float = 15.0
     quality: float = 0.01
     block_size: int = 5
     border_px: int = 10
+    candidate_factor: int = 4
 
 
 def free_mask(shape: tuple[int, int], pts: NDArray[np.float32], radius_px: float, border_px: int) -> NDArray[np.uint8]:
@@ -41,25 +43,56 @@ def free_mask(shape: tuple[int, int], pts: NDArray[np.float32], radius_px: float
     return mask
 
 
-def detect(image: NDArray[np.uint8], existing: NDArray[np.float32], params: DetectParams) -> NDArray[np.float32]:
-    """New corners away from ``existing`` tracks, at most ``max_features - len(existing)``.
+def candidates(image: NDArray[np.uint8], params: DetectParams) -> NDArray[np.float32]:
+    """Shi-Tomasi corners of the whole image (inside the border), strongest first.
+
+    Up to ``candidate_factor * max_features`` of them, so that after the ones near existing
+    tracks are dropped (:func:`select`) the empty regions still have enough. Independent of the
+    tracks, so it can run while they are being followed into the frame.
 
     Parameters
     ----------
     image : (H, W) uint8 left image
-    existing : (P, 2) float32 positions of the tracks that continue into this frame
     params : DetectParams
 
     Returns
     -------
-    (Q, 2) float32 corners (integer pixel positions), strongest first (OpenCV's order)
+    (C, 2) float32 corners (integer pixel positions), strongest first (OpenCV's order)
     """
-    room = params.max_features - existing.shape[0]
-    if room <= 0:  # goodFeaturesToTrack reads maxCorners <= 0 as "no limit"
-        return np.zeros((0, 2), np.float32)
-    mask = free_mask(image.shape[:2], existing, params.min_distance_px, params.border_px)
-    corners = cv2.goodFeaturesToTrack(image, maxCorners=room, qualityLevel=params.quality,
-                                      minDistance=params.min_distance_px, mask=mask, blockSize=params.block_size)
+    mask = free_mask(image.shape[:2], np.zeros((0, 2), np.float32), 0.0, params.border_px)
+    corners = cv2.goodFeaturesToTrack(image, maxCorners=params.candidate_factor * params.max_features,
+                                      qualityLevel=params.quality, minDistance=params.min_distance_px, mask=mask,
+                                      blockSize=params.block_size)
     if corners is None:
         return np.zeros((0, 2), np.float32)
     return corners.reshape(-1, 2).astype(np.float32)
+
+
+def select(corners: NDArray[np.float32], existing: NDArray[np.float32], shape: tuple[int, int],
+           params: DetectParams) -> NDArray[np.float32]:
+    """The strongest ``corners`` farther than ``min_distance_px`` from every ``existing`` track,
+    at most ``max_features - len(existing)``.
+
+    Parameters
+    ----------
+    corners : (C, 2) float32 from :func:`candidates`, strongest first
+    existing : (P, 2) float32 positions of the tracks that continue into this frame
+    shape : (H, W) of the image
+    params : DetectParams
+
+    Returns
+    -------
+    (Q, 2) float32, strongest first
+    """
+    room = params.max_features - existing.shape[0]
+    if room <= 0 or corners.shape[0] == 0:
+        return np.zeros((0, 2), np.float32)
+    free = free_mask(shape, existing, params.min_distance_px, params.border_px)
+    col = np.rint(corners[:, 0]).astype(np.int64)
+    row = np.rint(corners[:, 1]).astype(np.int64)
+    return corners[free[row, col] > 0][:room]
+
+
+def detect(image: NDArray[np.uint8], existing: NDArray[np.float32], params: DetectParams) -> NDArray[np.float32]:
+    """New corners away from ``existing`` tracks: :func:`select` of :func:`candidates`."""
+    return select(candidates(image, params), existing, image.shape[:2], params)

@@ -26,7 +26,7 @@ class FlowParams:
     min_eigen : OpenCV's minimum eigenvalue threshold (textureless windows fail)
     """
 
-    window_px: int = 21
+    window_px: int = 15
     levels: int = 3
     iterations: int = 30
     epsilon_px: float = 0.01

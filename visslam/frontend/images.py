@@ -17,10 +17,14 @@ from __future__ import annotations
 
 import json
 import os
+import time
 import zipfile
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import cv2
 import numpy as np
@@ -36,6 +40,7 @@ LAYOUTS: tuple[tuple[str, str, str, int, bool], ...] = (
     ("KITTI raw image_00/image_01", "image_00/data", "image_01/data", 10, False),
     ("KITTI raw image_02/image_03", "image_02/data", "image_03/data", 10, True),
 )
+T = TypeVar("T")
 MANIFEST = "render.json"
 MANIFEST_FORMAT = "simgen-render/1"
 
@@ -241,3 +246,34 @@ def check_camera(path: Path, shape: tuple[int, int], K: NDArray[np.float64],
             if mK.shape != (3, 3) or not np.allclose(mK, K, rtol=1e-6, atol=1e-6):
                 raise ImageError(f"{MANIFEST}: 'K' differs from the dataset's K (images rendered for another camera)")
     return warnings
+
+
+def prefetch(read: Callable[[int], T], keys: Iterable[int], depth: int = 2) -> Iterator[tuple[T, float]]:
+    """``read(k)`` for each key in order, run ahead in a background thread (OpenCV's decoding
+    releases the GIL, so reading the next frame overlaps the work on this one).
+
+    Yields ``(read(k), seconds it took)``; an exception of ``read(k)`` is raised when frame ``k``
+    is reached, and stops the reading ahead.
+    """
+    def timed(k: int) -> tuple[T, float]:
+        t0 = time.perf_counter()
+        value = read(k)
+        return value, time.perf_counter() - t0
+
+    pending: deque[Future[tuple[T, float]]] = deque()
+    it = iter(keys)
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="visslam-read") as pool:
+        try:
+            for k in it:
+                pending.append(pool.submit(timed, k))
+                if len(pending) >= depth:
+                    break
+            while pending:
+                result = pending.popleft().result()
+                nxt = next(it, None)
+                if nxt is not None:
+                    pending.append(pool.submit(timed, nxt))
+                yield result
+        finally:
+            for f in pending:
+                f.cancel()

@@ -86,8 +86,8 @@ def tracked_dataset(dataset: Dataset, frames: range, observations: Observations,
     if noise is not None:
         if truth is not None and truth.sigma_pixel is not None:
             sigma, frac = truth.sigma_pixel, float(np.mean(truth.outlier)) if truth.outlier.size else 0.0
-            notes.append(f"noise_sigma_pixel {np.array2string(sigma, precision=3)} px measured against the depth "
-                         f"ground truth; outlier fraction {frac:.4f}")
+            notes.append(f"noise_sigma_pixel {', '.join(f'{x:.3g}' for x in sigma)} px measured against the depth "
+                         f"ground truth (inliers); outlier fraction {frac:.4f}")
         else:
             sigma, frac = np.full(4, DEFAULT_SIGMA_PIXEL), 0.0
             notes.append(f"noise_sigma_pixel set to the filter's default {DEFAULT_SIGMA_PIXEL:g} px for front-end "

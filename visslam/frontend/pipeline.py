@@ -21,12 +21,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable
+from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from visslam.frontend.detect import DetectParams, detect
+from visslam.frontend.detect import DetectParams, candidates, select
 from visslam.frontend.flow import FlowParams, forward_backward
 from visslam.frontend.ransac import RansacParams, epipolar_inliers
 from visslam.frontend.stereo import StereoParams, match_right
@@ -82,14 +83,15 @@ class FrameStats:
 
 
 def _new_tracks(state: TrackState, keep_left: NDArray[np.bool_], left_pts: NDArray[np.float32],
-                left: NDArray[np.uint8], right: NDArray[np.uint8], params: FrontendParams
-                ) -> tuple[TrackState, int, int, int]:
-    """Detect around the kept tracks, match all into the right image, and advance the state.
+                found: NDArray[np.float32], left: NDArray[np.uint8], right: NDArray[np.uint8],
+                params: FrontendParams) -> tuple[TrackState, int, int, int]:
+    """Pick new corners (of ``found``) around the kept tracks, match all into the right image,
+    and advance the state.
 
     Returns the new state, and the numbers lost in stereo, detected and started.
     """
     survivors = left_pts[keep_left]
-    corners = detect(left, survivors, params.detect)
+    corners = select(found, survivors, left.shape[:2], params.detect)
     pts = np.concatenate([survivors, corners]).astype(np.float32)
     guess = np.concatenate([state.disparity_px[keep_left], np.zeros(corners.shape[0], np.float32)])
     pts_right, ok = match_right(left, right, pts, guess, params.stereo)
@@ -113,13 +115,14 @@ def first_frame(left: NDArray[np.uint8], right: NDArray[np.uint8], params: Front
     params : FrontendParams
     """
     empty = TrackState.empty()
-    state, _, detected, new = _new_tracks(empty, np.zeros(0, bool), np.zeros((0, 2), np.float32), left, right,
-                                          params)
+    found = candidates(left, params.detect)
+    state, _, detected, new = _new_tracks(empty, np.zeros(0, bool), np.zeros((0, 2), np.float32), found, left,
+                                          right, params)
     return state, FrameStats(len(state), 0, 0, 0, 0, detected, new)
 
 
 def step(state: TrackState, prev_left: NDArray[np.uint8], left: NDArray[np.uint8], right: NDArray[np.uint8],
-         params: FrontendParams) -> tuple[TrackState, FrameStats]:
+         params: FrontendParams, executor: Executor | None = None) -> tuple[TrackState, FrameStats]:
     """Follow ``state`` (tracks of the previous frame) into this frame and top it up.
 
     Parameters
@@ -128,17 +131,21 @@ def step(state: TrackState, prev_left: NDArray[np.uint8], left: NDArray[np.uint8
     prev_left : (H, W) uint8 the previous left image
     left, right : (H, W) uint8 this frame's rectified images
     params : FrontendParams
+    executor : where to find the corner candidates of ``left`` while the tracks are followed
+        (None: in turn); the result is the same either way
 
     Returns
     -------
     the tracks after this frame, and its FrameStats
     """
+    pending = executor.submit(candidates, left, params.detect) if executor is not None else None
     moved, ok_flow, _ = forward_backward(prev_left, left, state.left, None, params.flow, params.fb_threshold_px)
     idx = np.flatnonzero(ok_flow)
     rs = epipolar_inliers(state.left[idx], moved[idx], params.ransac)
     keep = np.zeros(len(state), bool)
     keep[idx[rs.inliers]] = True
-    nxt, lost_stereo, detected, new = _new_tracks(state, keep, moved, left, right, params)
+    found = pending.result() if pending is not None else candidates(left, params.detect)
+    nxt, lost_stereo, detected, new = _new_tracks(state, keep, moved, found, left, right, params)
     continued = int(keep.sum()) - lost_stereo
     return nxt, FrameStats(len(nxt), continued, int(len(state) - ok_flow.sum()), int((~rs.inliers).sum()),
                            lost_stereo, detected, new, rs.model)
@@ -152,19 +159,20 @@ class FrontendResult:
     ----------
     observations : Observations, frames 0..N-1 of the sequence, one column per track
     stats : (N,) FrameStats
-    read_time_s : (N,) seconds spent getting each frame's images (I/O and decoding)
+    wait_time_s : (N,) seconds spent waiting for each frame's images (all of their reading, unless
+        they are read ahead: :func:`visslam.frontend.images.prefetch`)
     step_time_s : (N,) seconds of front-end work per frame
     """
 
     observations: Observations
     stats: list[FrameStats]
-    read_time_s: NDArray[np.float64]
+    wait_time_s: NDArray[np.float64]
     step_time_s: NDArray[np.float64]
 
 
 def track_sequence(pairs: Iterable[tuple[NDArray[np.uint8], NDArray[np.uint8]]], n_frames: int,
-                   params: FrontendParams | None = None,
-                   progress: Callable[[int], None] | None = None) -> FrontendResult:
+                   params: FrontendParams | None = None, progress: Callable[[int], None] | None = None,
+                   concurrent: bool = True) -> FrontendResult:
     """Run the front end over ``n_frames`` stereo pairs.
 
     Parameters
@@ -174,6 +182,8 @@ def track_sequence(pairs: Iterable[tuple[NDArray[np.uint8], NDArray[np.uint8]]],
     n_frames : number of pairs to take
     params : FrontendParams (None: defaults)
     progress : called with the number of frames done
+    concurrent : find corner candidates in a second thread while the tracks are followed
+        (OpenCV releases the GIL; identical results)
 
     Returns
     -------
@@ -182,26 +192,31 @@ def track_sequence(pairs: Iterable[tuple[NDArray[np.uint8], NDArray[np.uint8]]],
     params = params or FrontendParams()
     frames: list[FrameObservations] = []
     stats: list[FrameStats] = []
-    read_s = np.zeros(n_frames)
+    wait_s = np.zeros(n_frames)
     step_s = np.zeros(n_frames)
     it = iter(pairs)
     state = TrackState.empty()
     prev_left: NDArray[np.uint8] | None = None
-    for k in range(n_frames):
-        t0 = time.perf_counter()
-        left, right = next(it)
-        t1 = time.perf_counter()
-        if prev_left is None:
-            state, st = first_frame(left, right, params)
-        else:
-            state, st = step(state, prev_left, left, right, params)
-        step_s[k] = time.perf_counter() - t1
-        read_s[k] = t1 - t0
-        frames.append(frame_observations(k, state))
-        stats.append(st)
-        prev_left = left
-        if progress is not None:
-            progress(k + 1)
+    executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="visslam-detect") if concurrent else None
+    try:
+        for k in range(n_frames):
+            t0 = time.perf_counter()
+            left, right = next(it)
+            t1 = time.perf_counter()
+            if prev_left is None:
+                state, st = first_frame(left, right, params)
+            else:
+                state, st = step(state, prev_left, left, right, params, executor)
+            step_s[k] = time.perf_counter() - t1
+            wait_s[k] = t1 - t0
+            frames.append(frame_observations(k, state))
+            stats.append(st)
+            prev_left = left
+            if progress is not None:
+                progress(k + 1)
+    finally:
+        if executor is not None:
+            executor.shutdown(wait=True)
     obs = to_observations(frames, n_frames, state.next_column)
     check_columns(obs)
-    return FrontendResult(obs, stats, read_s, step_s)
+    return FrontendResult(obs, stats, wait_s, step_s)

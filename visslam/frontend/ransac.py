@@ -11,6 +11,12 @@ degenerate cases are handled without throwing good tracks away:
   them (it only loses power against outliers lying near the wrong epipolar line);
 - OpenCV finding no model: all kept.
 
+RANSAC's model comes from a minimal sample and is noisy: with forward motion (the epipole in
+the image) it kept mismatches tens of pixels off their true epipolar lines and dropped 5-15 %
+of good matches in the tests. So the model is refitted to its inliers by least squares (the
+8-point algorithm) and the inliers re-chosen by the symmetric epipolar distance, ``refits``
+times (a local optimisation step, as in LO-RANSAC).
+
 OpenCV's RANSAC seeds its own generator per call, so the result is deterministic.
 """
 
@@ -33,12 +39,14 @@ class RansacParams:
     confidence : RANSAC's probability of drawing at least one outlier-free sample
     min_points : below this many correspondences nothing is rejected
     min_motion_px : below this median displacement the pair counts as "no motion"
+    refits : least-squares refits of the fundamental matrix to its inliers
     """
 
     threshold_px: float = 1.0
     confidence: float = 0.999
     min_points: int = 15
     min_motion_px: float = 0.5
+    refits: int = 2
 
 
 @dataclass(frozen=True)
@@ -84,4 +92,35 @@ def epipolar_inliers(p0: NDArray[np.float32], p1: NDArray[np.float32], params: R
     F, mask = cv2.findFundamentalMat(a, b, cv2.FM_RANSAC, params.threshold_px, params.confidence)
     if F is None or mask is None or F.shape != (3, 3):
         return RansacResult(keep_all, "none", "no fundamental matrix found")
-    return RansacResult(mask.reshape(-1).astype(bool), "fundamental")
+    inliers = mask.reshape(-1).astype(bool)
+    for _ in range(params.refits):
+        if inliers.sum() < 8:
+            break
+        F_ls, _ = cv2.findFundamentalMat(a[inliers], b[inliers], cv2.FM_8POINT)
+        if F_ls is None or F_ls.shape != (3, 3):
+            break
+        refined = epipolar_distance(F_ls, a, b) <= params.threshold_px
+        if np.array_equal(refined, inliers):
+            break
+        inliers = refined
+    return RansacResult(inliers, "fundamental")
+
+
+def epipolar_distance(F: NDArray[np.float64], p0: NDArray[np.float32], p1: NDArray[np.float32]) -> NDArray[np.float64]:
+    """(P,) symmetric epipolar distance (px): the larger of ``p1``'s distance from the line
+    ``F p0`` and ``p0``'s distance from ``F' p1``.
+
+    Parameters
+    ----------
+    F : (3, 3) fundamental matrix with ``p1' F p0 = 0``
+    p0, p1 : (P, 2) pixel positions
+    """
+    h0 = np.column_stack([p0, np.ones(len(p0))]).astype(np.float64)
+    h1 = np.column_stack([p1, np.ones(len(p1))]).astype(np.float64)
+    line1 = h0 @ F.T  # in image 1
+    line0 = h1 @ F  # in image 0
+    algebraic = np.abs(np.sum(line1 * h1, axis=1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d1 = algebraic / np.linalg.norm(line1[:, :2], axis=1)
+        d0 = algebraic / np.linalg.norm(line0[:, :2], axis=1)
+    return np.nan_to_num(np.maximum(d0, d1), nan=np.inf)

@@ -1,0 +1,91 @@
+"""Front end on exactly shifted textures: disparity, temporal tracks, and the stereo checks."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from frontend_synth import shifted, spectrum, stereo_sequence
+from visslam.frontend.detect import DetectParams, detect
+from visslam.frontend.flow import FlowParams, forward_backward
+from visslam.frontend.pipeline import FrontendParams, track_sequence
+from visslam.frontend.stereo import StereoParams, match_right
+
+SHAPE = (240, 320)
+
+
+@pytest.mark.parametrize("disparity", [3.25, 7.6, 18.4])
+def test_fronto_parallel_plane_disparity_is_recovered(disparity):
+    spec = spectrum(SHAPE, seed=11)
+    left, right = shifted(spec), shifted(spec, du=disparity)
+    pts = detect(left, np.zeros((0, 2), np.float32), DetectParams())
+    assert len(pts) > 100
+    pts_right, ok = match_right(left, right, pts, None, StereoParams())
+    err = (pts[ok, 0] - pts_right[ok, 0]) - disparity
+    assert ok.mean() > 0.9  # only the ones whose match leaves the image fail
+    assert np.median(np.abs(err)) <= 0.1
+    assert np.mean(np.abs(err) <= 0.1) > 0.9
+    assert np.percentile(np.abs(pts_right[ok, 1] - pts[ok, 1]), 95) < 0.1  # the images have no row shift
+
+
+def test_stereo_refuses_a_row_shift_beyond_the_limit():
+    spec = spectrum(SHAPE, seed=12)
+    left = shifted(spec)
+    pts = detect(left, np.zeros((0, 2), np.float32), DetectParams())
+    for dv, accepted in ((0.6, True), (2.5, False)):
+        right = shifted(spec, du=5.0, dv=dv)
+        pts_right, ok = match_right(left, right, pts, None, StereoParams(max_row_diff_px=1.0))
+        assert (ok.mean() > 0.9) if accepted else (ok.mean() == 0.0), (dv, ok.mean())
+
+
+def test_stereo_refuses_negative_disparity():
+    spec = spectrum(SHAPE, seed=13)
+    left, right = shifted(spec), shifted(spec, du=-4.0)  # the right image shifted the wrong way
+    pts = detect(left, np.zeros((0, 2), np.float32), DetectParams())
+    _, ok = match_right(left, right, pts, None, StereoParams())
+    assert not ok.any()
+
+
+def test_back_check_keeps_true_matches_and_rejects_most_false_ones():
+    spec = spectrum(SHAPE, seed=14)
+    left = shifted(spec)
+    pts = detect(left, np.zeros((0, 2), np.float32), DetectParams())
+    _, ok_true, _ = forward_backward(left, shifted(spec, du=2.3, dv=-1.1), pts, None, FlowParams(), 0.5)
+    other = shifted(spectrum(SHAPE, seed=99))  # unrelated texture: no true match anywhere
+    _, ok, _ = forward_backward(left, other, pts, None, FlowParams(), threshold_px=0.5)
+    _, ok_loose, _ = forward_backward(left, other, pts, None, FlowParams(), threshold_px=1e9)
+    assert ok_true.mean() > 0.95
+    # LK alone "converges" for most points of the unrelated image; the round trip removes most
+    # of those (the rest return to a local minimum: RANSAC's job)
+    assert ok_loose.mean() > 0.5 and ok.mean() < 0.25 * ok_loose.mean()
+
+
+def test_sideways_translation_is_tracked_with_subpixel_error():
+    step = (1.7, 0.35)
+    pairs = stereo_sequence(SHAPE, seed=15, disparity_px=6.5, step_px=step, n_frames=8)
+    obs = track_sequence(pairs, len(pairs)).observations
+    errors = []
+    long_tracks = 0
+    for j in range(obs.n_landmarks):
+        m = obs.landmark == j
+        f, z = obs.frame[m], obs.z_px[m]
+        expected = z[0, :2] - np.outer(f - f[0], step)  # the texture slides by -step per frame
+        errors.append(z[:, :2] - expected)
+        long_tracks += len(f) == len(pairs)
+    e = np.abs(np.concatenate(errors))
+    assert long_tracks > 100  # most tracks live through all 8 frames
+    assert np.median(e) < 0.05 and np.percentile(e, 99) < 0.5
+    d = obs.z_px[:, 0] - obs.z_px[:, 2]
+    assert np.median(np.abs(d - 6.5)) <= 0.1
+
+
+def test_count_stays_near_the_cap_with_redetection():
+    pairs = stereo_sequence(SHAPE, seed=16, disparity_px=5.0, step_px=(6.0, 0.0), n_frames=8)  # fast: many leave
+    params = replace(FrontendParams(), detect=replace(DetectParams(), max_features=120))
+    res = track_sequence(pairs, len(pairs), params)
+    counts = res.observations.per_frame_counts()
+    assert counts.max() <= 120
+    assert counts.min() >= 0.9 * 120
+    assert sum(s.new for s in res.stats[1:]) > 0  # the ones leaving were replaced
