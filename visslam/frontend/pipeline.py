@@ -2,8 +2,9 @@
 
 Per frame ``k`` (left image ``L_k``, right image ``R_k``):
 
-1. the tracks of frame ``k - 1`` are followed into ``L_k`` by Lucas-Kanade, keeping those that
-   come back within ``fb_threshold_px`` when tracked from ``L_k`` to ``L_(k-1)``;
+1. the tracks of frame ``k - 1`` are followed into ``L_k`` by Lucas-Kanade, starting where their
+   previous image motion would take them, keeping those that come back within
+   ``fb_threshold_px`` when tracked from ``L_k`` to ``L_(k-1)``;
 2. RANSAC on the fundamental matrix between ``L_(k-1)`` and ``L_k`` drops the ones that do not
    fit one rigid motion (:mod:`visslam.frontend.ransac`);
 3. new Shi-Tomasi corners are detected in ``L_k`` away from the surviving tracks, up to the cap;
@@ -47,6 +48,8 @@ class FrontendParams:
     flow : FlowParams of the temporal left-left tracking
     fb_threshold_px : largest forward-backward round trip of a temporal track
     ransac : RansacParams
+    predict_motion : start the temporal search at the track's previous image motion
+        (constant image velocity) rather than where it was
     """
 
     detect: DetectParams = field(default_factory=DetectParams)
@@ -54,6 +57,7 @@ class FrontendParams:
     flow: FlowParams = field(default_factory=FlowParams)
     fb_threshold_px: float = 0.5
     ransac: RansacParams = field(default_factory=RansacParams)
+    predict_motion: bool = True
 
 
 @dataclass(frozen=True)
@@ -139,7 +143,8 @@ def step(state: TrackState, prev_left: NDArray[np.uint8], left: NDArray[np.uint8
     the tracks after this frame, and its FrameStats
     """
     pending = executor.submit(candidates, left, params.detect) if executor is not None else None
-    moved, ok_flow, _ = forward_backward(prev_left, left, state.left, None, params.flow, params.fb_threshold_px)
+    guess = state.predicted if params.predict_motion else None
+    moved, ok_flow, _ = forward_backward(prev_left, left, state.left, guess, params.flow, params.fb_threshold_px)
     idx = np.flatnonzero(ok_flow)
     rs = epipolar_inliers(state.left[idx], moved[idx], params.ransac)
     keep = np.zeros(len(state), bool)

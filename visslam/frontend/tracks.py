@@ -27,16 +27,25 @@ class TrackState:
     left : (T, 2) float32 ``(uL, vL)`` in the frame's left image
     right : (T, 2) float32 ``(uR, vR)`` in its right image
     next_column : the column the next new track gets
+    flow : (T, 2) float32 the left point's motion into this frame (0 for a new track): the
+        guess for the next frame, as image motion changes slowly from frame to frame
     """
 
     column: NDArray[np.int64]
     left: NDArray[np.float32]
     right: NDArray[np.float32]
     next_column: int = 0
+    flow: NDArray[np.float32] | None = None
 
     @classmethod
     def empty(cls) -> TrackState:
-        return cls(np.zeros(0, np.int64), np.zeros((0, 2), np.float32), np.zeros((0, 2), np.float32), 0)
+        return cls(np.zeros(0, np.int64), np.zeros((0, 2), np.float32), np.zeros((0, 2), np.float32), 0,
+                   np.zeros((0, 2), np.float32))
+
+    @property
+    def predicted(self) -> NDArray[np.float32]:
+        """(T, 2) where the left points are expected in the next frame (constant image motion)."""
+        return self.left if self.flow is None else (self.left + self.flow).astype(np.float32)
 
     def __len__(self) -> int:
         return int(self.column.shape[0])
@@ -60,10 +69,11 @@ def advance(state: TrackState, keep: NDArray[np.bool_], left: NDArray[np.float32
     """
     Q = new_left.shape[0]
     column = np.concatenate([state.column[keep], state.next_column + np.arange(Q, dtype=np.int64)])
+    flow = np.concatenate([left[keep] - state.left[keep], np.zeros((Q, 2), np.float32)])
     return TrackState(column=column,
                       left=np.concatenate([left[keep], new_left]).astype(np.float32),
                       right=np.concatenate([right[keep], new_right]).astype(np.float32),
-                      next_column=state.next_column + Q)
+                      next_column=state.next_column + Q, flow=flow.astype(np.float32))
 
 
 @dataclass(frozen=True)
