@@ -12,6 +12,7 @@ import os
 import statistics
 import sys
 import tempfile
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -134,19 +135,22 @@ def _percentiles(ms: np.ndarray) -> str:
     return f"median {np.median(ms):6.2f}  p90 {np.percentile(ms, 90):6.2f}  max {np.max(ms):7.2f}"
 
 
-def bench_lines(result, read_s: np.ndarray, threads: int, load_before: tuple[float, float, float],
+def bench_lines(result, read_s: np.ndarray, cpu_s: float, threads: int, load_before: tuple[float, float, float],
                 shape: tuple[int, int]) -> list[str]:
-    """The ``--bench`` table: ms per frame of the front end, of reading, and of both (wall clock)."""
+    """The ``--bench`` table: ms per frame of the front end, of reading, and of both (wall clock),
+    and the CPU time of all threads (what a frame costs whatever else the machine runs)."""
     work = 1e3 * result.step_time_s
     wall = work + 1e3 * result.wait_time_s
     load_after = os.getloadavg()
     H, W = shape
+    n = len(work)
     return [
-        f"bench: {len(work)} frames of {W} x {H} px, cv2.setNumThreads({threads}), {os.cpu_count()} cores, "
+        f"bench: {n} frames of {W} x {H} px, cv2.setNumThreads({threads}), {os.cpu_count()} cores, "
         f"load average {load_before[0]:.2f} before, {load_after[0]:.2f} after (1 min)",
         f"  front end, images in memory   {_percentiles(work)}  ms/frame",
         f"  reading one pair (PNG decode) {_percentiles(1e3 * read_s)}  ms/pair, in a reader thread",
         f"  with I/O (wall clock)         {_percentiles(wall)}  ms/frame, {wall.sum() / 1e3:.2f} s in all",
+        f"  CPU time, all threads, with I/O  {1e3 * cpu_s / max(n, 1):.2f} ms/frame (mean)",
     ]
 
 
@@ -206,16 +210,18 @@ def handle(args: argparse.Namespace) -> int:
     threads_before = cv2.getNumThreads()
     cv2.setNumThreads(args.threads)  # deliberate: see --threads
     load_before = os.getloadavg()
+    cpu0 = time.process_time()
     try:
         with Progress(len(frames), "track", enabled=not args.quiet) as bar:
             result = track_sequence(pairs(), len(frames), params, progress=bar.update)
     finally:
         cv2.setNumThreads(threads_before)
+    cpu_s = time.process_time() - cpu0
     lines = summary_lines(result, len(frames))
     if source != "all":
         lines.insert(0, f"frames {frames.start}..{frames.stop - 1} (from {source})")
     if args.bench:
-        lines += bench_lines(result, np.asarray(read_s), args.threads, load_before, shape)
+        lines += bench_lines(result, np.asarray(read_s), cpu_s, args.threads, load_before, shape)
     if args.out is not None:
         truth = None
         if folder.depth_dir is not None and dataset.ground_truth is not None:
