@@ -89,3 +89,36 @@ def test_count_stays_near_the_cap_with_redetection():
     assert counts.max() <= 120
     assert counts.min() >= 0.9 * 120
     assert sum(s.new for s in res.stats[1:]) > 0  # the ones leaving were replaced
+
+
+def test_threads_do_not_change_the_result():
+    pairs = stereo_sequence(SHAPE, seed=17, disparity_px=5.0, step_px=(3.0, -1.0), n_frames=6)
+    a = track_sequence(pairs, len(pairs), concurrent=True).observations
+    b = track_sequence(pairs, len(pairs), concurrent=False).observations
+    assert np.array_equal(a.z_px, b.z_px) and np.array_equal(a.landmark, b.landmark)
+
+
+def test_a_still_camera_keeps_its_tracks():
+    pairs = stereo_sequence(SHAPE, seed=18, disparity_px=5.0, step_px=(0.0, 0.0), n_frames=5)
+    res = track_sequence(pairs, len(pairs))
+    assert {s.model for s in res.stats[1:]} == {"homography"}  # no motion: F is undefined
+    assert sum(s.lost_ransac for s in res.stats) == 0
+    assert res.observations.n_landmarks == res.stats[0].new  # nothing lost, nothing new
+
+
+def test_prefetch_keeps_order_and_raises_at_the_failing_frame():
+    from visslam.errors import ImageError
+    from visslam.frontend.images import prefetch
+
+    def read(k: int) -> int:
+        if k == 3:
+            raise ImageError(f"frame {k}")
+        return 10 * k
+
+    got = []
+    with pytest.raises(ImageError, match="frame 3"):
+        for value, seconds in prefetch(read, range(6)):
+            got.append(value)
+            assert seconds >= 0
+    assert got == [0, 10, 20]
+    assert [v for v, _ in prefetch(read, range(3))] == [0, 10, 20]
