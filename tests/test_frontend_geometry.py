@@ -85,9 +85,10 @@ def test_count_stays_near_the_cap_with_redetection():
     pairs = stereo_sequence(SHAPE, seed=16, disparity_px=5.0, step_px=(6.0, 0.0), n_frames=8)  # fast: many leave
     params = replace(FrontendParams(), detect=replace(DetectParams(), max_features=120))
     res = track_sequence(pairs, len(pairs), params)
-    counts = res.observations.per_frame_counts()
+    counts = np.array([s.tracks for s in res.stats])  # tracks alive per frame (short ones included)
     assert counts.max() <= 120
     assert counts.min() >= 0.9 * 120
+    assert res.observations.per_frame_counts().max() <= 120
     assert sum(s.new for s in res.stats[1:]) > 0  # the ones leaving were replaced
 
 

@@ -3,6 +3,8 @@ and the statistics of features arrays."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -11,7 +13,9 @@ from hypothesis import strategies as st
 from frontend_synth import stereo_sequence
 from visslam.frontend.pipeline import track_sequence
 from visslam.frontend.stats import feature_stats
-from visslam.frontend.tracks import TrackState, advance, check_columns, frame_observations, to_observations
+from visslam.frontend.pipeline import FrontendParams
+from visslam.frontend.tracks import (TrackState, advance, check_columns, drop_short, frame_observations,
+                                     to_observations)
 from visslam.io.dataset import Observations
 
 
@@ -66,6 +70,29 @@ def test_pipeline_columns_follow_the_course_layout():
     assert contiguous and np.all(np.diff(first) >= 0)
     assert first.max() > 0  # tracks started after the first frame too
     assert np.all((dense == -1.0).all(axis=0) | (dense != -1.0).all(axis=0))
+
+
+def test_short_tracks_are_left_out_and_the_rest_renumbered_in_order():
+    # columns: 0 frames 0-3, 1 frame 1, 2 frames 1-3, 3 frames 2-3
+    runs = [(0, 1, 2, 3), (1,), (1, 2, 3), (2, 3)]
+    frame = [k for r in runs for k in r]
+    column = [j for j, r in enumerate(runs) for _ in r]
+    z = np.array([[100.0 + j, 10.0 * k, 90.0 + j, 10.0 * k] for j, k in zip(column, frame)])
+    obs = Observations.from_arrays(frame, column, z, 4, 4)
+    out = drop_short(obs, 3)
+    check_columns(out)
+    assert out.n_landmarks == 2 and out.track_lengths().tolist() == [4, 3]
+    assert sorted(set(out.z_px[:, 0].tolist())) == [100.0, 102.0]  # columns 0 and 2, in that order
+    assert drop_short(obs, 1).n_landmarks == 4
+
+
+def test_pipeline_output_has_no_track_shorter_than_the_minimum():
+    pairs = stereo_sequence((240, 320), seed=22, disparity_px=5.0, step_px=(7.0, 1.0), n_frames=8)
+    res = track_sequence(pairs, len(pairs))
+    assert res.observations.track_lengths().min() >= FrontendParams().min_track_length
+    assert res.n_short > 0  # the tracks started in the last frames are short
+    every = track_sequence(pairs, len(pairs), replace(FrontendParams(), min_track_length=1))
+    assert every.observations.n_landmarks == res.observations.n_landmarks + res.n_short
 
 
 def test_feature_stats_of_a_dense_array():

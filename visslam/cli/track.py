@@ -70,6 +70,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         f"(default {d.fb_threshold_px:g})")
     p.add_argument("--ransac-threshold", type=argtypes.positive_float, default=d.ransac.threshold_px, metavar="PX",
                    help=f"largest distance from the epipolar line (default {d.ransac.threshold_px:g})")
+    p.add_argument("--min-track-length", type=argtypes.positive_int, default=d.min_track_length, metavar="K",
+                   help="leave out tracks observed in fewer than K frames (default "
+                        f"{d.min_track_length}, as in the real course files; 1 keeps all)")
     p.add_argument("--threads", type=argtypes.positive_int, default=1, metavar="N",
                    help="OpenCV threads (cv2.setNumThreads; default 1: fastest on a shared 2-core machine, "
                         "see docs/frontend.md)")
@@ -89,7 +92,8 @@ def params_from_args(args: argparse.Namespace):
                                      quality=args.quality),
                    stereo=replace(d.stereo, max_row_diff_px=args.max_row_diff, back_threshold_px=args.fb_threshold),
                    fb_threshold_px=args.fb_threshold,
-                   ransac=replace(d.ransac, threshold_px=args.ransac_threshold))
+                   ransac=replace(d.ransac, threshold_px=args.ransac_threshold),
+                   min_track_length=args.min_track_length)
 
 
 def check_output(out: Path, dataset_path: Path) -> None:
@@ -171,6 +175,8 @@ def summary_lines(result, n_frames: int) -> list[str]:
         f"disparity median {s.disparity_median_px:.2f} px; |vL - vR| median {s.row_diff_median_px:.3f} px",
         f"tracks ended: {lost['lost_flow']} by the flow / forward-backward check, {lost['lost_ransac']} by RANSAC, "
         f"{lost['lost_stereo']} without a right match; RANSAC fell back on {fallback} of {len(models)} frame pairs",
+        f"left out: {result.n_short} tracks shorter than the minimum length ({result.n_short_observations} "
+        "observations)",
         f"time: front end median {1e3 * statistics.median(result.step_time_s):.2f} ms/frame, with I/O median "
         f"{1e3 * statistics.median(result.step_time_s + result.wait_time_s):.2f} ms/frame, "
         f"{float(result.step_time_s.sum() + result.wait_time_s.sum()):.1f} s in all",

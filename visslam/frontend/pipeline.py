@@ -12,6 +12,10 @@ Per frame ``k`` (left image ``L_k``, right image ``R_k``):
    a surviving one starting at its previous disparity; a track without a right match ends
    there (a column is one contiguous run), a corner without one is not started.
 
+At the end, tracks observed in fewer than ``min_track_length`` frames are left out (a landmark
+seen once or twice constrains almost nothing, and the real course files have none shorter
+than 3 frames).
+
 The right point is matched in every frame rather than tracked in time: each stereo observation
 is then checked by the same rectification tests, independent of the previous one, and no drift
 of the right track can build up; the previous disparity as the starting point makes it as
@@ -32,8 +36,8 @@ from visslam.frontend.detect import DetectParams, candidates, select
 from visslam.frontend.flow import FlowParams, forward_backward
 from visslam.frontend.ransac import RansacParams, epipolar_inliers
 from visslam.frontend.stereo import StereoParams, match_right
-from visslam.frontend.tracks import (FrameObservations, TrackState, advance, check_columns, frame_observations,
-                                     to_observations)
+from visslam.frontend.tracks import (FrameObservations, TrackState, advance, check_columns, drop_short,
+                                     frame_observations, to_observations)
 from visslam.io.dataset import Observations
 
 
@@ -50,6 +54,8 @@ class FrontendParams:
     ransac : RansacParams
     predict_motion : start the temporal search at the track's previous image motion
         (constant image velocity) rather than where it was
+    min_track_length : tracks observed in fewer frames are left out of the output (the real
+        course files have none shorter than 3)
     """
 
     detect: DetectParams = field(default_factory=DetectParams)
@@ -58,6 +64,7 @@ class FrontendParams:
     fb_threshold_px: float = 0.5
     ransac: RansacParams = field(default_factory=RansacParams)
     predict_motion: bool = True
+    min_track_length: int = 3
 
 
 @dataclass(frozen=True)
@@ -162,8 +169,10 @@ class FrontendResult:
 
     Attributes
     ----------
-    observations : Observations, frames 0..N-1 of the sequence, one column per track
-    stats : (N,) FrameStats
+    observations : Observations, frames 0..N-1 of the sequence, one column per track of at
+        least ``min_track_length`` frames
+    n_short : tracks left out for being shorter, and ``n_short_observations`` their observations
+    stats : (N,) FrameStats (of all tracks, the short ones too)
     wait_time_s : (N,) seconds spent waiting for each frame's images (all of their reading, unless
         they are read ahead: :func:`visslam.frontend.images.prefetch`)
     step_time_s : (N,) seconds of front-end work per frame
@@ -173,6 +182,8 @@ class FrontendResult:
     stats: list[FrameStats]
     wait_time_s: NDArray[np.float64]
     step_time_s: NDArray[np.float64]
+    n_short: int = 0
+    n_short_observations: int = 0
 
 
 def track_sequence(pairs: Iterable[tuple[NDArray[np.uint8], NDArray[np.uint8]]], n_frames: int,
@@ -222,6 +233,7 @@ def track_sequence(pairs: Iterable[tuple[NDArray[np.uint8], NDArray[np.uint8]]],
     finally:
         if executor is not None:
             executor.shutdown(wait=True)
-    obs = to_observations(frames, n_frames, state.next_column)
+    every = to_observations(frames, n_frames, state.next_column)
+    obs = drop_short(every, params.min_track_length)
     check_columns(obs)
-    return FrontendResult(obs, stats, wait_s, step_s)
+    return FrontendResult(obs, stats, wait_s, step_s, every.n_landmarks - obs.n_landmarks, len(every) - len(obs))

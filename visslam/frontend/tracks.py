@@ -103,6 +103,17 @@ def to_observations(frames: Sequence[FrameObservations], n_frames: int, n_column
     return Observations.from_arrays(frame, column, z, n_frames, n_columns)
 
 
+def drop_short(obs: Observations, min_length: int) -> Observations:
+    """``obs`` without the columns observed in fewer than ``min_length`` frames, the others
+    renumbered in their order (so still sorted by first frame)."""
+    length = obs.track_lengths()
+    kept = length >= min_length
+    new_column = np.cumsum(kept) - 1
+    rows = kept[obs.landmark]
+    return Observations.from_arrays(obs.frame[rows], new_column[obs.landmark[rows]], obs.z_px[rows], obs.n_frames,
+                                    int(kept.sum()))
+
+
 def check_columns(obs: Observations) -> None:
     """Raise ValueError unless every column is one contiguous run and columns are sorted by first frame
     (the course layout; a programming error here, never bad input)."""
