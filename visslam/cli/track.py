@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from visslam.cli import argtypes
-from visslam.errors import ConfigError
+from visslam.errors import ConfigError, ImageError
 
 
 def frame_range(text: str) -> tuple[int, int | None]:
@@ -200,6 +200,12 @@ def handle(args: argparse.Namespace) -> int:
     folder = images.open_folder(args.images)
     frames, source = resolve_frames(args.frames, dataset.n_frames, folder.manifest, args.file)
     images.check_files(folder, frames)
+    use_depth = folder.depth_dir is not None and dataset.ground_truth is not None
+    if use_depth:  # before the work, as the images
+        missing = [p for k in frames if not (p := folder.depth_path(k)).is_file()]
+        if missing:
+            raise ImageError(f"{missing[0]}: no such depth map ({len(missing)} missing for frames "
+                             f"{frames.start}..{frames.stop - 1}; remove depth/ to track without ground truth)")
     first_left, _ = images.read_pair(folder, frames.start)
     shape = first_left.shape
     for line in images.check_camera(folder.left_path(frames.start), shape, dataset.camera.K, folder.manifest):
@@ -230,7 +236,7 @@ def handle(args: argparse.Namespace) -> int:
         lines += bench_lines(result, np.asarray(read_s), cpu_s, args.threads, load_before, shape)
     if args.out is not None:
         truth = None
-        if folder.depth_dir is not None and dataset.ground_truth is not None:
+        if use_depth:
             from visslam.frontend.truth import depth_at_first, tracked_truth
 
             depth = depth_at_first(result.observations,
@@ -238,6 +244,8 @@ def handle(args: argparse.Namespace) -> int:
             truth = tracked_truth(result.observations, depth,
                                   dataset.ground_truth.world_T_imu[frames.start:frames.stop], dataset.camera)
         out_ds, notes = tracked_dataset(dataset, frames, result.observations, truth)
+        if folder.depth_dir is not None and dataset.ground_truth is None:
+            notes.append("depth maps not used: the dataset has no ground-truth poses to place them in the world")
         path = save_dataset(out_ds, args.out, format=dataset.format)
         lines += notes
         lines.append(f"wrote {path} (format {dataset.format}, {out_ds.n_frames} frames, {out_ds.n_landmarks} "
