@@ -230,3 +230,12 @@ def test_manifest_must_match_the_dataset(tmp_path, pairs, capsys):
     write_folder(img, [], manifest=manifest)
     one_line_error(capsys, ["track", str(ds_path), str(img), "-o", str(out)], "differs from the dataset's K")
     os.unlink(img / "render.json")
+
+
+def test_missing_depth_map_is_one_line_before_the_work(tmp_path, pairs, capsys):
+    ds_path, img = make_case(tmp_path, pairs, truth=True, depth=True)
+    victim = img / "depth" / "000003.npz"
+    victim.unlink()
+    one_line_error(capsys, ["track", str(ds_path), str(img), "-o", str(tmp_path / "out.npz")],
+                   f"{victim}: no such depth map")
+    assert leftovers(tmp_path) == []
