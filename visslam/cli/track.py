@@ -154,7 +154,8 @@ def bench_lines(result, read_s: np.ndarray, cpu_s: float, threads: int, load_bef
         f"  front end, images in memory   {_percentiles(work)}  ms/frame",
         f"  reading one pair (PNG decode) {_percentiles(1e3 * read_s)}  ms/pair, in a reader thread",
         f"  with I/O (wall clock)         {_percentiles(wall)}  ms/frame, {wall.sum() / 1e3:.2f} s in all",
-        f"  CPU time, all threads, with I/O  {1e3 * cpu_s / max(n, 1):.2f} ms/frame (mean)",
+        f"  CPU, main thread (front end)  {_percentiles(1e3 * result.step_cpu_s)}  ms/frame",
+        f"  CPU, all threads, with I/O    mean {1e3 * cpu_s / max(n, 1):6.2f}  ms/frame",
     ]
 
 

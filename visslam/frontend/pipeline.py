@@ -175,13 +175,16 @@ class FrontendResult:
     stats : (N,) FrameStats (of all tracks, the short ones too)
     wait_time_s : (N,) seconds spent waiting for each frame's images (all of their reading, unless
         they are read ahead: :func:`visslam.frontend.images.prefetch`)
-    step_time_s : (N,) seconds of front-end work per frame
+    step_time_s : (N,) seconds of front-end work per frame (wall clock)
+    step_cpu_s : (N,) CPU seconds of the calling thread in that work (what the frame costs on an
+        idle machine when the corner thread runs on another core)
     """
 
     observations: Observations
     stats: list[FrameStats]
     wait_time_s: NDArray[np.float64]
     step_time_s: NDArray[np.float64]
+    step_cpu_s: NDArray[np.float64]
     n_short: int = 0
     n_short_observations: int = 0
 
@@ -210,6 +213,7 @@ def track_sequence(pairs: Iterable[tuple[NDArray[np.uint8], NDArray[np.uint8]]],
     stats: list[FrameStats] = []
     wait_s = np.zeros(n_frames)
     step_s = np.zeros(n_frames)
+    cpu_s = np.zeros(n_frames)
     it = iter(pairs)
     state = TrackState.empty()
     prev_left: NDArray[np.uint8] | None = None
@@ -219,11 +223,13 @@ def track_sequence(pairs: Iterable[tuple[NDArray[np.uint8], NDArray[np.uint8]]],
             t0 = time.perf_counter()
             left, right = next(it)
             t1 = time.perf_counter()
+            c1 = time.thread_time()
             if prev_left is None:
                 state, st = first_frame(left, right, params)
             else:
                 state, st = step(state, prev_left, left, right, params, executor)
             step_s[k] = time.perf_counter() - t1
+            cpu_s[k] = time.thread_time() - c1
             wait_s[k] = t1 - t0
             frames.append(frame_observations(k, state))
             stats.append(st)
@@ -236,4 +242,4 @@ def track_sequence(pairs: Iterable[tuple[NDArray[np.uint8], NDArray[np.uint8]]],
     every = to_observations(frames, n_frames, state.next_column)
     obs = drop_short(every, params.min_track_length)
     check_columns(obs)
-    return FrontendResult(obs, stats, wait_s, step_s, every.n_landmarks - obs.n_landmarks, len(every) - len(obs))
+    return FrontendResult(obs, stats, wait_s, step_s, cpu_s, every.n_landmarks - obs.n_landmarks, len(every) - len(obs))
