@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from visslam.cli import argtypes
-from visslam.errors import ConfigError, ImageError
+from visslam.errors import ConfigError
 
 
 def frame_range(text: str) -> tuple[int, int | None]:
@@ -203,10 +203,7 @@ def handle(args: argparse.Namespace) -> int:
     images.check_files(folder, frames)
     use_depth = folder.depth_dir is not None and dataset.ground_truth is not None
     if use_depth:  # before the work, as the images
-        missing = [p for k in frames if not (p := folder.depth_path(k)).is_file()]
-        if missing:
-            raise ImageError(f"{missing[0]}: no such depth map ({len(missing)} missing for frames "
-                             f"{frames.start}..{frames.stop - 1}; remove depth/ to track without ground truth)")
+        images.check_depth_files(folder, frames)
     first_left, _ = images.read_pair(folder, frames.start)
     shape = first_left.shape
     for line in images.check_camera(folder.left_path(frames.start), shape, dataset.camera.K, folder.manifest):
@@ -224,10 +221,12 @@ def handle(args: argparse.Namespace) -> int:
     cv2.setNumThreads(args.threads)  # deliberate: see --threads
     load_before = os.getloadavg()
     cpu0 = time.process_time()
+    source_pairs = pairs()
     try:
         with Progress(len(frames), "track", enabled=not args.quiet) as bar:
-            result = track_sequence(pairs(), len(frames), params, progress=bar.update)
+            result = track_sequence(source_pairs, len(frames), params, progress=bar.update)
     finally:
+        source_pairs.close()  # stops the reading ahead at once on an error or Ctrl-C
         cv2.setNumThreads(threads_before)
     cpu_s = time.process_time() - cpu0
     lines = summary_lines(result, len(frames))

@@ -142,6 +142,20 @@ def check_files(folder: ImageFolder, frames: range) -> None:
         raise ImageError(f"{missing[0]}: no such image{more}{hint}")
 
 
+def check_depth_files(folder: ImageFolder, frames: range) -> None:
+    """Every frame in ``frames`` has its depth map (checked before any work).
+
+    Raises
+    ------
+    ImageError
+        naming the first missing file and how many are missing in all.
+    """
+    missing = [p for k in frames if (p := folder.depth_path(k)) is None or not p.is_file()]
+    if missing:
+        raise ImageError(f"{missing[0]}: no such depth map ({len(missing)} missing for frames "
+                         f"{frames.start}..{frames.stop - 1}; remove depth/ to track without ground truth)")
+
+
 def read_grey(path: Path, shape: tuple[int, int] | None = None) -> NDArray[np.uint8]:
     """An 8-bit grey image (colour is converted with OpenCV's BT.601 weights).
 
