@@ -56,14 +56,14 @@ def stereo_sequence(shape: tuple[int, int], seed: int, disparity_px: float, step
 
 def write_folder(root: Path, pairs: list[tuple[NDArray[np.uint8], NDArray[np.uint8]]], first: int = 0,
                  layout: tuple[str, str] = ("left", "right"), colour: bool = False,
-                 manifest: dict | None = None) -> Path:
+                 manifest: dict | None = None, digits: int = 6) -> Path:
     """Write ``pairs`` as frames ``first, first + 1, ...`` in a folder layout (``left``/``right`` or KITTI's)."""
     for name in layout:
         (root / name).mkdir(parents=True, exist_ok=True)
     for i, (left, right) in enumerate(pairs):
         for name, img in zip(layout, (left, right)):
             out = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if colour else img
-            cv2.imwrite(str(root / name / f"{first + i:06d}.png"), out)
+            cv2.imwrite(str(root / name / f"{first + i:0{digits}d}.png"), out)
     if manifest is not None:
         (root / "render.json").write_text(json.dumps(manifest))
     return root

@@ -41,9 +41,10 @@ def pairs():
 
 
 def make_case(root: Path, pairs, fmt: str = "B", truth: bool = False, depth: bool = False,
-              layout: tuple[str, str] = ("left", "right"), colour: bool = False) -> tuple[Path, Path]:
+              layout: tuple[str, str] = ("left", "right"), colour: bool = False, digits: int = 6
+              ) -> tuple[Path, Path]:
     ds_path = save_dataset(small_dataset(N, fmt, truth, SHAPE, DISPARITY, STEP), root / "ds.npz", format=fmt)
-    img = write_folder(root / "img", pairs, layout=layout, colour=colour)
+    img = write_folder(root / "img", pairs, layout=layout, colour=colour, digits=digits)
     if depth:
         write_depth(img, N, SHAPE, plane_depth_m(DISPARITY))
     return ds_path, img
@@ -115,9 +116,10 @@ def test_same_input_gives_identical_arrays(tmp_path, pairs):
             assert np.array_equal(a[k], b[k]), k
 
 
-@pytest.mark.parametrize("layout,colour", [(("image_0", "image_1"), False), (("image_2", "image_3"), True)])
-def test_kitti_layouts_are_read(tmp_path, pairs, capsys, layout, colour):
-    ds_path, img = make_case(tmp_path, pairs, layout=layout, colour=colour)
+@pytest.mark.parametrize("layout,colour,digits", [(("image_0", "image_1"), False, 6), (("image_2", "image_3"), True, 6),
+                                                  (("image_00/data", "image_01/data"), False, 10)])
+def test_kitti_layouts_are_read(tmp_path, pairs, capsys, layout, colour, digits):
+    ds_path, img = make_case(tmp_path, pairs, layout=layout, colour=colour, digits=digits)
     out = tmp_path / "out.npz"
     assert main(["track", str(ds_path), str(img), "-o", str(out), "-q"]) == 0
     reference = tmp_path / "ref"
