@@ -1,8 +1,8 @@
-"""``visslam track DATASET.npz IMAGES_DIR -o OUT.npz``: stereo images -> course-format feature tracks.
+"""visslam track DATASET.npz IMAGES_DIR -o OUT.npz: stereo images -> course-format feature tracks.
 
 Shi-Tomasi corners on the left image, the right match and temporal tracks by pyramidal
 Lucas-Kanade, RANSAC on the fundamental matrix between consecutive left frames; writes the
-dataset with its features replaced (docs/frontend.md). ``--bench`` prints per-frame timings.
+dataset with its features replaced (docs/frontend.md). --bench prints per-frame timings.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     d = FrontendParams()
     p = sub.add_parser("track", help="stereo front end: images -> course-format feature tracks (OpenCV)",
                        description=__doc__)
-    p.add_argument("file", help="course npz file whose frames the images show (format A or B)")
+    p.add_argument("file", metavar="DATASET.npz", help="course npz file whose frames the images show (format A or B)")
     p.add_argument("images", type=Path, metavar="IMAGES_DIR",
                    help="left/ + right/ (simgen render), or KITTI image_0/ + image_1/ or image_2/ + image_3/")
     p.add_argument("-o", "--out", "--output", dest="out", type=Path, default=None, metavar="OUT.npz",

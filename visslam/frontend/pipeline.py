@@ -221,7 +221,10 @@ def track_sequence(pairs: Iterable[tuple[NDArray[np.uint8], NDArray[np.uint8]]],
     try:
         for k in range(n_frames):
             t0 = time.perf_counter()
-            left, right = next(it)
+            try:
+                left, right = next(it)
+            except StopIteration:
+                raise ValueError(f"pairs ended after {k} of {n_frames} frames") from None
             t1 = time.perf_counter()
             c1 = time.thread_time()
             if prev_left is None:
