@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from visslam.filter.noise import DEFAULT_SIGMA_PIXEL
-from visslam.io.dataset import Dataset, GroundTruth, NoiseParams, Observations, frozen_array
+from visslam.io.dataset import Dataset, NoiseParams, Observations, frozen_array
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ degenerate cases are handled without throwing good tracks away:
 - OpenCV finding no model: all kept.
 
 RANSAC's model comes from a minimal sample and is noisy: with forward motion (the epipole in
-the image) it kept mismatches tens of pixels off their true epipolar lines and dropped 5-15 %
+the image) it kept mismatches tens of pixels off their true epipolar lines and dropped 5-13 %
 of good matches in the tests. So the model is refitted to its inliers by least squares (the
 8-point algorithm) and the inliers re-chosen by the symmetric epipolar distance, ``refits``
 times (a local optimisation step, as in LO-RANSAC).
