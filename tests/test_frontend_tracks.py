@@ -107,6 +107,8 @@ def test_feature_stats_of_a_dense_array():
     assert sorted(s.disparity_px.tolist()) == [2.0] * 3 + [4.0] * 3 + [6.0]
     assert s.row_diff_max_px == 0.5 and s.row_diff_median_px == 0.25
     assert s.summary()["length_median"] == 3 and s.nonpositive_disparity_fraction == 0.0
+    assert s.first_frame.tolist() == [0, 1, 3]
+    assert s.first_z_px[1].tolist() == [101.0, 50.0, 97.0, 50.25]  # column 1 at frame 1
     assert feature_stats(Observations.from_dense(F)).summary() == s.summary()
 
 

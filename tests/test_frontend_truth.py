@@ -6,7 +6,8 @@ import numpy as np
 
 from frontend_synth import small_dataset
 from visslam.core import stereo
-from visslam.frontend.truth import depth_at_first, first_observations, tracked_truth
+from visslam.frontend.stats import first_observations
+from visslam.frontend.truth import depth_at_first, tracked_truth
 from visslam.io.dataset import Observations
 
 

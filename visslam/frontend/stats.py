@@ -25,12 +25,16 @@ class FeatureStats:
     track_length : (M,) frames each column is observed in (columns never observed: 0)
     disparity_px : (P,) ``uL - uR`` of every observation
     row_diff_px : (P,) ``|vL - vR|`` of every observation
+    first_frame : (M,) frame of each column's first observation (-1 if never observed)
+    first_z_px : (M, 4) that observation ``[uL, vL, uR, vR]`` (the detection, for a front end)
     """
 
     per_frame: NDArray[np.int64]
     track_length: NDArray[np.int64]
     disparity_px: NDArray[np.float64]
     row_diff_px: NDArray[np.float64]
+    first_frame: NDArray[np.int64]
+    first_z_px: NDArray[np.float64]
 
     @property
     def n_frames(self) -> int:
@@ -123,5 +127,19 @@ def feature_stats(features: Observations | NDArray[np.float64]) -> FeatureStats:
             raise ValueError(f"features must have shape (4, M, N), got {a.shape}")
         obs = Observations.from_dense(a)
     z = obs.z_px
+    first, z0 = first_observations(obs)
     return FeatureStats(per_frame=obs.per_frame_counts(), track_length=obs.track_lengths(),
-                        disparity_px=z[:, 0] - z[:, 2], row_diff_px=np.abs(z[:, 1] - z[:, 3]))
+                        disparity_px=z[:, 0] - z[:, 2], row_diff_px=np.abs(z[:, 1] - z[:, 3]),
+                        first_frame=first, first_z_px=z0)
+
+
+def first_observations(obs: Observations) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """(M,) first frame and (M, 4) first observation of every column (columns never observed:
+    frame -1, zeros)."""
+    M = obs.n_landmarks
+    first = np.full(M, -1, np.int64)
+    z = np.zeros((M, 4))
+    # observations are sorted by frame: in a reversed pass the last write is the earliest
+    first[obs.landmark[::-1]] = obs.frame[::-1]
+    z[obs.landmark[::-1]] = obs.z_px[::-1]
+    return first, z

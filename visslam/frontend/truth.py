@@ -23,20 +23,10 @@ from numpy.typing import NDArray
 from visslam.core import stereo
 from visslam.core.stereo import StereoCamera
 from visslam.frontend.output import TrackedTruth
+from visslam.frontend.stats import first_observations
 from visslam.io.dataset import Observations
 
 DEFAULT_OUTLIER_PX = 3.0  # about 10 sigma of LK's error on textured images; mismatches are far beyond
-
-
-def first_observations(obs: Observations) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-    """(M,) first frame and (M, 4) first observation of every column (columns with none: frame -1)."""
-    M = obs.n_landmarks
-    first = np.full(M, -1, np.int64)
-    z = np.zeros((M, 4))
-    # observations are sorted by frame: the last write of a reversed pass is the earliest
-    first[obs.landmark[::-1]] = obs.frame[::-1]
-    z[obs.landmark[::-1]] = obs.z_px[::-1]
-    return first, z
 
 
 def depth_at_first(obs: Observations, depth_of_frame: Callable[[int], NDArray[np.float32]]) -> NDArray[np.float64]:
