@@ -145,8 +145,12 @@ def driving_sequence(shape: tuple[int, int], seed: int, n_frames: int, speed: fl
     return out
 
 
-if __name__ == "__main__":  # python tests/frontend_synth.py DIR N: benchmark images, 1241 x 376
+if __name__ == "__main__":  # python tests/frontend_synth.py DIR N: DIR/ds.npz + DIR/img/, 1241 x 376
     import sys
 
+    from visslam.io.npz import save_dataset
+
     root, n = Path(sys.argv[1]), int(sys.argv[2])
-    write_folder(root, driving_sequence((376, 1241), 0, n))
+    save_dataset(small_dataset(n, shape=(376, 1241)), root / "ds.npz")  # only K must fit the images
+    write_folder(root / "img", driving_sequence((376, 1241), 0, n))
+    print(f"wrote {root / 'ds.npz'} and {root / 'img'}: visslam track {root / 'ds.npz'} {root / 'img'} --bench")
