@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 from frontend_synth import shifted, spectrum, stereo_sequence
-from visslam.frontend.detect import DetectParams, detect
-from visslam.frontend.flow import FlowParams, forward_backward
-from visslam.frontend.pipeline import FrontendParams, track_sequence
-from visslam.frontend.stereo import StereoParams, match_right
+from visslam.frontend.detect import detect
+from visslam.frontend.flow import forward_backward
+from visslam.frontend.params import DetectParams, FlowParams, FrontendParams, StereoParams
+from visslam.frontend.pipeline import track_sequence
+from visslam.frontend.stereo import match_right
 
 SHAPE = (240, 320)
 

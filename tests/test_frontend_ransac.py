@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from visslam.frontend.ransac import RansacParams, epipolar_inliers
+from visslam.frontend.params import RansacParams
+from visslam.frontend.ransac import epipolar_inliers
 
 K = np.array([[500.0, 0.0, 319.5], [0.0, 500.0, 239.5], [0.0, 0.0, 1.0]])
 SIZE = np.array([640.0, 480.0])

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from frontend_synth import stereo_sequence
 from visslam.frontend.pipeline import track_sequence
 from visslam.frontend.stats import feature_stats
-from visslam.frontend.pipeline import FrontendParams
+from visslam.frontend.params import FrontendParams
 from visslam.frontend.tracks import (TrackState, advance, check_columns, drop_short, frame_observations,
                                      to_observations)
 from visslam.io.dataset import Observations

@@ -44,7 +44,7 @@ def unit_interval(text: str) -> float:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from visslam.frontend.pipeline import FrontendParams
+    from visslam.frontend.params import FrontendParams
 
     d = FrontendParams()
     p = sub.add_parser("track", help="stereo front end: images -> course-format feature tracks (OpenCV)",
@@ -85,7 +85,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def params_from_args(args: argparse.Namespace):
     """FrontendParams with the flags given."""
-    from visslam.frontend.pipeline import FrontendParams
+    from visslam.frontend.params import FrontendParams
 
     d = FrontendParams()
     return replace(d, detect=replace(d.detect, max_features=args.max_features, min_distance_px=args.min_distance,

@@ -2,6 +2,7 @@
 
 Modules, one job each:
 
+- ``params``: every setting and its default (no OpenCV import)
 - ``images``: image-folder layouts (``left/ right/``, KITTI), reading, clear errors
 - ``flow``: pyramidal Lucas-Kanade with a forward-backward check (OpenCV)
 - ``detect``: Shi-Tomasi corners outside a mask around existing tracks

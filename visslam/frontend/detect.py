@@ -2,33 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-
-@dataclass(frozen=True)
-class DetectParams:
-    """Corner detection settings.
-
-    Attributes
-    ----------
-    max_features : cap on tracks per frame (new corners fill up to it)
-    min_distance_px : least distance between corners, and the radius kept free around tracks
-    quality : corners weaker than ``quality`` times the strongest one are dropped
-    block_size : window of the corner measure (px)
-    border_px : no corner this close to the image edge (the flow window must fit)
-    candidate_factor : corners found per frame, in multiples of ``max_features`` (see :func:`candidates`)
-    """
-
-    max_features: int = 200
-    min_distance_px: float = 15.0
-    quality: float = 0.01
-    block_size: int = 5
-    border_px: int = 10
-    candidate_factor: int = 4
+from visslam.frontend.params import DetectParams
 
 
 def free_mask(shape: tuple[int, int], pts: NDArray[np.float32], radius_px: float, border_px: int) -> NDArray[np.uint8]:

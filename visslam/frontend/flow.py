@@ -6,31 +6,11 @@ the centre of pixel column ``i`` at ``u = i`` (OpenCV's convention and the cours
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-
-@dataclass(frozen=True)
-class FlowParams:
-    """Lucas-Kanade settings.
-
-    Attributes
-    ----------
-    window_px : side of the square integration window (odd)
-    levels : pyramid levels above the full image (displacements up to about
-        ``window_px / 2 * 2**levels`` px are found)
-    iterations, epsilon_px : stop after this many iterations or a step below ``epsilon_px``
-    min_eigen : OpenCV's minimum eigenvalue threshold (textureless windows fail)
-    """
-
-    window_px: int = 15
-    levels: int = 3
-    iterations: int = 30
-    epsilon_px: float = 0.01
-    min_eigen: float = 1e-4
+from visslam.frontend.params import FlowParams
 
 
 def lucas_kanade(prev: NDArray[np.uint8], nxt: NDArray[np.uint8], pts: NDArray[np.float32],

@@ -27,44 +27,19 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import Executor, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from visslam.frontend.detect import DetectParams, candidates, select
-from visslam.frontend.flow import FlowParams, forward_backward
-from visslam.frontend.ransac import RansacParams, epipolar_inliers
-from visslam.frontend.stereo import StereoParams, match_right
+from visslam.frontend.detect import candidates, select
+from visslam.frontend.flow import forward_backward
+from visslam.frontend.params import FrontendParams
+from visslam.frontend.ransac import epipolar_inliers
+from visslam.frontend.stereo import match_right
 from visslam.frontend.tracks import (FrameObservations, TrackState, advance, check_columns, drop_short,
                                      frame_observations, to_observations)
 from visslam.io.dataset import Observations
-
-
-@dataclass(frozen=True)
-class FrontendParams:
-    """Every setting of the front end (defaults and their reasons in docs/frontend.md).
-
-    Attributes
-    ----------
-    detect : DetectParams (cap, minimum distance, quality)
-    stereo : StereoParams (row check, disparity, back check, left-right flow)
-    flow : FlowParams of the temporal left-left tracking
-    fb_threshold_px : largest forward-backward round trip of a temporal track
-    ransac : RansacParams
-    predict_motion : start the temporal search at the track's previous image motion
-        (constant image velocity) rather than where it was
-    min_track_length : tracks observed in fewer frames are left out of the output (the real
-        course files have none shorter than 3)
-    """
-
-    detect: DetectParams = field(default_factory=DetectParams)
-    stereo: StereoParams = field(default_factory=StereoParams)
-    flow: FlowParams = field(default_factory=FlowParams)
-    fb_threshold_px: float = 0.5
-    ransac: RansacParams = field(default_factory=RansacParams)
-    predict_motion: bool = True
-    min_track_length: int = 3
 
 
 @dataclass(frozen=True)

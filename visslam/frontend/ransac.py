@@ -28,25 +28,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-
-@dataclass(frozen=True)
-class RansacParams:
-    """RANSAC settings.
-
-    Attributes
-    ----------
-    threshold_px : largest distance from the epipolar line (or homography transfer error) of an inlier
-    confidence : RANSAC's probability of drawing at least one outlier-free sample
-    min_points : below this many correspondences nothing is rejected
-    min_motion_px : below this median displacement the pair counts as "no motion"
-    refits : least-squares refits of the fundamental matrix to its inliers
-    """
-
-    threshold_px: float = 1.0
-    confidence: float = 0.999
-    min_points: int = 15
-    min_motion_px: float = 0.5
-    refits: int = 2
+from visslam.frontend.params import RansacParams
 
 
 @dataclass(frozen=True)

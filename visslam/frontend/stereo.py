@@ -9,31 +9,11 @@ texture and at occlusions, where only one direction converges to the same place)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import NDArray
 
-from visslam.frontend.flow import FlowParams, forward_backward
-
-
-@dataclass(frozen=True)
-class StereoParams:
-    """Checks of the right match.
-
-    Attributes
-    ----------
-    max_row_diff_px : largest ``|vL - vR|`` accepted
-    min_disparity_px : the disparity must be strictly greater than this
-    back_threshold_px : largest left-right-left round-trip distance
-    flow : FlowParams of the left-right search (more pyramid levels than in time: near
-        points have large disparities)
-    """
-
-    max_row_diff_px: float = 1.0
-    min_disparity_px: float = 0.0
-    back_threshold_px: float = 0.5
-    flow: FlowParams = FlowParams(levels=4)
+from visslam.frontend.flow import forward_backward
+from visslam.frontend.params import StereoParams
 
 
 def match_right(left: NDArray[np.uint8], right: NDArray[np.uint8], pts_left: NDArray[np.float32],
