@@ -37,3 +37,6 @@ def describe_os_error(exc: OSError) -> str:
     if exc.filename is not None:
         return f"{exc.filename}: {reason}"
     return reason
+
+class ImageError(VisslamError, ValueError):
+    """An image folder or image file is missing, unreadable or inconsistent (names the file)."""
