@@ -14,7 +14,7 @@ from pathlib import Path
 
 from visslam.cli import argtypes
 from visslam.cli.argtypes import positive_int
-from visslam.errors import ConfigError, VisslamError, describe_os_error
+from visslam.errors import ConfigError, VisslamError, describe_os_error, one_line
 from visslam.progress import Progress
 
 _SEED_MAX = 2**63 - 1  # seeds are stored as int64 in the file
@@ -148,7 +148,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.handler(args))
     except VisslamError as exc:
-        print(f"simgen {args.command}: error: {exc}", file=sys.stderr)
+        print(f"simgen {args.command}: error: {one_line(exc)}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # the reader went away (``| head``): stop quietly, as other tools do
         import os
@@ -156,7 +156,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except OSError as exc:
-        print(f"simgen {args.command}: error: {describe_os_error(exc)}", file=sys.stderr)
+        print(f"simgen {args.command}: error: {one_line(describe_os_error(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"simgen {args.command}: interrupted", file=sys.stderr)

@@ -18,12 +18,14 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
+from frontend_synth import small_dataset, stereo_sequence, write_folder
 from simgen.cli import build_parser as simgen_parser
 from simgen.cli import main as simgen_main
 from simgen.generate import generate
 from simgen.scenario import load_scenario, override
 from visslam.cli.main import build_parser as visslam_parser
 from visslam.cli.main import main as visslam_main
+from visslam.errors import one_line
 from visslam.io.npz import load_dataset, save_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,7 +66,12 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
     assert visslam_main(["run", str(data), "-q", "-o", str(d / "run"), "--fix-extrinsic", "none"]) == 0
     assert visslam_main(["montecarlo", str(scenario), "--runs", "2", "--mode", "predict", "--workers", "1", "-q",
                          "-o", str(d / "mc.npz")]) == 0
-    return {"data": data, "scenario": scenario, "run": d / "run", "mc": d / "mc.npz"}
+    bare = save_dataset(small_dataset(6, "B", False, (120, 160), 6.0, 2.0), d / "bare.npz")
+    img = write_folder(d / "img", stereo_sequence((120, 160), seed=31, disparity_px=6.0, step_px=(2.0, 0.0),
+                                                  n_frames=6))
+    assert visslam_main(["track", str(bare), str(img), "-o", str(d / "tracked.npz"), "-q"]) == 0
+    return {"data": data, "scenario": scenario, "run": d / "run", "mc": d / "mc.npz", "bare": bare, "img": img,
+            "tracked": d / "tracked.npz"}
 
 
 def _base(prog: str, cmd: str, inputs: dict[str, Path], work: Path) -> list[str]:
@@ -80,6 +87,9 @@ def _base(prog: str, cmd: str, inputs: dict[str, Path], work: Path) -> list[str]
         ("visslam", "montecarlo"): [scenario, "--runs", "2", "--mode", "predict", "--workers", "1", "-q",
                                     "-o", str(work / "mc.npz")],
         ("visslam", "compare"): [str(inputs["mc"])],
+        ("visslam", "track"): [str(inputs["bare"]), str(inputs["img"]), "-q", "-o", str(work / "tracks.npz")],
+        ("visslam", "features"): [str(inputs["tracked"]), data, "--plots", str(work / "plots"),
+                                  "--images", str(inputs["img"])],
         ("visslam", "bench"): [data, "--repeats", "1", "--fix-extrinsic", "none"],
         ("simgen", "generate"): [scenario, "-q", "-o", str(work / "gen.npz")],
         ("simgen", "preview"): [scenario, "-o", str(work / "preview.png")],
@@ -169,7 +179,7 @@ def test_every_option_refuses_bad_values_in_one_line(inputs, tmp_path_factory, p
         assert errors[0].startswith(f"{prog} {cmd}: error:"), err
         others = [line for line in err.splitlines() if line not in errors and not line.startswith(("usage:", " "))]
         assert others == [], err  # besides argparse's usage, nothing but the one error line
-        names = set(_aliases(prog, cmd, flag)) | ({value.strip()} if value.strip() else set())
+        names = set(_aliases(prog, cmd, flag)) | ({one_line(value.strip())} if value.strip() else set())
         assert any(n in errors[0] for n in names) or _names_a_file_key(errors[0]), err
         assert _tree(work) == before, f"left behind: {_tree(work) - before}"
     else:

@@ -38,5 +38,13 @@ def describe_os_error(exc: OSError) -> str:
         return f"{exc.filename}: {reason}"
     return reason
 
+
 class ImageError(VisslamError, ValueError):
     """An image folder or image file is missing, unreadable or inconsistent (names the file)."""
+
+
+def one_line(text: object) -> str:
+    """``text`` with control characters (newlines, record separators, ...) escaped, so an error
+    that quotes a user's value stays on one line."""
+    s = str(text)
+    return s if s.isprintable() else "".join(c if c.isprintable() else repr(c)[1:-1] for c in s)

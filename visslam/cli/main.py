@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 
 from visslam import __version__
 from visslam.cli import argtypes
-from visslam.errors import VisslamError, describe_os_error
+from visslam.errors import VisslamError, describe_os_error, one_line
 
 EXIT_USAGE = 2  # bad input: a file, key, field or option
 
@@ -24,7 +24,7 @@ def _commands() -> list[Callable[[argparse._SubParsersAction], None]]:
 
     registrars = [info.register]
     # Optional commands register themselves when their modules exist.
-    for name in ("run", "smooth", "doctor", "eval", "montecarlo", "compare", "bench", "track"):
+    for name in ("run", "smooth", "doctor", "eval", "montecarlo", "compare", "bench", "track", "features"):
         try:
             module = __import__(f"visslam.cli.{name}", fromlist=["register"])
         except ModuleNotFoundError as exc:
@@ -63,7 +63,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.handler(args) or 0)
     except VisslamError as exc:
-        print(f"visslam {args.command}: error: {exc}", file=sys.stderr)
+        print(f"visslam {args.command}: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:  # the reader went away (``| head``): stop quietly, as other tools do
         import os
@@ -71,7 +71,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except OSError as exc:  # an output path the user named cannot be created or written
-        print(f"visslam {args.command}: error: {describe_os_error(exc)}", file=sys.stderr)
+        print(f"visslam {args.command}: error: {one_line(describe_os_error(exc))}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print(f"visslam {args.command}: interrupted", file=sys.stderr)
