@@ -1,9 +1,26 @@
 """Read and write the course's npz files (formats A and B) with validation.
 
-Reading streams the big ``features`` array out of the zip in row blocks and keeps only
-the observed entries, so a 13000-landmark file never needs its 1.3 GB dense copy.
+Reading streams the big ``features`` and ``gt_outlier`` arrays out of the zip in row
+blocks and keeps only the observed entries, so a 13000-landmark file never needs its
+1.3 GB dense copy; writing streams them the same way.
 Writing goes to a temporary file in the target folder and is renamed into place, so a
 crash never leaves a half-written file and never clobbers the old one.
+
+Observations come in one of two layouts. ``dense`` is the course's ``features``
+(4, M, N) array with -1 where unobserved (the real files); its size is M * N, and since
+the number of columns M grows with N it is quadratic in the length of a sequence (about
+1.6 TB at 100k KITTI-like frames). ``sparse`` (written by ``simgen`` for long sequences)
+stores only the observations, sorted by frame then column, with no duplicate pair:
+
+==============================  =========  ===========================================
+key                             shape      meaning
+==============================  =========  ===========================================
+``obs_frame``                   (P,)       int64, frame k of each observation
+``obs_column``                  (P,)       int64, landmark column j
+``obs_z``                       (4, P)     float64 ``uL, vL, uR, vR`` pixels
+``n_columns``                   ()         int64, M (columns may be unobserved)
+``gt_obs_outlier``              (P,)       bool, ground truth: a mismatch (not ``gt_outlier``)
+==============================  =========  ===========================================
 
 Extra keys of generated files (all loadable with ``allow_pickle=False``):
 
@@ -14,7 +31,7 @@ key                             shape      meaning
 ``gt_landmarks``                (3, M)     true landmark positions (world)
 ``gt_linear_velocity``          (3, N)     true body linear velocity (m/s)
 ``gt_angular_velocity``         (3, N)     true body angular velocity (rad/s)
-``gt_outlier``                  (M, N)     bool, observation replaced by a mismatch
+``gt_outlier``                  (M, N)     bool, observation replaced by a mismatch (dense)
 ``gt_bias_linear_velocity``     (3, N)     optional, bias added to linear_velocity
 ``gt_bias_angular_velocity``    (3, N)     optional, bias added to angular_velocity
 ``noise_sigma_linear_velocity`` (3,)       white noise sigma per sample (m/s)
@@ -32,9 +49,9 @@ import os
 import tokenize
 import zipfile
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import IO
+from typing import IO, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,6 +67,8 @@ FORMAT_KEYS: dict[str, dict[str, str]] = {
     "B": {"extrinsic": "imu_T_cam", "angular": "angular_velocity"},
     "A": {"extrinsic": "cam_T_imu", "angular": "rotational_velocity"},
 }
+Layout = Literal["dense", "sparse"]
+LAYOUTS: tuple[str, ...] = ("dense", "sparse")  # how observations are stored (see the module doc)
 _BLOCK_BYTES = 8 << 20  # features are streamed in blocks of about this size
 # What a damaged member can raise while it is read (corrupt deflate stream, an encrypted or
 # unknown-compression member, an unparsable or absurd npy header): all become one DatasetError.
@@ -136,6 +155,65 @@ class _Reader:
         if len(got) != len(want) or any(w != -1 and g != w for g, w in zip(got, want)):
             pretty = "(" + ", ".join("*" if w == -1 else str(w) for w in want) + ")"
             raise self.error(key, f"shape {tuple(got)}, expected {pretty}")
+
+    def observations(self, n_frames: int) -> Observations:
+        """The observations of either layout: dense ``features``, or sparse ``obs_*`` keys."""
+        if "features" not in self.keys and "obs_frame" in self.keys:
+            return self.sparse(n_frames)
+        return self.features(n_frames)  # "missing" names ``features`` when neither is there
+
+    def sparse(self, n_frames: int) -> Observations:
+        """Read and check the sparse layout (``obs_frame``, ``obs_column``, ``obs_z``, ``n_columns``)."""
+        M = int(self.array("n_columns", (), "i"))
+        if M < 0:
+            raise self.error("n_columns", f"must be >= 0, got {M}")
+        frame = self.array("obs_frame", (-1,), "i").astype(np.int64)
+        P = frame.shape[0]
+        column = self.array("obs_column", (P,), "i").astype(np.int64)
+        z = self.array("obs_z", (4, P))
+        for key, a, n in (("obs_frame", frame, n_frames), ("obs_column", column, M)):
+            bad = np.flatnonzero((a < 0) | (a >= n))
+            if bad.size:
+                raise self.error(key, f"row {bad[0]}: index {a[bad[0]]} outside [0, {n})")
+        if P > 1:
+            step = np.flatnonzero((np.diff(frame) < 0) | ((np.diff(frame) == 0) & (np.diff(column) <= 0)))
+            if step.size:
+                raise self.error("obs_column", f"row {step[0] + 1}: not sorted by frame then column, or a "
+                                 "repeated (frame, column) pair")
+        return Observations.from_arrays(frame, column, z.T, n_frames, M)
+
+    def outlier_flags(self, obs: Observations) -> NDArray[np.bool_]:
+        """(P,) ground-truth outlier flags aligned with ``obs``: ``gt_obs_outlier`` (sparse) or
+        the observed entries of ``gt_outlier`` (M, N), streamed in row blocks."""
+        if "gt_obs_outlier" in self.keys:
+            return self.array("gt_obs_outlier", (len(obs),), "b")
+        key, (M, N) = "gt_outlier", (obs.n_landmarks, obs.n_frames)
+        with self._open(key) as fh:
+            shape, fortran, dtype = self.header(fh, key)
+            self.check_shape(key, shape, (M, N))
+            if dtype != np.bool_:
+                raise self.error(key, f"dtype {dtype}, expected bool")
+            self.check_size(key, shape, dtype)
+            if fortran:  # rare: read it whole
+                return self.array(key, (M, N), "b")[obs.landmark, obs.frame]
+            order = np.argsort(obs.landmark, kind="stable")
+            lm, fr = obs.landmark[order], obs.frame[order]
+            out = np.zeros(len(obs), dtype=np.bool_)
+            rows = max(1, _BLOCK_BYTES // max(1, N))
+            try:
+                for j0 in range(0, M, rows):
+                    n = min(rows, M - j0)
+                    buf = fh.read(n * N)
+                    if len(buf) != n * N:
+                        raise self.error(key, "truncated data")
+                    block = np.frombuffer(buf, dtype=np.uint8).reshape(n, N)
+                    s, e = np.searchsorted(lm, [j0, j0 + n])
+                    out[order[s:e]] = block[lm[s:e] - j0, fr[s:e]] != 0
+            except DatasetError:
+                raise
+            except _READ_ERRORS as exc:
+                raise self.error(key, f"cannot be read ({type(exc).__name__}: {exc})") from None
+            return out
 
     def features(self, n_frames: int) -> Observations:
         """Stream ``features`` (4, M, N) into sparse observations."""
@@ -266,7 +344,7 @@ def _load(r: _Reader) -> Dataset:
                       "with det +1, last row [0, 0, 0, 1])")
     _check_magnitude(r, names["extrinsic"], ext[:3, 3], LIMITS["translation"], "m (translation)")
     imu_T_cam = ext if fmt == "B" else se3.inverse(ext)
-    obs = r.features(N)
+    obs = r.observations(N)
     return Dataset(
         timestamps_s=frozen_array(t),
         linear_velocity_imu=frozen_array(v.T),
@@ -299,7 +377,7 @@ def _load_ground_truth(r: _Reader, obs: Observations) -> GroundTruth | None:
     bad = [k for k in range(N) if not se3.is_rigid(T[k])]
     if bad:
         raise r.error("gt_world_T_imu", f"frame {bad[0]} is not a rigid transform")
-    outlier = r.array("gt_outlier", (M, N), "b")[obs.landmark, obs.frame]
+    outlier = r.outlier_flags(obs)
 
     def optional(key: str) -> NDArray | None:
         return frozen_array(r.array(key, (3, N)).T) if key in r.keys else None
@@ -337,19 +415,24 @@ def _load_noise(r: _Reader) -> NoiseParams | None:
 # ---------------------------------------------------------------- writing
 
 def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: DatasetFormat = "B",
-                 compresslevel: int = 1) -> Path:
+                 compresslevel: int = 1, layout: Layout = "dense") -> Path:
     """Write ``dataset`` as a course npz of ``format`` ("B" default, or "A") atomically.
 
-    The file holds exactly the real files' keys, shapes and dtypes, plus the documented
-    ground-truth and noise keys when the dataset has them. Returns the path written.
+    With ``layout="dense"`` the file holds exactly the real files' keys, shapes and dtypes
+    (``features`` (4, M, N)), plus the documented ground-truth and noise keys when the
+    dataset has them; ``layout="sparse"`` replaces ``features`` and ``gt_outlier`` by the
+    ``obs_*`` keys and ``gt_obs_outlier`` (size linear in the number of observations).
+    The dense arrays are streamed in row blocks, never held whole. Returns the path written.
     """
     if format not in FORMAT_KEYS:
         raise ValueError(f"format must be 'A' or 'B', got {format!r}")
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
     p = Path(path)
     names = FORMAT_KEYS[format]
     cam = dataset.camera
-    N = dataset.n_frames
-    arrays: dict[str, NDArray] = {
+    dense = layout == "dense"
+    members: dict[str, NDArray | Callable[[IO[bytes]], None]] = {
         "time_stamps": dataset.timestamps_s[None, :],
         "linear_velocity": dataset.linear_velocity_imu.T,
         names["angular"]: dataset.angular_velocity_imu.T,
@@ -360,57 +443,70 @@ def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: Dataset
     gt = dataset.ground_truth
     obs = dataset.observations
     if gt is not None:
-        outlier = np.zeros((obs.n_landmarks, N), dtype=np.bool_)
-        outlier[obs.landmark, obs.frame] = gt.outlier
-        arrays.update({
+        members.update({
             "gt_world_T_imu": np.moveaxis(gt.world_T_imu, 0, -1),
             "gt_landmarks": gt.m_world.T,
             "gt_linear_velocity": gt.linear_velocity_imu.T,
             "gt_angular_velocity": gt.angular_velocity_imu.T,
-            "gt_outlier": outlier,
         })
+        if dense:
+            members["gt_outlier"] = lambda fh: _write_dense(fh, obs, gt.outlier[:, None], False, np.bool_)
+        else:
+            members["gt_obs_outlier"] = gt.outlier
         if gt.bias_linear_velocity is not None:
-            arrays["gt_bias_linear_velocity"] = gt.bias_linear_velocity.T
+            members["gt_bias_linear_velocity"] = gt.bias_linear_velocity.T
         if gt.bias_angular_velocity is not None:
-            arrays["gt_bias_angular_velocity"] = gt.bias_angular_velocity.T
+            members["gt_bias_angular_velocity"] = gt.bias_angular_velocity.T
     if dataset.noise is not None:
         n = dataset.noise
-        arrays.update({
+        members.update({
             "noise_sigma_linear_velocity": n.sigma_linear_velocity,
             "noise_sigma_angular_velocity": n.sigma_angular_velocity,
             "noise_sigma_pixel": n.sigma_pixel,
             "noise_outlier_fraction": np.array(n.outlier_fraction, dtype=np.float64),
         })
     if dataset.scenario_toml is not None:
-        arrays["scenario_toml"] = np.array(dataset.scenario_toml, dtype=np.str_)
+        members["scenario_toml"] = np.array(dataset.scenario_toml, dtype=np.str_)
     if dataset.seed is not None:
-        arrays["seed"] = np.array(dataset.seed, dtype=np.int64)
+        members["seed"] = np.array(dataset.seed, dtype=np.int64)
+    if dense:
+        members["features"] = lambda fh: _write_dense(fh, obs, obs.z_px, -1.0, np.float64)
+    else:
+        members.update({
+            "obs_frame": obs.frame,
+            "obs_column": obs.landmark,
+            "obs_z": obs.z_px.T,
+            "n_columns": np.array(obs.n_landmarks, dtype=np.int64),
+        })
 
     def write(raw) -> None:
         with zipfile.ZipFile(raw, "w", zipfile.ZIP_DEFLATED, compresslevel=compresslevel) as zf:
-            for key, a in arrays.items():
+            for key, a in members.items():
                 with zf.open(key + ".npy", "w", force_zip64=True) as fh:
-                    # np.ascontiguousarray would turn 0-d arrays such as b into shape (1,)
-                    np.lib.format.write_array(fh, np.array(a, order="C"), allow_pickle=False)
-            with zf.open("features.npy", "w", force_zip64=True) as fh:
-                _write_features(fh, obs)
+                    if callable(a):
+                        a(fh)
+                    else:  # np.ascontiguousarray would turn 0-d arrays such as b into shape (1,)
+                        np.lib.format.write_array(fh, np.array(a, order="C"), allow_pickle=False)
 
     return atomic_write(p, write)
 
 
-def _write_features(fh: IO[bytes], obs: Observations) -> None:
-    """Stream the dense (4, M, N) array in landmark-row blocks, never holding all of it."""
-    M, N = obs.n_landmarks, obs.n_frames
+def _write_dense(fh: IO[bytes], obs: Observations, values: NDArray, fill: object, dtype: type) -> None:
+    """Stream the dense (C, M, N) array (C = ``values.shape[1]``, the leading axis dropped
+    when C = 1) with ``values`` (P, C) at the observed entries and ``fill`` elsewhere, in
+    landmark-row blocks, never holding all of it."""
+    M, N, C = obs.n_landmarks, obs.n_frames, values.shape[1]
+    itemsize = np.dtype(dtype).itemsize
     np.lib.format.write_array_header_1_0(
-        fh, {"descr": np.lib.format.dtype_to_descr(np.dtype(np.float64)),
-             "fortran_order": False, "shape": (4, M, N)})
+        fh, {"descr": np.lib.format.dtype_to_descr(np.dtype(dtype)),
+             "fortran_order": False, "shape": (C, M, N) if C > 1 else (M, N)})
     order = np.argsort(obs.landmark, kind="stable")
-    lm, fr, z = obs.landmark[order], obs.frame[order], obs.z_px[order]
-    rows = max(1, _BLOCK_BYTES // max(1, N * 8))
-    for c in range(4):
+    lm, fr, v = obs.landmark[order], obs.frame[order], values[order]
+    rows = max(1, _BLOCK_BYTES // max(1, N * itemsize))
+    for c in range(C):
         for j0 in range(0, M, rows):
             n = min(rows, M - j0)
             s, e = np.searchsorted(lm, [j0, j0 + n])
-            block = np.full((n, N), -1.0)
-            block[lm[s:e] - j0, fr[s:e]] = z[s:e, c]
+            block = np.full((n, N), fill, dtype=dtype)
+            block[lm[s:e] - j0, fr[s:e]] = v[s:e, c]
             fh.write(block.tobytes())
