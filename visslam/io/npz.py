@@ -470,7 +470,7 @@ def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: Dataset
     if dataset.seed is not None:
         members["seed"] = np.array(dataset.seed, dtype=np.int64)
     if dense:
-        members["features"] = lambda fh: _write_dense(fh, obs, obs.z_px, -1.0, np.float64)
+        members["features"] = lambda fh: _write_features(fh, obs)
     else:
         members.update({
             "obs_frame": obs.frame,
@@ -489,6 +489,11 @@ def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: Dataset
                         np.lib.format.write_array(fh, np.array(a, order="C"), allow_pickle=False)
 
     return atomic_write(p, write)
+
+
+def _write_features(fh: IO[bytes], obs: Observations) -> None:
+    """Stream the dense (4, M, N) ``features`` with -1 where unobserved."""
+    _write_dense(fh, obs, obs.z_px, -1.0, np.float64)
 
 
 def _write_dense(fh: IO[bytes], obs: Observations, values: NDArray, fill: object, dtype: type) -> None:
