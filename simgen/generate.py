@@ -15,9 +15,9 @@ from numpy.typing import NDArray
 
 from simgen import noise, trajectory
 from simgen.scenario import CameraConfig, Scenario
-from simgen.tracks import form_tracks
+from simgen.tracks import TrackFormer
 from simgen.twists import true_twists
-from simgen.visibility import visible_pairs
+from simgen.visibility import MAX_CANDIDATES_PER_BLOCK, visible_blocks
 from simgen.world import World, build_world
 from visslam.core.stereo import StereoCamera
 from visslam.io.dataset import Dataset, GroundTruth, NoiseParams, Observations, frozen_array
@@ -70,6 +70,51 @@ def ground_truth_motion(scenario: Scenario, rng: np.random.Generator) -> tuple[N
     return t_s, trajectory.poses(scenario.trajectory, t_s, rng)
 
 
+def observed_pairs(
+    scenario: Scenario,
+    camera: StereoCamera,
+    world_T_imu: NDArray,
+    world: World,
+    rng: np.random.Generator,
+    *,
+    max_candidates: int = MAX_CANDIDATES_PER_BLOCK,
+    progress: Callable[[float], None] | None = None,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]:
+    """Visible pairs turned into tracks block of frames by block, so only the kept
+    observations accumulate (never all visible pairs).
+
+    Returns
+    -------
+    frame, landmark : (Q,) int64 kept observations, sorted by frame then landmark
+    z_true : (Q, 4) their true pixels
+    column : (Q,) int64 their columns
+    """
+    cam_cfg = scenario.camera
+    former = TrackFormer(world.m_world.shape[0], scenario.tracks, rng)
+    parts = []
+    for k0, k1, f, j, z in visible_blocks(
+        camera,
+        world_T_imu,
+        world.m_world,
+        width=cam_cfg.width_px,
+        height=cam_cfg.height_px,
+        min_depth=cam_cfg.min_depth_m,
+        max_range=world.range_m,
+        min_disparity=cam_cfg.min_disparity_px,
+        mesh=world.mesh if scenario.landmarks.occlusion else None,
+        progress=progress,
+        max_candidates=max_candidates,
+    ):
+        keep, col = former.feed(f, j, k0, k1)
+        parts.append((f[keep], j[keep], z[keep], col))
+    return (
+        np.concatenate([p[0] for p in parts]),
+        np.concatenate([p[1] for p in parts]),
+        np.concatenate([p[2] for p in parts]).reshape(-1, 4),
+        np.concatenate([p[3] for p in parts]),
+    )
+
+
 def generate(
     scenario: Scenario,
     seed: int | None = None,
@@ -105,21 +150,10 @@ def generate(
         world_out.append(world)
     report(0.15)
     N = t_s.shape[0]
-    frame, landmark, z_true = visible_pairs(
-        camera,
-        world_T_imu,
-        world.m_world,
-        width=cam_cfg.width_px,
-        height=cam_cfg.height_px,
-        min_depth=cam_cfg.min_depth_m,
-        max_range=world.range_m,
-        min_disparity=cam_cfg.min_disparity_px,
-        mesh=world.mesh if scenario.landmarks.occlusion else None,
-        progress=lambda f: report(0.15 + 0.4 * f),
+    frame, landmark, z_true, column = observed_pairs(
+        scenario, camera, world_T_imu, world, rng["tracks"], progress=lambda f: report(0.15 + 0.6 * f)
     )
     report(0.75)
-    keep, column = form_tracks(frame, landmark, N, world.m_world.shape[0], scenario.tracks, rng["tracks"])
-    frame, landmark, z_true = frame[keep], landmark[keep], z_true[keep]
     n_cols = int(column.max()) + 1 if column.size else 0
     col_landmark = np.zeros(n_cols, dtype=np.int64)
     col_landmark[column] = landmark

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 from simgen.errors import ScenarioError
 from simgen.scenario import LandmarksConfig, Scenario
@@ -61,15 +62,26 @@ def _unit(v: NDArray) -> NDArray:
 
 def _frames_along(path: NDArray, s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     """Point (n, 3), unit tangent (n, 3) and horizontal left normal (n, 3) at arc lengths ``s``."""
-    seg = path[1:] - path[:-1]
-    seg_len = np.linalg.norm(seg, axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(seg_len)])
-    i = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(seg) - 1)
-    frac = ((s - arc[i]) / np.maximum(seg_len[i], 1e-12))[:, None]
-    point = path[i] + frac * seg[i]
-    tangent = _unit(seg[i])
-    left = _unit(np.stack([-tangent[:, 1], tangent[:, 0], np.zeros(len(s))], axis=1))
-    return point, tangent, left
+    return _PathFrames(path)(s)
+
+
+class _PathFrames:
+    """:func:`_frames_along` with the polyline's segments computed once (for many calls)."""
+
+    def __init__(self, path: NDArray) -> None:
+        self.path = path
+        self.seg = path[1:] - path[:-1]
+        self.seg_len = np.linalg.norm(self.seg, axis=1)
+        self.arc = np.concatenate([[0.0], np.cumsum(self.seg_len)])
+
+    def __call__(self, s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        path, seg, seg_len, arc = self.path, self.seg, self.seg_len, self.arc
+        i = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(seg) - 1)
+        frac = ((s - arc[i]) / np.maximum(seg_len[i], 1e-12))[:, None]
+        point = path[i] + frac * seg[i]
+        tangent = _unit(seg[i])
+        left = _unit(np.stack([-tangent[:, 1], tangent[:, 0], np.zeros(len(s))], axis=1))
+        return point, tangent, left
 
 
 def path_length(path: NDArray) -> float:
@@ -136,6 +148,8 @@ def urban_canyon(
     L = path_length(path)
     boxes, footprints = [], []
     path_xy = path[:, :2]
+    along = _PathFrames(path)
+    near_path = cKDTree(path_xy)  # the clearance test looks only at path points near a box
     for side in (1.0, -1.0):
         s = rng.uniform(0.0, cfg.building_gap_m[1])
         while s < L:
@@ -146,12 +160,15 @@ def urban_canyon(
             s += length + rng.uniform(*cfg.building_gap_m)
             if centre_s > L:
                 break
-            point, tangent, left = _frames_along(path, np.array([centre_s]))
+            point, tangent, left = along(np.array([centre_s]))
             t_xy = _unit(tangent[0, :2])
             n_xy = left[0, :2]
             c_xy = point[0, :2] + side * (cfg.setback_m + depth / 2) * n_xy
-            # path points in the box frame: keep the box only if the road stays clear of it
-            rel = path_xy - c_xy
+            # path points in the box frame: keep the box only if the road stays clear of it;
+            # a point inside the clearance box lies within its half diagonal (plus round-off)
+            reach = np.hypot(length / 2 + cfg.setback_m / 2, depth / 2 + cfg.setback_m / 2)
+            close = near_path.query_ball_point(c_xy, r=reach * (1 + 1e-9) + 1e-9)
+            rel = path_xy[np.sort(np.asarray(close, dtype=np.int64))] - c_xy
             a, b = np.abs(rel @ t_xy), np.abs(rel @ n_xy)
             if np.any((a < length / 2 + cfg.setback_m / 2) & (b < depth / 2 + cfg.setback_m / 2)):
                 continue
