@@ -47,10 +47,10 @@ def _generate(args: argparse.Namespace) -> int:
     with Progress(100, "generate", enabled=not args.quiet, counts=False) as bar:
         dataset = generate(scenario, args.seed, map_seed=args.map_seed, progress=bar)
         bar.note(f"writing {args.output}")
-        path = save_dataset(dataset, args.output, format=fmt)
+        path = save_dataset(dataset, args.output, format=fmt, layout=scenario.output.layout)
     o = dataset.observations
     print(
-        f"{path}: format {fmt}, {dataset.n_frames} frames, {dataset.n_landmarks} landmark columns, "
+        f"{path}: format {fmt} {scenario.output.layout}, {dataset.n_frames} frames, {dataset.n_landmarks} landmark columns, "
         f"{len(o)} observations ({len(o) / max(dataset.n_frames, 1):.1f} per frame), seed {dataset.seed}"
     )
     return 0
@@ -72,24 +72,40 @@ def _preview(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
+    import os
     import resource
     import statistics
+    import tempfile
 
     from simgen.generate import generate
-    from simgen.scenario import load_scenario
+    from simgen.limits import DENSE_MAX_FRAMES
+    from simgen.scenario import load_scenario, override
+    from visslam.io.npz import save_dataset
 
     scenario = load_scenario(args.scenario)
-    times = []
+    if args.frames is not None:  # long runs need the sparse layout (the dense one is O(N^2))
+        layout = "sparse" if args.frames > DENSE_MAX_FRAMES else scenario.output.layout
+        scenario = override(scenario, output__layout=layout, trajectory__n_frames=args.frames)
+    times, writes = [], []
     for i in range(args.repeat):
         t0 = time.perf_counter()
         d = generate(scenario, args.seed)
         times.append(time.perf_counter() - t0)
-        print(
-            f"run {i + 1}: {times[-1]:.2f} s ({d.n_frames} frames, {d.n_landmarks} columns, "
-            f"{len(d.observations)} observations)"
-        )
+        line = f"run {i + 1}: generate {times[-1]:.2f} s"
+        if args.write:
+            with tempfile.TemporaryDirectory() as tmp:
+                t0 = time.perf_counter()
+                out = save_dataset(d, Path(tmp) / "bench.npz", layout=scenario.output.layout)
+                writes.append(time.perf_counter() - t0)
+                line += f", write {writes[-1]:.2f} s ({scenario.output.layout}, {out.stat().st_size / 1e6:.0f} MB)"
+        print(f"{line} ({d.n_frames} frames, {d.n_landmarks} columns, {len(d.observations)} observations)")
+        del d
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"median {statistics.median(times):.2f} s over {args.repeat} runs, peak RSS {peak_mb:.0f} MB")
+    write = f", write {statistics.median(writes):.2f} s" if writes else ""
+    print(
+        f"median generate {statistics.median(times):.2f} s{write} over {args.repeat} runs, peak RSS "
+        f"{peak_mb:.0f} MB, load average {os.getloadavg()[0]:.2f} ({os.cpu_count()} cores)"
+    )
     return 0
 
 
@@ -134,6 +150,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("scenario", help="scenario TOML file")
     b.add_argument("--repeat", type=positive_int, default=3, help="number of runs (default 3)")
     b.add_argument("--seed", type=seed_type, default=None, help="seed (default: the scenario's)")
+    b.add_argument("--frames", type=positive_int, default=None,
+                   help="override trajectory.n_frames (the sparse layout beyond the dense maximum)")
+    b.add_argument("--write", action="store_true", help="also write the file (to a temporary folder)")
     b.set_defaults(handler=_bench)
     return p
 

@@ -13,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from simgen import noise, trajectory
+from simgen import limits, noise, trajectory
 from simgen.scenario import CameraConfig, Scenario
 from simgen.tracks import TrackFormer
 from simgen.twists import true_twists
@@ -81,7 +81,9 @@ def observed_pairs(
     progress: Callable[[float], None] | None = None,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]:
     """Visible pairs turned into tracks block of frames by block, so only the kept
-    observations accumulate (never all visible pairs).
+    observations accumulate (never all visible pairs). Refuses (:class:`ScenarioError`)
+    a world with too many candidate pairs before projecting any, and an output over the
+    observation budget as soon as a block crosses it (see :mod:`simgen.limits`).
 
     Returns
     -------
@@ -91,7 +93,7 @@ def observed_pairs(
     """
     cam_cfg = scenario.camera
     former = TrackFormer(world.m_world.shape[0], scenario.tracks, rng)
-    parts = []
+    parts, n_kept = [], 0
     for k0, k1, f, j, z in visible_blocks(
         camera,
         world_T_imu,
@@ -104,9 +106,12 @@ def observed_pairs(
         mesh=world.mesh if scenario.landmarks.occlusion else None,
         progress=progress,
         max_candidates=max_candidates,
+        check_total=lambda n: limits.check_candidates(scenario, n),
     ):
         keep, col = former.feed(f, j, k0, k1)
         parts.append((f[keep], j[keep], z[keep], col))
+        n_kept += keep.size
+        limits.check_observations(scenario.source, n_kept, k1)
     return (
         np.concatenate([p[0] for p in parts]),
         np.concatenate([p[1] for p in parts]),

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from simgen import limits
 from simgen.errors import ScenarioError
 from simgen.schema import convert, parse_section, section_markdown, spec
 
@@ -171,6 +172,15 @@ class LandmarksConfig:
         unit="m",
         lo=0.0,
         hi=1e5,
+    )
+    world_laps: int = spec(
+        4,
+        "int",
+        "closed paths (loop, figure8, closed waypoints) driven more often: landmarks and buildings "
+        "are placed along the first this many laps only, later laps revisit them (so the world "
+        "and the cost of a frame stop growing with n_frames; 1 = one world seen every lap)",
+        lo=1,
+        hi=20,
     )
     far_density_per_m: float = spec(
         0.0,
@@ -435,6 +445,14 @@ class OutputConfig:
         "course format B (`imu_T_cam`, `angular_velocity`) or A (`cam_T_imu`, `rotational_velocity`)",
         choices=("A", "B"),
     )
+    layout: str = spec(
+        "dense",
+        "str",
+        "observations as the course's dense `features` (4, M, N) (at most 20000 frames: its size "
+        "grows as N^2), or `sparse`: only the observations (`obs_frame`, `obs_column`, `obs_z`, "
+        "`n_columns`, `gt_obs_outlier`), which `visslam` reads too (any length)",
+        choices=("dense", "sparse"),
+    )
 
 
 @dataclass(frozen=True)
@@ -571,6 +589,7 @@ def _check_cross_fields(s: Scenario) -> None:
         )
     if lm.mesh_file and s.mesh_path() is not None and not s.mesh_path().is_file():
         raise ScenarioError(src, "landmarks.mesh_file", f"no such mesh file: {s.mesh_path()}")
+    limits.check_scenario(s)
 
 
 def fields_markdown() -> str:

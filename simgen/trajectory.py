@@ -41,6 +41,27 @@ def poses(cfg: TrajectoryConfig, t_s: NDArray[np.float64], rng: np.random.Genera
     return planar_poses(x, y, yaw)
 
 
+def lap_length_m(cfg: TrajectoryConfig) -> float | None:
+    """Length of one lap of a closed path (loop, figure8, closed waypoints), else None."""
+    if cfg.kind in ("loop", "figure8") or (cfg.kind == "waypoints" and cfg.closed):
+        curve, _ = _curve(cfg)
+        return float(np.sum(np.linalg.norm(np.diff(curve, axis=0), axis=1)))
+    return None
+
+
+def world_frames(cfg: TrajectoryConfig, world_T_imu: NDArray, laps: int) -> int:
+    """How many leading poses (N, 4, 4) the world is built along: all, except on a closed
+    path driven more than ``laps`` times, where only those within the first ``laps`` laps
+    (by the distance between consecutive positions)."""
+    lap = lap_length_m(cfg)
+    N = world_T_imu.shape[0]
+    if lap is None or N < 2:
+        return int(N)
+    step = np.linalg.norm(np.diff(world_T_imu[:, :3, 3], axis=0), axis=1)
+    driven = np.concatenate([[0.0], np.cumsum(step)])
+    return max(2, int(np.count_nonzero(driven <= laps * lap)))
+
+
 def planar_poses(x: NDArray, y: NDArray, yaw: NDArray) -> NDArray[np.float64]:
     """(N, 4, 4) poses at ``(x, y, 0)`` turned by ``yaw`` about world z; inputs (N,)."""
     return pose_matrices(np.stack([x, y, np.zeros_like(x)], axis=1), yaw, np.zeros_like(x), np.zeros_like(x))

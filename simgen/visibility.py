@@ -122,6 +122,7 @@ def visible_blocks(
     use_embree: bool | None = None,
     progress: Callable[[float], None] | None = None,
     max_candidates: int = MAX_CANDIDATES_PER_BLOCK,
+    check_total: Callable[[int], None] | None = None,
 ) -> Iterator[tuple[int, int, NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]]:
     """The visible pairs block of frames by block, so memory is bounded by one block.
 
@@ -142,6 +143,8 @@ def visible_blocks(
     use_embree : None = embree if available, True = require it, False = triangle intersector
     progress : called with the fraction of frames done so far
     max_candidates : candidate pairs per block (a single frame may exceed it)
+    check_total : called with the total number of candidate pairs before any is projected
+        (it may raise to refuse the work)
 
     Yields
     ------
@@ -163,6 +166,8 @@ def visible_blocks(
     tree = cKDTree(m_world)
     radius = float(range_m.max())
     counts = np.asarray(tree.query_ball_point(centres, r=radius, return_length=True), dtype=np.int64)
+    if check_total is not None:
+        check_total(int(counts.sum()))
     intersector = make_intersector(mesh, use_embree) if mesh is not None else None
     for k0, k1 in frame_blocks(counts, _FRAMES_PER_BLOCK, max_candidates):
         if counts[k0:k1].sum() == 0:

@@ -16,6 +16,7 @@ import trimesh
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from simgen import limits, trajectory
 from simgen.errors import ScenarioError
 from simgen.scenario import LandmarksConfig, Scenario
 
@@ -210,12 +211,17 @@ def user_mesh(path: Path, cfg: LandmarksConfig, source: str) -> trimesh.Trimesh:
     return mesh
 
 
+def sampled_face_area(mesh: trimesh.Trimesh) -> NDArray[np.float64]:
+    """(F,) area of each face that does not face down (others get 0): where points go."""
+    up = mesh.face_normals[:, 2] > -0.5
+    return mesh.area_faces * up
+
+
 def surface_points(
     mesh: trimesh.Trimesh, density_per_m2: float, rng: np.random.Generator
 ) -> NDArray[np.float64]:
     """(L, 3) points uniform over the area of the faces that do not face down."""
-    up = mesh.face_normals[:, 2] > -0.5
-    area = mesh.area_faces * up
+    area = sampled_face_area(mesh)
     total = float(area.sum())
     n = int(rng.poisson(density_per_m2 * total)) if density_per_m2 > 0 and total > 0 else 0
     if n == 0:
@@ -225,9 +231,14 @@ def surface_points(
 
 
 def build_world(scenario: Scenario, world_T_imu: NDArray, rng: np.random.Generator) -> World:
-    """Landmarks and scene mesh of ``scenario`` around the trajectory (N, 4, 4)."""
+    """Landmarks and scene mesh of ``scenario`` around the trajectory (N, 4, 4).
+
+    On a closed path driven more than ``landmarks.world_laps`` times the world follows the
+    first laps only and later laps revisit it, so its size (and the cost of each frame)
+    stops growing with N."""
     cfg = scenario.landmarks
-    path = path_polyline(world_T_imu, cfg.extend_m)
+    n = trajectory.world_frames(scenario.trajectory, world_T_imu, cfg.world_laps)
+    path = path_polyline(world_T_imu[:n], cfg.extend_m)
     near = corridor_points(path, cfg, rng)
     far = far_points(path, cfg, rng)
     parts = [near, far]
@@ -240,6 +251,8 @@ def build_world(scenario: Scenario, world_T_imu: NDArray, rng: np.random.Generat
         meshes.append(user_mesh(mesh_path, cfg, scenario.source))
     mesh = trimesh.util.concatenate(meshes) if meshes else None
     if mesh is not None:
+        area = float(sampled_face_area(mesh).sum())
+        limits.check_mesh_landmarks(scenario.source, cfg.surface_density_per_m2, area)
         parts.append(surface_points(mesh, cfg.surface_density_per_m2, rng))
     if cfg.points_m:
         parts.append(np.array(cfg.points_m, dtype=np.float64))
