@@ -35,7 +35,13 @@ class TrajectoryConfig:
         "(smooth spline through points), `loop` (rounded city block), `figure8`, `helix` (3-D drone)",
         choices=("drive", "waypoints", "loop", "figure8", "helix"),
     )
-    n_frames: int = spec(400, "int", "number of frames N", lo=2, hi=1_000_000)
+    n_frames: int = spec(
+        400,
+        "int",
+        "number of frames N (at most 20000 with `[output] layout = \"dense\"`; see Limits)",
+        lo=2,
+        hi=300_000,
+    )
     rate_hz: float = spec(10.0, "float", "camera rate", unit="Hz", lo=0.0, hi=1000.0, open_lo=True)
     start_time_s: float = spec(0.0, "float", "time stamp of frame 0", unit="s", lo=0.0, hi=1e10)
     timestamp_jitter_s: float = spec(
@@ -143,7 +149,7 @@ class LandmarksConfig:
         "random points per metre of path in a corridor on both sides (0 = none)",
         unit="1/m",
         lo=0.0,
-        hi=1e4,
+        hi=300.0,
     )
     density_variation: float = spec(
         0.0,
@@ -189,7 +195,7 @@ class LandmarksConfig:
         "wide band; they stay visible up to `far_max_range_m` (0 = none)",
         unit="1/m",
         lo=0.0,
-        hi=1e4,
+        hi=30.0,
     )
     far_lateral_m: tuple = spec(
         (150.0, 400.0),
@@ -264,7 +270,7 @@ class LandmarksConfig:
         "points sampled per square metre of scene-mesh surface (downward-facing faces excluded)",
         unit="1/m^2",
         lo=0.0,
-        hi=1e4,
+        hi=1.0,
     )
     occlusion: bool = spec(True, "bool", "the scene mesh hides landmarks behind it (ray casting)")
     points_m: tuple = spec(
@@ -431,7 +437,7 @@ class TracksConfig:
         "cap of features per frame (0 = none); running tracks are kept "
         "first, new detections fill the rest at random",
         lo=0,
-        hi=10_000_000,
+        hi=100_000,
     )
 
 

@@ -50,7 +50,7 @@ BAD = [
     ("[camera]\nmin_depth_m = 10.0\nmax_range_m = 5.0\n", "camera.max_range_m", "> min_depth_m"),
     ("[imu]\nnoise_sigma_w = -0.1\n", "imu.noise_sigma_w", "[0, 10]"),
     ('[trajectory]\nkind = "spiral"\n', "trajectory.kind", "one of 'drive'"),
-    ("[trajectory]\nn_frames = 1\n", "trajectory.n_frames", "[2, 1000000]"),
+    ("[trajectory]\nn_frames = 1\n", "trajectory.n_frames", "[2, 300000]"),
     (
         "[trajectory]\nrate_hz = 10.0\ntimestamp_jitter_s = 0.05\n",
         "trajectory.timestamp_jitter_s",
