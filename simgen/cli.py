@@ -83,9 +83,12 @@ def _bench(args: argparse.Namespace) -> int:
     from visslam.io.npz import save_dataset
 
     scenario = load_scenario(args.scenario)
+    layout = args.layout or scenario.output.layout
     if args.frames is not None:  # long runs need the sparse layout (the dense one is O(N^2))
-        layout = "sparse" if args.frames > DENSE_MAX_FRAMES else scenario.output.layout
+        layout = "sparse" if args.frames > DENSE_MAX_FRAMES and not args.layout else layout
         scenario = override(scenario, output__layout=layout, trajectory__n_frames=args.frames)
+    else:
+        scenario = override(scenario, output__layout=layout)
     times, writes = [], []
     for i in range(args.repeat):
         t0 = time.perf_counter()
@@ -153,6 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--frames", type=positive_int, default=None,
                    help="override trajectory.n_frames (the sparse layout beyond the dense maximum)")
     b.add_argument("--write", action="store_true", help="also write the file (to a temporary folder)")
+    b.add_argument("--layout", choices=["dense", "sparse"], default=None,
+                   help="layout of --write (default: the scenario's; sparse beyond the dense maximum)")
     b.set_defaults(handler=_bench)
     return p
 
