@@ -89,12 +89,13 @@ def _bench(args: argparse.Namespace) -> int:
         scenario = override(scenario, output__layout=layout, trajectory__n_frames=args.frames)
     else:
         scenario = override(scenario, output__layout=layout)
-    times, writes = [], []
+    times, cpus, writes = [], [], []
     for i in range(args.repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         d = generate(scenario, args.seed)
         times.append(time.perf_counter() - t0)
-        line = f"run {i + 1}: generate {times[-1]:.2f} s"
+        cpus.append(time.process_time() - c0)  # less sensitive than wall time to a shared machine
+        line = f"run {i + 1}: generate {times[-1]:.2f} s (cpu {cpus[-1]:.2f} s)"
         if args.write:
             with tempfile.TemporaryDirectory() as tmp:
                 t0 = time.perf_counter()
@@ -106,7 +107,7 @@ def _bench(args: argparse.Namespace) -> int:
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     write = f", write {statistics.median(writes):.2f} s" if writes else ""
     print(
-        f"median generate {statistics.median(times):.2f} s{write} over {args.repeat} runs, peak RSS "
+        f"median generate {statistics.median(times):.2f} s (cpu {statistics.median(cpus):.2f} s){write} over {args.repeat} runs, peak RSS "
         f"{peak_mb:.0f} MB, load average {os.getloadavg()[0]:.2f} ({os.cpu_count()} cores)"
     )
     return 0
