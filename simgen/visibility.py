@@ -9,6 +9,7 @@ stays flat in N and in the landmark density.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Iterator
 
 import numpy as np
@@ -173,11 +174,10 @@ def visible_blocks(
         if counts[k0:k1].sum() == 0:
             yield (k0, k1, *empty)
             continue
-        near = tree.query_ball_point(centres[k0:k1], r=radius)
+        # sorted lists, so the pairs come out sorted by frame, then landmark
+        near = tree.query_ball_point(centres[k0:k1], r=radius, return_sorted=True)
         f = np.repeat(np.arange(k0, k1), counts[k0:k1])
-        j = np.concatenate([np.asarray(n, dtype=np.int64) for n in near])
-        order = np.lexsort((j, f))
-        f, j = f[order], j[order]
+        j = np.fromiter(itertools.chain.from_iterable(near), dtype=np.int64, count=f.shape[0])
         if per_landmark:  # the query used the largest range: apply each landmark's own
             within = np.linalg.norm(m_world[j] - centres[f], axis=1) <= range_m[j]
             f, j = f[within], j[within]
