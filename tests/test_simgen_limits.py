@@ -138,3 +138,23 @@ def test_bench_prints_medians_peak_memory_and_load(capsys):
     assert main(["bench", str(ROOT / "scenarios/loop_small.toml"), "--repeat", "1", "--frames", "40", "--write"]) == 0
     out = capsys.readouterr().out
     assert "40 frames" in out and "median generate" in out and "peak RSS" in out and "load average" in out
+
+
+def test_canyon_buildings_keep_clear_of_every_path_point():
+    # the clearance test looks only at path points near each box: check it against all
+    from simgen.world import path_polyline
+
+    s = load_scenario(ROOT / "scenarios/urban_canyon.toml")
+    T, world = world_of(s)
+    half_gap = s.landmarks.setback_m / 2
+    path_xy = path_polyline(T, s.landmarks.extend_m)[:, :2]
+    fp = world.footprints  # (B, 4, 2) corners
+    assert fp.shape[0] > 20
+    centre = fp.mean(axis=1)
+    t_axis, n_axis = fp[:, 1] - fp[:, 0], fp[:, 3] - fp[:, 0]
+    length, depth = np.linalg.norm(t_axis, axis=1), np.linalg.norm(n_axis, axis=1)
+    rel = path_xy[None, :, :] - centre[:, None, :]  # (B, K, 2)
+    a = np.abs(np.einsum("bkc,bc->bk", rel, t_axis / length[:, None]))
+    b = np.abs(np.einsum("bkc,bc->bk", rel, n_axis / depth[:, None]))
+    inside = (a < length[:, None] / 2 + half_gap - 1e-6) & (b < depth[:, None] / 2 + half_gap - 1e-6)
+    assert not inside.any()
