@@ -89,9 +89,11 @@ def visible_pairs(
             progress=progress, max_candidates=max_candidates,
         )
     )
-    if not blocks:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4))
-    return tuple(np.concatenate([b[i] for b in blocks]) for i in (2, 3, 4))  # type: ignore[return-value]
+    return (
+        np.concatenate([b[2] for b in blocks]),
+        np.concatenate([b[3] for b in blocks]),
+        np.concatenate([b[4] for b in blocks]).reshape(-1, 4),
+    )
 
 
 def frame_blocks(counts: NDArray[np.int64], max_frames: int, max_candidates: int) -> list[tuple[int, int]]:
@@ -150,8 +152,7 @@ def visible_blocks(
     Yields
     ------
     k0, k1 : the block's frames ``k0 <= k < k1``; every frame is in exactly one block
-    frame : (P,) int64, sorted, then by
-    landmark : (P,) int64
+    frame, landmark : (P,) int64 the block's visible pairs, sorted by frame then landmark
     z_px : (P, 4) true observations ``[uL, vL, uR, vR]``
     """
     N = world_T_imu.shape[0]
