@@ -28,11 +28,13 @@ if TYPE_CHECKING:  # scenario.py imports this module
 # dense features (4, M, N) float64 grow as N * M ~ N^2 (M ~ 5 N for KITTI-like tracks):
 # 20000 frames write ~26 GB of raw features through deflate in about 2 minutes
 DENSE_MAX_FRAMES = 20_000
-# ~250 B per landmark at peak while the corridor is drawn and the KD-tree is built
+# ~160 B per landmark at peak while the corridor is drawn and the KD-tree is built
+# (19.8 million landmarks: 3.2 GB, 12 CPU s)
 MAX_LANDMARKS = 20_000_000
-# ~250 B per observation at peak (pairs, sort orders, noise, the dataset, the file)
+# ~260 B per observation at peak (pairs, sort orders, noise, the dataset, the file):
+# 23.3 million took 6.1 GB, 45 million 11 GB
 MAX_OBSERVATIONS = 40_000_000
-# candidate (frame, landmark) pairs within range: ~3 million per second on one core
+# candidate (frame, landmark) pairs within range: ~4 million per CPU second (~4 minutes)
 MAX_CANDIDATES = 1_000_000_000
 
 
