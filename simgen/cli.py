@@ -50,7 +50,8 @@ def _generate(args: argparse.Namespace) -> int:
         path = save_dataset(dataset, args.output, format=fmt, layout=scenario.output.layout)
     o = dataset.observations
     print(
-        f"{path}: format {fmt} {scenario.output.layout}, {dataset.n_frames} frames, {dataset.n_landmarks} landmark columns, "
+        f"{path}: format {fmt} {scenario.output.layout}, {dataset.n_frames} frames, "
+        f"{dataset.n_landmarks} landmark columns, "
         f"{len(o)} observations ({len(o) / max(dataset.n_frames, 1):.1f} per frame), seed {dataset.seed}"
     )
     return 0
@@ -72,44 +73,12 @@ def _preview(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    import os
-    import resource
-    import statistics
-    import tempfile
+    from simgen.bench import bench, bench_scenario
+    from simgen.scenario import load_scenario
 
-    from simgen.generate import generate
-    from simgen.limits import DENSE_MAX_FRAMES
-    from simgen.scenario import load_scenario, override
-    from visslam.io.npz import save_dataset
-
-    scenario = load_scenario(args.scenario)
-    layout = args.layout or scenario.output.layout
-    if args.frames is not None:  # long runs need the sparse layout (the dense one is O(N^2))
-        layout = "sparse" if args.frames > DENSE_MAX_FRAMES and not args.layout else layout
-        scenario = override(scenario, output__layout=layout, trajectory__n_frames=args.frames)
-    else:
-        scenario = override(scenario, output__layout=layout)
-    times, cpus, writes = [], [], []
-    for i in range(args.repeat):
-        t0, c0 = time.perf_counter(), time.process_time()
-        d = generate(scenario, args.seed)
-        times.append(time.perf_counter() - t0)
-        cpus.append(time.process_time() - c0)  # less sensitive than wall time to a shared machine
-        line = f"run {i + 1}: generate {times[-1]:.2f} s (cpu {cpus[-1]:.2f} s)"
-        if args.write:
-            with tempfile.TemporaryDirectory() as tmp:
-                t0 = time.perf_counter()
-                out = save_dataset(d, Path(tmp) / "bench.npz", layout=scenario.output.layout)
-                writes.append(time.perf_counter() - t0)
-                line += f", write {writes[-1]:.2f} s ({scenario.output.layout}, {out.stat().st_size / 1e6:.0f} MB)"
-        print(f"{line} ({d.n_frames} frames, {d.n_landmarks} columns, {len(d.observations)} observations)")
-        del d
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    write = f", write {statistics.median(writes):.2f} s" if writes else ""
-    print(
-        f"median generate {statistics.median(times):.2f} s (cpu {statistics.median(cpus):.2f} s){write} over {args.repeat} runs, peak RSS "
-        f"{peak_mb:.0f} MB, load average {os.getloadavg()[0]:.2f} ({os.cpu_count()} cores)"
-    )
+    scenario = bench_scenario(load_scenario(args.scenario), args.frames, args.layout)
+    for line in bench(scenario, args.repeat, args.seed, args.write):
+        print(line, flush=True)
     return 0
 
 
