@@ -48,10 +48,11 @@ def _generate(args: argparse.Namespace) -> int:
     with Progress(100, "generate", enabled=not args.quiet, counts=False) as bar:
         dataset = generate(scenario, args.seed, map_seed=args.map_seed, progress=bar)
         bar.note(f"writing {args.output}")
-        path = save_dataset(dataset, args.output, format=fmt)
+        path = save_dataset(dataset, args.output, format=fmt, layout=scenario.output.layout)
     o = dataset.observations
     print(
-        f"{path}: format {fmt}, {dataset.n_frames} frames, {dataset.n_landmarks} landmark columns, "
+        f"{path}: format {fmt} {scenario.output.layout}, {dataset.n_frames} frames, "
+        f"{dataset.n_landmarks} landmark columns, "
         f"{len(o)} observations ({len(o) / max(dataset.n_frames, 1):.1f} per frame), seed {dataset.seed}"
     )
     return 0
@@ -73,24 +74,12 @@ def _preview(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    import resource
-    import statistics
-
-    from simgen.generate import generate
+    from simgen.bench import bench, bench_scenario
     from simgen.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
-    times = []
-    for i in range(args.repeat):
-        t0 = time.perf_counter()
-        d = generate(scenario, args.seed)
-        times.append(time.perf_counter() - t0)
-        print(
-            f"run {i + 1}: {times[-1]:.2f} s ({d.n_frames} frames, {d.n_landmarks} columns, "
-            f"{len(d.observations)} observations)"
-        )
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"median {statistics.median(times):.2f} s over {args.repeat} runs, peak RSS {peak_mb:.0f} MB")
+    scenario = bench_scenario(load_scenario(args.scenario), args.frames, args.layout)
+    for line in bench(scenario, args.repeat, args.seed, args.write):
+        print(line, flush=True)
     return 0
 
 
@@ -136,6 +125,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--repeats", "--repeat", dest="repeat", type=positive_int, default=3,
                    help="number of runs; the median is reported (default 3)")
     b.add_argument("--seed", type=seed_type, default=None, help="seed (default: the scenario's)")
+    b.add_argument("--frames", type=positive_int, default=None,
+                   help="override trajectory.n_frames (the sparse layout beyond the dense maximum)")
+    b.add_argument("--write", action="store_true", help="also write the file (to a temporary folder)")
+    b.add_argument("--layout", choices=["dense", "sparse"], default=None,
+                   help="layout of --write (default: the scenario's; sparse beyond the dense maximum)")
     b.set_defaults(handler=_bench)
     return p
 

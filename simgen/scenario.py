@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from simgen import limits
 from simgen.errors import ScenarioError
 from simgen.schema import convert, parse_section, section_markdown, spec
 
@@ -34,7 +35,13 @@ class TrajectoryConfig:
         "(smooth spline through points), `loop` (rounded city block), `figure8`, `helix` (3-D drone)",
         choices=("drive", "waypoints", "loop", "figure8", "helix"),
     )
-    n_frames: int = spec(400, "int", "number of frames N", lo=2, hi=1_000_000)
+    n_frames: int = spec(
+        400,
+        "int",
+        "number of frames N (at most 20000 with `[output] layout = \"dense\"`; see Limits)",
+        lo=2,
+        hi=300_000,
+    )
     rate_hz: float = spec(10.0, "float", "camera rate", unit="Hz", lo=0.0, hi=1000.0, open_lo=True)
     start_time_s: float = spec(0.0, "float", "time stamp of frame 0", unit="s", lo=0.0, hi=1e10)
     timestamp_jitter_s: float = spec(
@@ -142,7 +149,7 @@ class LandmarksConfig:
         "random points per metre of path in a corridor on both sides (0 = none)",
         unit="1/m",
         lo=0.0,
-        hi=1e4,
+        hi=300.0,
     )
     density_variation: float = spec(
         0.0,
@@ -172,6 +179,15 @@ class LandmarksConfig:
         lo=0.0,
         hi=1e5,
     )
+    world_laps: int = spec(
+        4,
+        "int",
+        "closed paths (loop, figure8, closed waypoints) driven more often: landmarks and buildings "
+        "are placed along the first this many laps only, later laps revisit them (so the world "
+        "and the cost of a frame stop growing with n_frames; 1 = one world seen every lap)",
+        lo=1,
+        hi=20,
+    )
     far_density_per_m: float = spec(
         0.0,
         "float",
@@ -179,7 +195,7 @@ class LandmarksConfig:
         "wide band; they stay visible up to `far_max_range_m` (0 = none)",
         unit="1/m",
         lo=0.0,
-        hi=1e4,
+        hi=30.0,
     )
     far_lateral_m: tuple = spec(
         (150.0, 400.0),
@@ -254,7 +270,7 @@ class LandmarksConfig:
         "points sampled per square metre of scene-mesh surface (downward-facing faces excluded)",
         unit="1/m^2",
         lo=0.0,
-        hi=1e4,
+        hi=1.0,
     )
     occlusion: bool = spec(True, "bool", "the scene mesh hides landmarks behind it (ray casting)")
     points_m: tuple = spec(
@@ -421,7 +437,7 @@ class TracksConfig:
         "cap of features per frame (0 = none); running tracks are kept "
         "first, new detections fill the rest at random",
         lo=0,
-        hi=10_000_000,
+        hi=100_000,
     )
 
 
@@ -434,6 +450,14 @@ class OutputConfig:
         "str",
         "course format B (`imu_T_cam`, `angular_velocity`) or A (`cam_T_imu`, `rotational_velocity`)",
         choices=("A", "B"),
+    )
+    layout: str = spec(
+        "dense",
+        "str",
+        "observations as the course's dense `features` (4, M, N) (at most 20000 frames: its size "
+        "grows as N^2), or `sparse`: only the observations (`obs_frame`, `obs_column`, `obs_z`, "
+        "`n_columns`, `gt_obs_outlier`), which `visslam` reads too (any length)",
+        choices=("dense", "sparse"),
     )
 
 
@@ -571,6 +595,7 @@ def _check_cross_fields(s: Scenario) -> None:
         )
     if lm.mesh_file and s.mesh_path() is not None and not s.mesh_path().is_file():
         raise ScenarioError(src, "landmarks.mesh_file", f"no such mesh file: {s.mesh_path()}")
+    limits.check_scenario(s)
 
 
 def fields_markdown() -> str:

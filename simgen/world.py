@@ -14,7 +14,9 @@ from pathlib import Path
 import numpy as np
 import trimesh
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
+from simgen import limits, trajectory
 from simgen.errors import ScenarioError
 from simgen.scenario import LandmarksConfig, Scenario
 
@@ -61,15 +63,26 @@ def _unit(v: NDArray) -> NDArray:
 
 def _frames_along(path: NDArray, s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     """Point (n, 3), unit tangent (n, 3) and horizontal left normal (n, 3) at arc lengths ``s``."""
-    seg = path[1:] - path[:-1]
-    seg_len = np.linalg.norm(seg, axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(seg_len)])
-    i = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(seg) - 1)
-    frac = ((s - arc[i]) / np.maximum(seg_len[i], 1e-12))[:, None]
-    point = path[i] + frac * seg[i]
-    tangent = _unit(seg[i])
-    left = _unit(np.stack([-tangent[:, 1], tangent[:, 0], np.zeros(len(s))], axis=1))
-    return point, tangent, left
+    return _PathFrames(path)(s)
+
+
+class _PathFrames:
+    """:func:`_frames_along` with the polyline's segments computed once (for many calls)."""
+
+    def __init__(self, path: NDArray) -> None:
+        self.path = path
+        self.seg = path[1:] - path[:-1]
+        self.seg_len = np.linalg.norm(self.seg, axis=1)
+        self.arc = np.concatenate([[0.0], np.cumsum(self.seg_len)])
+
+    def __call__(self, s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        path, seg, seg_len, arc = self.path, self.seg, self.seg_len, self.arc
+        i = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(seg) - 1)
+        frac = ((s - arc[i]) / np.maximum(seg_len[i], 1e-12))[:, None]
+        point = path[i] + frac * seg[i]
+        tangent = _unit(seg[i])
+        left = _unit(np.stack([-tangent[:, 1], tangent[:, 0], np.zeros(len(s))], axis=1))
+        return point, tangent, left
 
 
 def path_length(path: NDArray) -> float:
@@ -136,6 +149,8 @@ def urban_canyon(
     L = path_length(path)
     boxes, footprints = [], []
     path_xy = path[:, :2]
+    along = _PathFrames(path)
+    near_path = cKDTree(path_xy)  # the clearance test looks only at path points near a box
     for side in (1.0, -1.0):
         s = rng.uniform(0.0, cfg.building_gap_m[1])
         while s < L:
@@ -146,12 +161,15 @@ def urban_canyon(
             s += length + rng.uniform(*cfg.building_gap_m)
             if centre_s > L:
                 break
-            point, tangent, left = _frames_along(path, np.array([centre_s]))
+            point, tangent, left = along(np.array([centre_s]))
             t_xy = _unit(tangent[0, :2])
             n_xy = left[0, :2]
             c_xy = point[0, :2] + side * (cfg.setback_m + depth / 2) * n_xy
-            # path points in the box frame: keep the box only if the road stays clear of it
-            rel = path_xy - c_xy
+            # path points in the box frame: keep the box only if the road stays clear of it;
+            # a point inside the clearance box lies within its half diagonal (plus round-off)
+            reach = np.hypot(length / 2 + cfg.setback_m / 2, depth / 2 + cfg.setback_m / 2)
+            close = near_path.query_ball_point(c_xy, r=reach * (1 + 1e-9) + 1e-9)
+            rel = path_xy[np.sort(np.asarray(close, dtype=np.int64))] - c_xy
             a, b = np.abs(rel @ t_xy), np.abs(rel @ n_xy)
             if np.any((a < length / 2 + cfg.setback_m / 2) & (b < depth / 2 + cfg.setback_m / 2)):
                 continue
@@ -193,12 +211,17 @@ def user_mesh(path: Path, cfg: LandmarksConfig, source: str) -> trimesh.Trimesh:
     return mesh
 
 
+def sampled_face_area(mesh: trimesh.Trimesh) -> NDArray[np.float64]:
+    """(F,) area of each face that does not face down (others get 0): where points go."""
+    up = mesh.face_normals[:, 2] > -0.5
+    return mesh.area_faces * up
+
+
 def surface_points(
     mesh: trimesh.Trimesh, density_per_m2: float, rng: np.random.Generator
 ) -> NDArray[np.float64]:
     """(L, 3) points uniform over the area of the faces that do not face down."""
-    up = mesh.face_normals[:, 2] > -0.5
-    area = mesh.area_faces * up
+    area = sampled_face_area(mesh)
     total = float(area.sum())
     n = int(rng.poisson(density_per_m2 * total)) if density_per_m2 > 0 and total > 0 else 0
     if n == 0:
@@ -208,9 +231,14 @@ def surface_points(
 
 
 def build_world(scenario: Scenario, world_T_imu: NDArray, rng: np.random.Generator) -> World:
-    """Landmarks and scene mesh of ``scenario`` around the trajectory (N, 4, 4)."""
+    """Landmarks and scene mesh of ``scenario`` around the trajectory (N, 4, 4).
+
+    On a closed path driven more than ``landmarks.world_laps`` times the world follows the
+    first laps only and later laps revisit it, so its size (and the cost of each frame)
+    stops growing with N."""
     cfg = scenario.landmarks
-    path = path_polyline(world_T_imu, cfg.extend_m)
+    n = trajectory.world_frames(scenario.trajectory, world_T_imu, cfg.world_laps)
+    path = path_polyline(world_T_imu[:n], cfg.extend_m)
     near = corridor_points(path, cfg, rng)
     far = far_points(path, cfg, rng)
     parts = [near, far]
@@ -223,6 +251,8 @@ def build_world(scenario: Scenario, world_T_imu: NDArray, rng: np.random.Generat
         meshes.append(user_mesh(mesh_path, cfg, scenario.source))
     mesh = trimesh.util.concatenate(meshes) if meshes else None
     if mesh is not None:
+        area = float(sampled_face_area(mesh).sum())
+        limits.check_mesh_landmarks(scenario.source, cfg.surface_density_per_m2, area)
         parts.append(surface_points(mesh, cfg.surface_density_per_m2, rng))
     if cfg.points_m:
         parts.append(np.array(cfg.points_m, dtype=np.float64))
