@@ -300,3 +300,18 @@ def test_saved_file_has_normal_permissions(tmp_path):
     finally:
         os.umask(mask)
     assert path.stat().st_mode & 0o777 == 0o644
+
+
+@pytest.mark.parametrize("layout", ["dense", "sparse"])
+def test_the_same_dataset_gives_the_same_bytes_whenever_it_is_written(tmp_path, monkeypatch, layout):
+    """No wall-clock time in the zip members: a file written years later is byte-identical."""
+    import time
+
+    ds = synthetic_dataset()
+    real_time = time.time
+    paths = []
+    for i, offset in enumerate((0.0, 3.2e8)):  # now, and about ten years on
+        monkeypatch.setattr(time, "time", lambda offset=offset: real_time() + offset)
+        paths.append(save_dataset(ds, tmp_path / f"{i}.npz", layout=layout))
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+    assert load_dataset(paths[1]).observations.z_px.shape == ds.observations.z_px.shape

@@ -482,13 +482,26 @@ def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: Dataset
     def write(raw) -> None:
         with zipfile.ZipFile(raw, "w", zipfile.ZIP_DEFLATED, compresslevel=compresslevel) as zf:
             for key, a in members.items():
-                with zf.open(key + ".npy", "w", force_zip64=True) as fh:
+                with zf.open(_member(key + ".npy", compresslevel), "w", force_zip64=True) as fh:
                     if callable(a):
                         a(fh)
                     else:  # np.ascontiguousarray would turn 0-d arrays such as b into shape (1,)
                         np.lib.format.write_array(fh, np.array(a, order="C"), allow_pickle=False)
 
     return atomic_write(p, write)
+
+
+def _member(name: str, compresslevel: int | None) -> zipfile.ZipInfo:
+    """A deflated zip member with a fixed time stamp, so the same dataset gives the same bytes
+    whenever it is written (a name alone would stamp the current time)."""
+    info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+    info.compress_type = zipfile.ZIP_DEFLATED
+    info.external_attr = 0o600 << 16
+    if hasattr(info, "compress_level"):  # Python 3.13+
+        info.compress_level = compresslevel
+    else:
+        info._compresslevel = compresslevel  # noqa: SLF001 - the attribute ZipFile.open reads before 3.13
+    return info
 
 
 def _write_features(fh: IO[bytes], obs: Observations) -> None:
