@@ -1,4 +1,5 @@
-"""``simgen`` command line: ``generate`` a dataset file, ``preview`` a top view, ``bench`` timing.
+"""``simgen`` command line: ``generate`` a dataset file, ``preview`` a top view, ``render``
+stereo images, ``bench`` / ``bench-render`` timing.
 
 Any :class:`visslam.errors.VisslamError` (a bad scenario, a bad file) becomes one line on
 stderr and exit status 2, never a traceback.
@@ -93,6 +94,92 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def non_negative_float(text: str) -> float:
+    """A finite number >= 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+    if not 0 <= v < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
+    return v
+
+
+def _render_options(args: argparse.Namespace):
+    from simgen.render.sequence import RenderOptions
+
+    return RenderOptions(
+        noise_sigma_grey=args.noise,
+        blur_sigma_px=args.blur,
+        texture_seed=args.texture_seed,
+        use_embree=False if args.no_embree else None,
+    )
+
+
+def _render(args: argparse.Namespace) -> int:
+    from simgen.render.sequence import parse_frames, prepare, render_to_dir
+    from simgen.render.writer import check_output_dir
+    from simgen.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    out = check_output_dir(args.output, overwrite=args.overwrite)
+    frames = parse_frames(args.frames, scenario.trajectory.n_frames)
+    seed = scenario.seed if args.seed is None else args.seed
+    options = _render_options(args)
+    setup = prepare(scenario, seed, args.map_seed, options)
+    n = frames[1] - frames[0]
+    with Progress(n, "render", enabled=not args.quiet) as bar:
+        m = render_to_dir(
+            scenario, out, seed, map_seed=args.map_seed, frames=frames, options=options, setup=setup,
+            progress=bar.update,
+        )
+    print(
+        f"{out}: frames {m['frames'][0]}:{m['frames'][1]} of {m['n_frames']} "
+        f"({m['width_px']} x {m['height_px']}, {m['ray_engine']}), seed {seed}"
+    )
+    return 0
+
+
+def _bench_render(args: argparse.Namespace) -> int:
+    import os
+    import statistics
+    import tempfile
+
+    import numpy as np
+
+    from simgen.render.sequence import parse_frames, prepare, render_to_dir
+    from simgen.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    a, b = parse_frames(args.frames, scenario.trajectory.n_frames)
+    seed = scenario.seed if args.seed is None else args.seed
+    options = _render_options(args)
+    setup = prepare(scenario, seed, None, options)
+    n = min(args.pairs, b - a)
+    starts = np.linspace(a, b - n, args.repeat).round().astype(int)
+    per_pair, gaps = [], []
+    for i, k0 in enumerate(starts):
+        with tempfile.TemporaryDirectory(prefix="simgen-bench-render-") as tmp:
+            stamps = [time.perf_counter()]
+            render_to_dir(
+                scenario, Path(tmp), seed, frames=(int(k0), int(k0) + n), options=options, setup=setup,
+                progress=lambda _done: stamps.append(time.perf_counter()),
+            )
+            total = time.perf_counter() - stamps[0]  # includes the last frame's files and render.json
+        per_pair.append(total / n)
+        gaps += np.diff(stamps).tolist()
+        print(f"run {i + 1}: frames {k0}:{k0 + n}, {per_pair[-1]:.3f} s per pair")
+    c = scenario.camera
+    load = os.getloadavg()
+    print(
+        f"{c.width_px} x {c.height_px}, {setup.caster.engine}, {setup.scene.n_faces} triangles: "
+        f"median {statistics.median(per_pair):.3f} s per stereo pair incl. writing over {args.repeat} runs "
+        f"of {n} pairs (median frame-to-frame {statistics.median(gaps):.3f} s), "
+        f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}, {os.cpu_count()} cores"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``simgen`` parser with its ``generate``, ``preview`` and ``bench`` commands."""
     from importlib.metadata import PackageNotFoundError, version
@@ -135,7 +222,55 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--repeat", type=positive_int, default=3, help="number of runs (default 3)")
     b.add_argument("--seed", type=seed_type, default=None, help="seed (default: the scenario's)")
     b.set_defaults(handler=_bench)
+    r = sub.add_parser(
+        "render", help="render rectified stereo images and depth of a scenario's ground truth into a folder"
+    )
+    r.add_argument("scenario", help="scenario TOML file")
+    r.add_argument("-o", "--output", "--out", required=True, help="output folder (left/, right/, depth/, render.json)")
+    _render_arguments(r)
+    r.add_argument(
+        "--map-seed",
+        type=seed_type,
+        default=None,
+        help="seed of the map and trajectory only (as simgen generate --map-seed)",
+    )
+    r.add_argument("--frames", default=None, metavar="A:B", help="render frames A..B-1 only (default: all)")
+    r.add_argument("--overwrite", action="store_true", help="write into a folder that already holds a rendering")
+    r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(handler=_render)
+    br = sub.add_parser("bench-render", help="time simgen render: median seconds per stereo pair incl. writing")
+    br.add_argument("scenario", help="scenario TOML file")
+    _render_arguments(br)
+    br.add_argument("--pairs", type=positive_int, default=10, help="consecutive pairs per run (default 10)")
+    br.add_argument("--repeat", type=positive_int, default=3, help="runs, spread over the frames (default 3)")
+    br.add_argument("--frames", default=None, metavar="A:B", help="spread the runs over frames A..B-1")
+    br.set_defaults(handler=_bench_render)
     return p
+
+
+def _render_arguments(p: argparse.ArgumentParser) -> None:
+    from simgen.render.sequence import RenderOptions
+
+    d = RenderOptions()
+    p.add_argument("--seed", type=seed_type, default=None, help="seed (default: the scenario's)")
+    p.add_argument(
+        "--noise",
+        type=non_negative_float,
+        default=d.noise_sigma_grey,
+        metavar="SIGMA_GREY",
+        help=f"std of Gaussian image noise in grey levels (default {d.noise_sigma_grey:g}; 0 = none)",
+    )
+    p.add_argument(
+        "--blur",
+        type=non_negative_float,
+        default=d.blur_sigma_px,
+        metavar="SIGMA_PX",
+        help=f"std of the Gaussian blur in pixels (default {d.blur_sigma_px:g}; 0 = none)",
+    )
+    p.add_argument(
+        "--texture-seed", type=seed_type, default=None, help="seed of the surface texture (default: from the seed)"
+    )
+    p.add_argument("--no-embree", action="store_true", help="cast rays with trimesh's intersector (slow)")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

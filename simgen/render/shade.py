@@ -1,0 +1,41 @@
+"""Grey levels: Lambertian surfaces under a fixed sun plus ambient light, a smooth sky, and
+the camera's optional blur and sensor noise."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+SUN_WORLD = np.array([0.45, 0.25, 0.86]) / np.linalg.norm([0.45, 0.25, 0.86])  # towards the sun
+AMBIENT = 0.45  # share of light that reaches faces turned away from the sun
+SKY_HORIZON_GREY = 205.0
+SKY_ZENITH_GREY = 150.0
+
+
+def lambert(albedo: NDArray, normal_facing: NDArray) -> NDArray[np.float64]:
+    """(P,) grey in [0, 255] of surface points of ``albedo`` (P,) whose unit normals (P, 3) face
+    the viewer."""
+    sun = np.clip(normal_facing @ SUN_WORLD, 0.0, None)
+    return 255.0 * albedo * (AMBIENT + (1.0 - AMBIENT) * sun)
+
+
+def sky(directions: NDArray) -> NDArray[np.float64]:
+    """(P,) grey of the sky along world ray directions (P, 3): brighter at the horizon."""
+    elevation = directions[:, 2] / np.linalg.norm(directions, axis=1)
+    return SKY_HORIZON_GREY + (SKY_ZENITH_GREY - SKY_HORIZON_GREY) * np.clip(elevation, 0.0, 1.0)
+
+
+def finish(
+    grey: NDArray, blur_sigma_px: float, noise_sigma_grey: float, rng: np.random.Generator | None
+) -> NDArray[np.uint8]:
+    """The 8-bit image of a rendered grey image (H, W): Gaussian blur (optics), then additive
+    Gaussian noise (sensor; drawn from ``rng``), rounded and clipped to [0, 255]."""
+    img = np.asarray(grey, dtype=np.float32)
+    if blur_sigma_px > 0:
+        img = cv2.GaussianBlur(img, (0, 0), sigmaX=blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
+    if noise_sigma_grey > 0:
+        if rng is None:
+            raise ValueError("image noise needs a random Generator")
+        img = img + rng.standard_normal(img.shape, dtype=np.float32) * np.float32(noise_sigma_grey)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
