@@ -4,8 +4,8 @@ Triangles are cast with embree (``embreex``, the engine behind trimesh's
 ``ray_pyembree``; called directly because trimesh's wrapper copies and normalizes every ray
 again, which costs more than the cast) or, without ``embreex``, with trimesh's exact
 triangle intersector (much slower; said once on stderr). Embree only names the triangle; the
-distance is recomputed in float64 from that triangle's plane, and the analytic ground plane is
-intersected exactly, so depth is exact up to rounding.
+renderer recomputes the distance in float64 from that triangle's plane (and intersects the
+analytic ground exactly), so depth is exact up to rounding.
 """
 
 from __future__ import annotations
@@ -85,42 +85,3 @@ class Raycaster:
         if self._trimesh is not None:
             return np.asarray(self._trimesh.intersects_first(origins, directions), dtype=np.int64)
         return np.full(origins.shape[0], -1, dtype=np.int64)
-
-    def first_hit(self, origins: NDArray, directions: NDArray) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-        """The first surface along each ray.
-
-        Parameters
-        ----------
-        origins : (P, 3) ray origins (world)
-        directions : (P, 3) ray directions (world, any nonzero length)
-
-        Returns
-        -------
-        face : (P,) int64 face index, ``scene.n_faces`` for the ground, -1 for no hit
-        t : (P,) float64 ray parameter of the hit (``origin + t direction``), inf for no hit
-        """
-        sc = self.scene
-        P = origins.shape[0]
-        face = self.mesh_faces(origins, directions)
-        t = np.full(P, np.inf)
-        hit = face >= 0
-        if np.any(hit):
-            f = face[hit]
-            n = sc.normal[f]
-            den = np.einsum("pi,pi->p", n, directions[hit])
-            num = sc.offset_m[f] - np.einsum("pi,pi->p", n, origins[hit])
-            with np.errstate(divide="ignore", invalid="ignore"):
-                th = num / den
-            good = np.isfinite(th) & (th > 0)
-            t[hit] = np.where(good, th, np.inf)
-            face[hit] = np.where(good, f, -1)
-        if sc.ground_z_m is not None:
-            dz = directions[:, 2]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                tg = (sc.ground_z_m - origins[:, 2]) / dz
-            tg = np.where(np.isfinite(tg) & (tg > 0), tg, np.inf)
-            dist = tg * np.linalg.norm(directions, axis=1)
-            nearer = (tg < t) & (dist <= MAX_RANGE_M)
-            t = np.where(nearer, tg, t)
-            face = np.where(nearer, sc.n_faces, face)
-        return face, t

@@ -14,12 +14,22 @@ import numpy as np
 import trimesh
 from numpy.typing import NDArray
 
-from simgen.render.texture import mix64
 from simgen.scenario import Scenario
 from simgen.world import World
 
 GROUND_CLEARANCE_M = 1.5  # without a canyon, the ground stays at least this far below every camera
 _MIN_AREA_M2 = 1e-10
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+
+
+def mix64(x: NDArray[np.uint64]) -> NDArray[np.uint64]:
+    """The splitmix64 finalizer: a bijective scramble of (P,) uint64 (wrapping arithmetic)."""
+    x = x ^ (x >> np.uint64(30))
+    x = x * _M1
+    x = x ^ (x >> np.uint64(27))
+    x = x * _M2
+    return x ^ (x >> np.uint64(31))
 
 
 @dataclass(frozen=True)
@@ -79,21 +89,27 @@ def plane_keys(normal: NDArray, offset_m: NDArray) -> NDArray[np.uint64]:
 
 
 def scene_from_meshes(meshes: list[trimesh.Trimesh], ground_z_m: float | None) -> RenderScene:
-    """A :class:`RenderScene` of the union of ``meshes`` and an optional ground at ``ground_z_m``."""
-    mesh = None
+    """A :class:`RenderScene` of the union of ``meshes`` and an optional ground at ``ground_z_m``.
+
+    Degenerate faces are dropped, and so are faces lying in the ground plane (the urban
+    canyon's road strip): the analytic ground shows the same texture there, and fewer
+    triangles make every ray cheaper."""
+    ground_n = np.array([[0.0, 0.0, 1.0]])
+    ground_d = np.array([0.0 if ground_z_m is None else float(ground_z_m)])
+    ground_key = plane_keys(ground_n, ground_d)[0]
+    mesh, normal, offset = None, np.zeros((0, 3)), np.zeros(0)
     if meshes:
         joined = trimesh.util.concatenate(meshes) if len(meshes) > 1 else meshes[0]
         v = np.asarray(joined.vertices, dtype=np.float64)
         f = np.asarray(joined.faces, dtype=np.int64)
         raw = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
         keep = 0.5 * np.linalg.norm(raw, axis=1) > _MIN_AREA_M2
-        if np.any(keep):
-            mesh = trimesh.Trimesh(vertices=v, faces=f[keep], process=False)
-            raw = raw[keep]
-    normal, offset = np.array([[0.0, 0.0, 1.0]]), np.array([0.0 if ground_z_m is None else float(ground_z_m)])
-    if mesh is not None:
-        n, d = canonical_planes(raw, mesh.vertices[mesh.faces[:, 0]])
-        normal, offset = np.concatenate([n, normal]), np.concatenate([d, offset])
+        n, d = canonical_planes(raw[keep], v[f[keep, 0]])
+        on_ground = plane_keys(n, d) == ground_key if ground_z_m is not None else np.zeros(len(d), bool)
+        if np.any(~on_ground):
+            mesh = trimesh.Trimesh(vertices=v, faces=f[keep][~on_ground], process=False)
+            normal, offset = n[~on_ground], d[~on_ground]
+    normal, offset = np.concatenate([normal, ground_n]), np.concatenate([offset, ground_d])
     a, b = texture_axes(normal)
     return RenderScene(
         mesh=mesh,

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from simgen.generate import STREAMS, ground_truth_motion, stereo_camera, streams
-from simgen.render.frame import StereoRender, pixel_rays, render_pair
+from simgen.render.frame import StereoRender, StereoRenderer
 from simgen.render.raycast import Raycaster
 from simgen.render.scene import RenderScene, scenario_scene
 from simgen.render.shade import finish
@@ -129,19 +129,20 @@ def parse_frames(text: str | None, n_frames: int) -> tuple[int, int]:
     return a, b
 
 
-def render_frame(setup: Setup, scenario: Scenario, k: int, rays_cam: NDArray | None = None) -> StereoRender:
-    """The unprocessed pair of dataset frame ``k``."""
+def renderer(setup: Setup, scenario: Scenario, threads: int = 2) -> StereoRenderer:
+    """The :class:`StereoRenderer` of a scenario (close it, or use it as a context manager)."""
     c = scenario.camera
-    return render_pair(
-        setup.caster,
-        setup.world_T_cam[k],
-        setup.camera.K,
-        setup.camera.baseline_m,
-        c.width_px,
-        c.height_px,
-        setup.texture_seed,
-        rays_cam,
+    return StereoRenderer(
+        setup.caster, setup.camera.K, setup.camera.baseline_m, c.width_px, c.height_px, setup.texture_seed,
+        threads,
     )
+
+
+def render_frame(setup: Setup, scenario: Scenario, k: int, threads: int = 1) -> StereoRender:
+    """The unprocessed pair of dataset frame ``k`` (one-off; :func:`render_to_dir` reuses one
+    renderer for all frames)."""
+    with renderer(setup, scenario, threads) as r:
+        return r.render(setup.world_T_cam[k])
 
 
 def final_images(
@@ -189,21 +190,20 @@ def render_to_dir(
     frames: tuple[int, int] | None = None,
     options: RenderOptions = RenderOptions(),
     setup: Setup | None = None,
+    threads: int = 2,
     progress: Callable[[int], None] | None = None,
 ) -> dict:
     """Render frames ``[A, B)`` of ``scenario`` into ``out_dir``; ``render.json`` last, so its
     presence means every listed frame is on disk. Files of frame ``k`` are written on a
-    background thread while frame ``k + 1`` renders. Returns the manifest."""
+    background thread while frame ``k + 1`` renders on ``threads`` threads. Returns the manifest."""
     setup = setup or prepare(scenario, seed, map_seed, options)
     a, b = frames if frames is not None else (0, setup.world_T_imu.shape[0])
-    c = scenario.camera
-    rays_cam = pixel_rays(setup.camera.K, c.width_px, c.height_px)
     for sub in ("left", "right", "depth"):
         (out_dir / sub).mkdir(parents=True, exist_ok=True)
     pending: list[Future] = []
-    with ThreadPoolExecutor(max_workers=1) as pool:
+    with ThreadPoolExecutor(max_workers=1) as pool, renderer(setup, scenario, threads) as rend:
         for k in range(a, b):
-            pair = render_frame(setup, scenario, k, rays_cam)
+            pair = rend.render(setup.world_T_cam[k])
             left, right = final_images(pair, seed, k, options)
             while len(pending) >= 2:  # bound the frames held in memory
                 pending.pop(0).result()

@@ -13,11 +13,10 @@ SKY_HORIZON_GREY = 205.0
 SKY_ZENITH_GREY = 150.0
 
 
-def lambert(albedo: NDArray, normal_facing: NDArray) -> NDArray[np.float64]:
-    """(P,) grey in [0, 255] of surface points of ``albedo`` (P,) whose unit normals (P, 3) face
-    the viewer."""
-    sun = np.clip(normal_facing @ SUN_WORLD, 0.0, None)
-    return 255.0 * albedo * (AMBIENT + (1.0 - AMBIENT) * sun)
+def lambert(albedo: NDArray, cos_sun: NDArray) -> NDArray[np.float64]:
+    """(P,) grey in [0, 255] of surface points of ``albedo`` (P,) whose seen side's normal makes
+    ``cos_sun`` (P,) with the sun direction (negative: turned away, ambient light only)."""
+    return 255.0 * albedo * (AMBIENT + (1.0 - AMBIENT) * np.clip(cos_sun, 0.0, None))
 
 
 def sky(directions: NDArray) -> NDArray[np.float64]:
