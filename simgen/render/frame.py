@@ -81,7 +81,7 @@ class StereoRenderer:
         self.width, self.height = int(width), int(height)
         rays = pixel_rays(self.K, width, height)
         self._rays_cam = np.ascontiguousarray(rays.T)  # (3, P)
-        self._ray_len = np.linalg.norm(rays, axis=1)  # |d| is the same in every frame
+        self._ray_len = np.linalg.norm(rays, axis=1).astype(np.float32)  # |d|: the same in every frame
         self.F = sc.n_faces
         miss = np.array([[0.0, 0.0, 1.0]])  # row F + 1: rays that hit nothing (masked later)
         normal = np.concatenate([sc.normal, miss])
@@ -91,7 +91,7 @@ class StereoRenderer:
         self._offset = np.append(sc.offset_m, 0.0)
         self._n_sun = normal @ shade.SUN_WORLD
         key = np.append(sc.plane_key, np.uint64(0))
-        self._salt = texture.plane_salts(key, texture_seed)  # (n_oct, F + 2)
+        self._salt = texture.plane_salts(key, texture_seed)  # (F + 2,)
         self._shift = texture.plane_shifts(self._salt)
         self._ground = sc.ground_z_m
         self._bands = [
@@ -119,7 +119,7 @@ class StereoRenderer:
         centres = (c_left, c_left + self.baseline_m * R[:, 0])
         d = R @ self._rays_cam  # (3, P) world directions, optical z = 1
         d32 = np.ascontiguousarray(d.T, dtype=np.float32)
-        sky = shade.sky(d.T)
+        sky = shade.sky(d[2], self._ray_len)
         P = d.shape[1]
         grey = np.empty((2, P))
         depth = np.empty((2, P))
@@ -171,11 +171,13 @@ class StereoRenderer:
         bd = b[0][f] * dx + b[1][f] * dy + b[2][f] * dz
         u_m = (a.T @ centre)[f] + th * ad
         v_m = (b.T @ centre)[f] + th * bd
-        cos = np.abs(nd) / length
-        footprint = th * length / (self.fx * np.maximum(cos, MIN_COS_INCIDENCE))
+        # footprint: pixel size at the hit, stretched by 1 / |cos incidence| (capped)
+        cos = np.abs(nd).astype(np.float32) / length
+        np.maximum(cos, np.float32(MIN_COS_INCIDENCE), out=cos)
+        footprint = (th * length).astype(np.float32) / (np.float32(self.fx) * cos)
         n_sun = self._n_sun[f]
         cos_sun = np.where(nd > 0, -n_sun, n_sun)  # the side the ray sees (two-sided faces)
-        alb = texture.albedo(u_m, v_m, self._salt[:, f], self._shift[:, f], footprint)
+        alb = texture.albedo(u_m, v_m, self._salt[f], self._shift[f], footprint)
         return shade.lambert(alb, cos_sun), t
 
 

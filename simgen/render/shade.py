@@ -16,12 +16,16 @@ SKY_ZENITH_GREY = 150.0
 def lambert(albedo: NDArray, cos_sun: NDArray) -> NDArray[np.float64]:
     """(P,) grey in [0, 255] of surface points of ``albedo`` (P,) whose seen side's normal makes
     ``cos_sun`` (P,) with the sun direction (negative: turned away, ambient light only)."""
-    return 255.0 * albedo * (AMBIENT + (1.0 - AMBIENT) * np.clip(cos_sun, 0.0, None))
+    light = np.maximum(cos_sun, 0.0).astype(np.float32)
+    light *= np.float32(255.0 * (1.0 - AMBIENT))
+    light += np.float32(255.0 * AMBIENT)
+    return light * albedo
 
 
-def sky(directions: NDArray) -> NDArray[np.float64]:
-    """(P,) grey of the sky along world ray directions (P, 3): brighter at the horizon."""
-    elevation = directions[:, 2] / np.linalg.norm(directions, axis=1)
+def sky(dz: NDArray, length: NDArray) -> NDArray[np.float64]:
+    """(P,) grey of the sky along world ray directions of z components (P,) and lengths (P,):
+    brighter at the horizon."""
+    elevation = dz / length
     return SKY_HORIZON_GREY + (SKY_ZENITH_GREY - SKY_HORIZON_GREY) * np.clip(elevation, 0.0, 1.0)
 
 

@@ -40,68 +40,80 @@ def wrap32(values: NDArray) -> NDArray[np.uint32]:
 
 
 def plane_salts(plane_key: NDArray[np.uint64], seed: int) -> NDArray[np.uint32]:
-    """(n_octaves, F) per-plane, per-octave hash salts of plane keys (F,) under ``seed``."""
+    """(F,) per-plane hash salts of plane keys (F,) under ``seed``."""
     seed32 = wrap32(np.array([seed & 0xFFFFFFFF, (seed >> 32) & 0xFFFFFFFF]))
     lo = wrap32(plane_key & np.uint64(0xFFFFFFFF))
     hi = wrap32(plane_key >> np.uint64(32))
-    out = []
-    for o in range(len(CELL_M)):
-        octave = hash32(seed32[1:2] + _U32((o * 0x9E3779B9 + 1) & 0xFFFFFFFF))
-        out.append(hash32(lo ^ hash32(hi ^ hash32(seed32[0:1] ^ octave))))
-    return np.stack(out)
+    return hash32(lo ^ hash32(hi ^ hash32(seed32[0:1] ^ hash32(seed32[1:2] + _U32(1)))))
 
 
-def unit_float(h: NDArray[np.uint32]) -> NDArray[np.float64]:
-    """uint32 hashes (P,) -> uniform values in [0, 1)."""
-    return h * (1.0 / 2**32)
+def octave_salts(salt: NDArray[np.uint32]) -> list[NDArray[np.uint32]]:
+    """Per-octave salts (P,) of plane salts (P,): one xor each."""
+    return [salt ^ _U32((0x9E3779B9 * (o + 1)) & 0xFFFFFFFF) for o in range(len(CELL_M))]
 
 
-def plane_shifts(salts: NDArray[np.uint32]) -> NDArray[np.float64]:
-    """(n_octaves, F) grid offsets in metres, one per plane and octave, so octave grids of one
-    plane, and grids of different planes, do not line up."""
-    return np.stack([unit_float(hash32(salts[o] ^ _U32(0x5BD1E995))) * c for o, c in enumerate(CELL_M)])
+def plane_shifts(salt: NDArray[np.uint32]) -> NDArray[np.float32]:
+    """(F,) grid offsets in [0, 1) (in cells) per plane, so grids of different planes do not line
+    up; octave ``o`` is offset by this fraction of its cell along ``a`` and ``-b``, so the grids
+    of one plane do not share edges either (the cell sizes are not multiples of the offsets)."""
+    return (hash32(salt ^ _U32(0x5BD1E995)) * (1.0 / 2**32)).astype(np.float32)
 
 
-def octave_weight(cell_m: float, footprint_m: NDArray) -> NDArray[np.float64]:
+def octave_weight(cell_m: float, footprint_m: NDArray) -> NDArray[np.float32]:
     """(P,) weight in [0, 1] of an octave of ``cell_m`` cells at pixel footprints (P,) in metres:
     0 below ``FADE_LO_PX`` pixels per cell, 1 above ``FADE_HI_PX``, linear in between."""
-    px_per_cell = cell_m / np.maximum(footprint_m, 1e-12)
-    return np.clip((px_per_cell - FADE_LO_PX) * (1.0 / (FADE_HI_PX - FADE_LO_PX)), 0.0, 1.0)
+    return _weight(cell_m, 1.0 / np.maximum(np.asarray(footprint_m, dtype=np.float32), np.float32(1e-12)))
 
 
-def cell_value(i: NDArray[np.uint32], j: NDArray[np.uint32], salt: NDArray[np.uint32]) -> NDArray[np.float64]:
+def _weight(cell_m: float, inv_footprint: NDArray[np.float32]) -> NDArray[np.float32]:
+    scale = np.float32(cell_m / (FADE_HI_PX - FADE_LO_PX))
+    w = inv_footprint * scale
+    w -= np.float32(FADE_LO_PX / (FADE_HI_PX - FADE_LO_PX))
+    np.maximum(w, np.float32(0.0), out=w)
+    return np.minimum(w, np.float32(1.0), out=w)
+
+
+def cell_value(i: NDArray[np.uint32], j: NDArray[np.uint32], salt: NDArray[np.uint32]) -> NDArray[np.float32]:
     """(P,) uniform values in [0, 1) of cells ``(i, j)`` (P,) (uint32, wrapped) of salts (P,)."""
     h = i * _U32(0x9E3779B1)
-    h ^= j * _U32(0x85EBCA77)
+    j *= _U32(0x85EBCA77)
+    h ^= j
     h ^= salt
-    return unit_float(hash32(h))
+    return hash32(h).astype(np.float32) * np.float32(1.0 / 2**32)
+
+
+def _cells(x_m: NDArray, inv_cell: float) -> NDArray[np.uint32]:
+    """Cell indices floor(x / cell) (P,) wrapped to uint32."""
+    return np.floor(x_m * inv_cell).astype(np.int64).astype(np.uint32)
 
 
 def albedo(
-    a_m: NDArray, b_m: NDArray, salt: NDArray[np.uint32], shift_m: NDArray, footprint_m: NDArray
-) -> NDArray[np.float64]:
+    a_m: NDArray, b_m: NDArray, salt: NDArray[np.uint32], shift: NDArray, footprint_m: NDArray
+) -> NDArray[np.float32]:
     """Albedo in ``ALBEDO_RANGE`` of surface points.
 
     Parameters
     ----------
     a_m, b_m : (P,) coordinates of the points in their plane's 2-D frame (m)
-    salt : (n_octaves, P) :func:`plane_salts` of each point's plane
-    shift_m : (n_octaves, P) :func:`plane_shifts` of each point's plane
+    salt : (P,) :func:`plane_salts` of each point's plane
+    shift : (P,) :func:`plane_shifts` of each point's plane
     footprint_m : (P,) size of one pixel on the surface at that point (m)
 
     Returns
     -------
-    (P,) albedo; a faded octave tends to its mean 0.5
+    (P,) float32 albedo; a faded octave tends to its mean 0.5
     """
-    total = np.zeros(np.shape(a_m))
-    for o, (cell, w) in enumerate(zip(CELL_M, WEIGHT)):
-        weight = octave_weight(cell, footprint_m)
-        if not np.any(weight > 0):
-            total += 0.5 * w
-            continue
-        inv = 1.0 / cell
-        i = np.floor((a_m + shift_m[o]) * inv).astype(np.int64).astype(np.uint32)
-        j = np.floor((b_m - shift_m[o]) * inv).astype(np.int64).astype(np.uint32)
-        total += w * (0.5 + weight * (cell_value(i, j, salt[o]) - 0.5))
+    inv_fp = 1.0 / np.maximum(np.asarray(footprint_m, dtype=np.float32), np.float32(1e-12))
     lo, hi = ALBEDO_RANGE
-    return lo + (hi - lo) * total
+    total = np.full(np.shape(a_m), np.float32(lo + (hi - lo) * 0.5))  # every octave at its mean
+    for o, (cell, w, s) in enumerate(zip(CELL_M, WEIGHT, octave_salts(salt))):
+        weight = _weight(cell, inv_fp)
+        if not np.any(weight):
+            continue
+        off = shift * np.float32(cell * (o + 1) / len(CELL_M))
+        v = cell_value(_cells(a_m + off, 1.0 / cell), _cells(b_m - off, 1.0 / cell), s)
+        v -= np.float32(0.5)
+        v *= weight
+        v *= np.float32((hi - lo) * w)
+        total += v
+    return total
