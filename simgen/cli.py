@@ -131,7 +131,7 @@ def _render(args: argparse.Namespace) -> int:
     with Progress(n, "render", enabled=not args.quiet) as bar:
         m = render_to_dir(
             scenario, out, seed, map_seed=args.map_seed, frames=frames, options=options, setup=setup,
-            progress=bar.update,
+            threads=args.threads, progress=bar.update,
         )
     print(
         f"{out}: frames {m['frames'][0]}:{m['frames'][1]} of {m['n_frames']} "
@@ -163,7 +163,7 @@ def _bench_render(args: argparse.Namespace) -> int:
             stamps = [time.perf_counter()]
             render_to_dir(
                 scenario, Path(tmp), seed, frames=(int(k0), int(k0) + n), options=options, setup=setup,
-                progress=lambda _done: stamps.append(time.perf_counter()),
+                threads=args.threads, progress=lambda _done: stamps.append(time.perf_counter()),
             )
             total = time.perf_counter() - stamps[0]  # includes the last frame's files and render.json
         per_pair.append(total / n)
@@ -172,7 +172,8 @@ def _bench_render(args: argparse.Namespace) -> int:
     c = scenario.camera
     load = os.getloadavg()
     print(
-        f"{c.width_px} x {c.height_px}, {setup.caster.engine}, {setup.scene.n_faces} triangles: "
+        f"{c.width_px} x {c.height_px}, {setup.caster.engine}, {setup.scene.n_faces} triangles, "
+        f"{args.threads} thread{'s' if args.threads > 1 else ''}: "
         f"median {statistics.median(per_pair):.3f} s per stereo pair incl. writing over {args.repeat} runs "
         f"of {n} pairs (median frame-to-frame {statistics.median(gaps):.3f} s), "
         f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}, {os.cpu_count()} cores"
@@ -271,6 +272,9 @@ def _render_arguments(p: argparse.ArgumentParser) -> None:
         "--texture-seed", type=seed_type, default=None, help="seed of the surface texture (default: from the seed)"
     )
     p.add_argument("--no-embree", action="store_true", help="cast rays with trimesh's intersector (slow)")
+    p.add_argument(
+        "--threads", type=positive_int, default=2, help="threads casting and shading image bands (default 2)"
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import re
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +23,7 @@ from simgen.generate import STREAMS, ground_truth_motion, stereo_camera, streams
 from simgen.render.frame import StereoRender, StereoRenderer
 from simgen.render.raycast import Raycaster
 from simgen.render.scene import RenderScene, scenario_scene
+from simgen.render import shade, texture
 from simgen.render.shade import finish
 from simgen.render.writer import FORMAT, write_frame, write_manifest
 from simgen.scenario import Scenario
@@ -174,10 +175,13 @@ def manifest(scenario: Scenario, seed: int, map_seed: int | None, setup: Setup, 
         "depth": "float32 metres, 0 = no surface",
         "noise_sigma_grey": float(options.noise_sigma_grey),
         "blur_sigma_px": float(options.blur_sigma_px),
+        "noise_stream": f"SeedSequence(seed, spawn_key=({NOISE_STREAM}, k)) for frame k",
         "texture_seed": int(setup.texture_seed),
+        "texture_cells_m": list(texture.CELL_M),
+        "sun_world": shade.SUN_WORLD.tolist(),
         "ground_z_m": setup.scene.ground_z_m,
         "ray_engine": setup.caster.engine,
-        "options": {k: v for k, v in asdict(options).items() if k not in ("texture_seed",)},
+        "timestamps_s": setup.timestamps_s[frames[0] : frames[1]].tolist(),
     }
 
 
