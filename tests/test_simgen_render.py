@@ -408,3 +408,34 @@ def test_a_kitti_sized_canyon_frame_has_plenty_of_corners():
     for img in (left, right):
         corners = cv2.goodFeaturesToTrack(img, maxCorners=5000, qualityLevel=0.01, minDistance=7)
         assert corners is not None and len(corners) >= 300, len(corners)
+
+
+def test_isolated_pixels_are_those_unlike_all_four_neighbours():
+    from simgen.render.raycast import isolated_pixels
+
+    ids = np.zeros((5, 6), dtype=np.int32)
+    ids[2, 3] = 7  # a ray through a crack: unlike all four neighbours
+    ids[1, 1] = ids[1, 2] = 4  # a two-pixel sliver: each has a like neighbour
+    ids[0, 5] = 9  # the border is not searched
+    np.testing.assert_array_equal(isolated_pixels(ids), [2 * 6 + 3])
+
+
+def test_a_ray_slipping_through_an_edge_is_cast_again_watertight(monkeypatch):
+    """Fast embree may miss a ray on a shared edge; the renderer finds the lone pixel and
+    recasts it in robust mode, so the image is as if no ray had slipped."""
+    cam = rig()
+    world_T_cam = pose(np.random.default_rng(9)) @ cam.imu_T_cam
+    meshes = [fronto_parallel(15.0, 40.0, world_T_cam)]
+    clean = render(meshes, world_T_cam)
+    real = Raycaster.mesh_faces
+
+    def leaky(self, origins, directions, robust=False):
+        face = real(self, origins, directions, robust)
+        if not robust and len(face) == W * H:
+            face[37 * W + 81] = -1  # this ray slipped through
+        return face
+
+    monkeypatch.setattr(Raycaster, "mesh_faces", leaky)
+    repaired = render(meshes, world_T_cam)
+    np.testing.assert_array_equal(repaired.depth_m, clean.depth_m)
+    np.testing.assert_array_equal(repaired.left, clean.left)

@@ -6,6 +6,11 @@ again, which costs more than the cast) or, without ``embreex``, with trimesh's e
 triangle intersector (much slower; said once on stderr). Embree only names the triangle; the
 renderer recomputes the distance in float64 from that triangle's plane (and intersects the
 analytic ground exactly), so depth is exact up to rounding.
+
+Embree's fast (non-robust) mode is about 1.8x faster than its watertight robust mode but lets
+about one ray in three million slip through a shared edge; :func:`isolated_pixels` finds such
+pixels (whose plane differs from all four neighbours') and the renderer casts just those again
+in robust mode.
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ class Raycaster:
         self.scene = scene
         self.engine = "none"
         self._embree = None
+        self._robust = None
         self._trimesh = None
         if scene.mesh is None:
             return
@@ -51,14 +57,12 @@ class Raycaster:
             from embreex import rtcore_scene
             from embreex.mesh_construction import TriangleMesh
 
-            v = np.asarray(scene.mesh.vertices, dtype=np.float64)
-            self._centre = 0.5 * (v.min(axis=0) + v.max(axis=0))  # float32 precision near the scene
-            self._embree = rtcore_scene.EmbreeScene()
-            TriangleMesh(
-                scene=self._embree,
-                vertices=(v - self._centre).astype(np.float32),
-                indices=np.asarray(scene.mesh.faces, dtype=np.int32),
-            )
+            v = (np.asarray(scene.mesh.vertices) - scene.origin_m).astype(np.float32)  # precise near the origin
+            faces = np.asarray(scene.mesh.faces, dtype=np.int32)
+            self._embree = rtcore_scene.EmbreeScene(robust=False)
+            self._robust = rtcore_scene.EmbreeScene(robust=True)  # watertight: for the re-casts
+            for target in (self._embree, self._robust):
+                TriangleMesh(scene=target, vertices=v, indices=faces)
             self.engine = "embree"
             return
         if use_embree:
@@ -76,12 +80,28 @@ class Raycaster:
         self._trimesh = ray_triangle.RayMeshIntersector(scene.mesh)
         self.engine = "trimesh"
 
-    def mesh_faces(self, origins: NDArray, directions: NDArray) -> NDArray[np.int64]:
-        """(P,) index of the first triangle each ray (P, 3), (P, 3) hits, -1 for none."""
+    @property
+    def watertight(self) -> bool:
+        """False when :meth:`mesh_faces` may let rays slip through shared edges (fast embree)."""
+        return self._embree is None
+
+    def mesh_faces(self, origins: NDArray, directions: NDArray, robust: bool = False) -> NDArray[np.intp]:
+        """(P,) index of the first triangle each ray (P, 3), (P, 3) hits, -1 for none;
+        ``robust`` casts with embree's watertight mode."""
         if self._embree is not None:
-            o = (origins - self._centre).astype(np.float32)
-            d = directions.astype(np.float32)
-            return np.asarray(self._embree.run(o, d), dtype=np.int64)
+            o = np.ascontiguousarray(origins - self.scene.origin_m, dtype=np.float32)
+            d = np.ascontiguousarray(directions, dtype=np.float32)
+            return np.asarray((self._robust if robust else self._embree).run(o, d), dtype=np.intp)
         if self._trimesh is not None:
-            return np.asarray(self._trimesh.intersects_first(origins, directions), dtype=np.int64)
-        return np.full(origins.shape[0], -1, dtype=np.int64)
+            return np.asarray(self._trimesh.intersects_first(origins, directions), dtype=np.intp)
+        return np.full(origins.shape[0], -1, dtype=np.intp)
+
+
+def isolated_pixels(plane_id: NDArray) -> NDArray[np.intp]:
+    """Flat indices of interior pixels of a (H, W) image of plane ids whose id differs from
+    all four neighbours' (a ray that slipped through an edge, or a sub-pixel sliver)."""
+    c = plane_id[1:-1, 1:-1]
+    iso = (c != plane_id[:-2, 1:-1]) & (c != plane_id[2:, 1:-1])
+    iso &= (c != plane_id[1:-1, :-2]) & (c != plane_id[1:-1, 2:])
+    r, k = np.nonzero(iso)
+    return (r + 1) * plane_id.shape[1] + (k + 1)

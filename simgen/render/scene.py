@@ -45,6 +45,8 @@ class RenderScene:
     axis_a, axis_b : (F + 1, 3) orthonormal texture axes in the face's plane
     plane_key : (F + 1,) uint64 hash of the face's plane
     ground_z_m : height of the horizontal ground plane (row F), or None for no ground
+    origin_m : (3,) a point near the geometry (the mesh's bounding-box centre): float32 ray
+        casting and texture coordinates are taken relative to it, where float32 is precise
     """
 
     mesh: trimesh.Trimesh | None
@@ -54,6 +56,7 @@ class RenderScene:
     axis_b: NDArray[np.float64]
     plane_key: NDArray[np.uint64]
     ground_z_m: float | None
+    origin_m: NDArray[np.float64]
 
     @property
     def n_faces(self) -> int:
@@ -119,6 +122,7 @@ def scene_from_meshes(meshes: list[trimesh.Trimesh], ground_z_m: float | None) -
         axis_b=b,
         plane_key=plane_keys(normal, offset),
         ground_z_m=None if ground_z_m is None else float(ground_z_m),
+        origin_m=np.zeros(3) if mesh is None else 0.5 * (mesh.vertices.min(axis=0) + mesh.vertices.max(axis=0)),
     )
 
 

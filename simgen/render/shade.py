@@ -13,7 +13,7 @@ SKY_HORIZON_GREY = 205.0
 SKY_ZENITH_GREY = 150.0
 
 
-def lambert(albedo: NDArray, cos_sun: NDArray) -> NDArray[np.float64]:
+def lambert(albedo: NDArray, cos_sun: NDArray) -> NDArray[np.float32]:
     """(P,) grey in [0, 255] of surface points of ``albedo`` (P,) whose seen side's normal makes
     ``cos_sun`` (P,) with the sun direction (negative: turned away, ambient light only)."""
     light = np.maximum(cos_sun, 0.0).astype(np.float32)
@@ -22,11 +22,11 @@ def lambert(albedo: NDArray, cos_sun: NDArray) -> NDArray[np.float64]:
     return light * albedo
 
 
-def sky(dz: NDArray, length: NDArray) -> NDArray[np.float64]:
+def sky(dz: NDArray, length: NDArray) -> NDArray[np.float32]:
     """(P,) grey of the sky along world ray directions of z components (P,) and lengths (P,):
     brighter at the horizon."""
-    elevation = dz / length
-    return SKY_HORIZON_GREY + (SKY_ZENITH_GREY - SKY_HORIZON_GREY) * np.clip(elevation, 0.0, 1.0)
+    elevation = np.clip(dz / length, 0.0, 1.0).astype(np.float32)
+    return np.float32(SKY_HORIZON_GREY) + np.float32(SKY_ZENITH_GREY - SKY_HORIZON_GREY) * elevation
 
 
 def finish(

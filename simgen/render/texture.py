@@ -83,8 +83,8 @@ def cell_value(i: NDArray[np.uint32], j: NDArray[np.uint32], salt: NDArray[np.ui
 
 
 def _cells(x_m: NDArray, inv_cell: float) -> NDArray[np.uint32]:
-    """Cell indices floor(x / cell) (P,) wrapped to uint32."""
-    return np.floor(x_m * inv_cell).astype(np.int64).astype(np.uint32)
+    """Cell indices floor(x / cell) (P,) as uint32 (two's complement of negative ones)."""
+    return np.floor(x_m * np.float32(inv_cell)).astype(np.int32).view(np.uint32)
 
 
 def albedo(
@@ -110,7 +110,7 @@ def albedo(
         weight = _weight(cell, inv_fp)
         if not np.any(weight):
             continue
-        off = shift * np.float32(cell * (o + 1) / len(CELL_M))
+        off = shift * np.float32(cell * (o + 1) / len(CELL_M))  # float32: coordinates near the origin
         v = cell_value(_cells(a_m + off, 1.0 / cell), _cells(b_m - off, 1.0 / cell), s)
         v -= np.float32(0.5)
         v *= weight
