@@ -89,7 +89,8 @@ class Raycaster:
         """(P,) index of the first triangle each ray (P, 3), (P, 3) hits, -1 for none;
         ``robust`` casts with embree's watertight mode."""
         if self._embree is not None:
-            o = np.ascontiguousarray(origins - self.scene.origin_m, dtype=np.float32)
+            o = np.empty(np.shape(origins), dtype=np.float32)
+            np.subtract(origins, self.scene.origin_m, out=o, casting="same_kind")
             d = np.ascontiguousarray(directions, dtype=np.float32)
             return np.asarray((self._robust if robust else self._embree).run(o, d), dtype=np.intp)
         if self._trimesh is not None:
