@@ -147,7 +147,7 @@ def _bench_render(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from simgen.render.sequence import parse_frames, prepare, render_to_dir
+    from simgen.render.sequence import parse_frames, prepare, render_to_dir, renderer
     from simgen.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
@@ -157,25 +157,30 @@ def _bench_render(args: argparse.Namespace) -> int:
     setup = prepare(scenario, seed, None, options)
     n = min(args.pairs, b - a)
     starts = np.linspace(a, b - n, args.repeat).round().astype(int)
-    per_pair, gaps = [], []
+    per_pair, gaps, cpu = [], [], []
+    stereo = renderer(setup, scenario, args.threads)  # set up once, as for a whole rendering
     for i, k0 in enumerate(starts):
         with tempfile.TemporaryDirectory(prefix="simgen-bench-render-") as tmp:
+            cpu0 = time.process_time()  # all threads of this process: the work, whatever the load
             stamps = [time.perf_counter()]
             render_to_dir(
                 scenario, Path(tmp), seed, frames=(int(k0), int(k0) + n), options=options, setup=setup,
-                threads=args.threads, progress=lambda _done: stamps.append(time.perf_counter()),
+                stereo=stereo, progress=lambda _done: stamps.append(time.perf_counter()),
             )
             total = time.perf_counter() - stamps[0]  # includes the last frame's files and render.json
+            cpu.append((time.process_time() - cpu0) / n)
         per_pair.append(total / n)
         gaps += np.diff(stamps).tolist()
-        print(f"run {i + 1}: frames {k0}:{k0 + n}, {per_pair[-1]:.3f} s per pair")
+        print(f"run {i + 1}: frames {k0}:{k0 + n}, {per_pair[-1]:.3f} s per pair (CPU {cpu[-1]:.3f} s)")
+    stereo.close()
     c = scenario.camera
     load = os.getloadavg()
     print(
         f"{c.width_px} x {c.height_px}, {setup.caster.engine}, {setup.scene.n_faces} triangles, "
         f"{args.threads} thread{'s' if args.threads > 1 else ''}: "
         f"median {statistics.median(per_pair):.3f} s per stereo pair incl. writing over {args.repeat} runs "
-        f"of {n} pairs (median frame-to-frame {statistics.median(gaps):.3f} s), "
+        f"of {n} pairs (median frame-to-frame {statistics.median(gaps):.3f} s, "
+        f"CPU time {statistics.median(cpu):.3f} s per pair), "
         f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}, {os.cpu_count()} cores"
     )
     return 0

@@ -44,9 +44,13 @@ class StereoRender:
 
 def pixel_rays(K: NDArray, width: int, height: int) -> NDArray[np.float64]:
     """(H * W, 3) rays ``K^-1 [u, v, 1]`` (z = 1) through pixel centres, row-major."""
-    u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
-    uv1 = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)
-    return uv1 @ np.linalg.inv(np.asarray(K, dtype=np.float64)).T
+    Kinv = np.linalg.inv(np.asarray(K, dtype=np.float64))
+    u = np.arange(width, dtype=np.float64)
+    v = np.arange(height, dtype=np.float64)[:, None]
+    rays = np.empty((height, width, 3))
+    for i in range(3):
+        rays[..., i] = Kinv[i, 0] * u + (Kinv[i, 1] * v + Kinv[i, 2])
+    return rays.reshape(-1, 3)
 
 
 class StereoRenderer:

@@ -10,6 +10,7 @@ range it is rendered in) and the default texture seed from child 8 of the world 
 
 from __future__ import annotations
 
+import contextlib
 import re
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -195,17 +196,20 @@ def render_to_dir(
     options: RenderOptions = RenderOptions(),
     setup: Setup | None = None,
     threads: int = 2,
+    stereo: StereoRenderer | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> dict:
     """Render frames ``[A, B)`` of ``scenario`` into ``out_dir``; ``render.json`` last, so its
     presence means every listed frame is on disk. Files of frame ``k`` are written on a
-    background thread while frame ``k + 1`` renders on ``threads`` threads. Returns the manifest."""
+    background thread while frame ``k + 1`` renders on ``threads`` threads (or with the given
+    ``stereo`` renderer of this setup, left open). Returns the manifest."""
     setup = setup or prepare(scenario, seed, map_seed, options)
     a, b = frames if frames is not None else (0, setup.world_T_imu.shape[0])
     for sub in ("left", "right", "depth"):
         (out_dir / sub).mkdir(parents=True, exist_ok=True)
     pending: list[Future] = []
-    with ThreadPoolExecutor(max_workers=1) as pool, renderer(setup, scenario, threads) as rend:
+    own = contextlib.nullcontext(stereo) if stereo is not None else renderer(setup, scenario, threads)
+    with ThreadPoolExecutor(max_workers=1) as pool, own as rend:
         for k in range(a, b):
             pair = rend.render(setup.world_T_cam[k])
             left, right = final_images(pair, seed, k, options)
