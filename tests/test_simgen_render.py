@@ -439,3 +439,10 @@ def test_a_ray_slipping_through_an_edge_is_cast_again_watertight(monkeypatch):
     repaired = render(meshes, world_T_cam)
     np.testing.assert_array_equal(repaired.depth_m, clean.depth_m)
     np.testing.assert_array_equal(repaired.left, clean.left)
+
+
+def test_bench_render_prints_the_median_per_pair(small, capsys):
+    assert main(["bench-render", str(small), "--pairs", "2", "--repeat", "2", "--threads", "1"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("s per pair (CPU") == 2
+    assert "median" in out and "s per stereo pair incl. writing" in out and "load average" in out
