@@ -232,7 +232,9 @@ def build_parser() -> argparse.ArgumentParser:
         "render", help="render rectified stereo images and depth of a scenario's ground truth into a folder"
     )
     r.add_argument("scenario", help="scenario TOML file")
-    r.add_argument("-o", "--output", "--out", required=True, help="output folder (left/, right/, depth/, render.json)")
+    r.add_argument(
+        "-o", "--output", "--out", required=True, help="output folder (left/, right/, depth/, render.json)"
+    )
     _render_arguments(r)
     r.add_argument(
         "--map-seed",
@@ -241,10 +243,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="seed of the map and trajectory only (as simgen generate --map-seed)",
     )
     r.add_argument("--frames", default=None, metavar="A:B", help="render frames A..B-1 only (default: all)")
-    r.add_argument("--overwrite", action="store_true", help="write into a folder that already holds a rendering")
+    r.add_argument(
+        "--overwrite", action="store_true", help="write into a folder that already holds a rendering"
+    )
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     r.set_defaults(handler=_render)
-    br = sub.add_parser("bench-render", help="time simgen render: median seconds per stereo pair incl. writing")
+    br = sub.add_parser(
+        "bench-render", help="time simgen render: median seconds per stereo pair incl. writing"
+    )
     br.add_argument("scenario", help="scenario TOML file")
     _render_arguments(br)
     br.add_argument("--pairs", type=positive_int, default=10, help="consecutive pairs per run (default 10)")
@@ -274,7 +280,10 @@ def _render_arguments(p: argparse.ArgumentParser) -> None:
         help=f"std of the Gaussian blur in pixels (default {d.blur_sigma_px:g}; 0 = none)",
     )
     p.add_argument(
-        "--texture-seed", type=seed_type, default=None, help="seed of the surface texture (default: from the seed)"
+        "--texture-seed",
+        type=seed_type,
+        default=None,
+        help="seed of the surface texture (default: from the seed)",
     )
     p.add_argument("--no-embree", action="store_true", help="cast rays with trimesh's intersector (slow)")
     p.add_argument(

@@ -19,7 +19,7 @@ from simgen.render import raycast, texture
 from simgen.render.frame import render_pair
 from simgen.render.raycast import Raycaster
 from simgen.render.scene import scene_from_meshes
-from simgen.render.sequence import RenderOptions, prepare, render_frame, render_to_dir
+from simgen.render.sequence import RenderOptions, prepare, render_frame
 from simgen.render.writer import read_depth
 from simgen.scenario import load_scenario, override
 from visslam.core import se3
@@ -201,7 +201,9 @@ def test_the_triangle_intersector_fallback_renders_the_same(capsys):
     meshes = [
         fronto_parallel(12.0, 2.0, world_T_cam, x0=-1.0),
         fronto_parallel(20.0, 50.0, world_T_cam),
-        trimesh.creation.box(extents=(1.0, 2.0, 3.0), transform=world_T_cam @ se3.exp([0.5, 0, 8, 0.3, 0.2, 0])),
+        trimesh.creation.box(
+            extents=(1.0, 2.0, 3.0), transform=world_T_cam @ se3.exp([0.5, 0, 8, 0.3, 0.2, 0])
+        ),
     ]
     raycast._warned = False
     fast = render(meshes, world_T_cam, size=(40, 30))
@@ -274,7 +276,8 @@ def test_render_writes_exactly_the_range_and_the_manifest(small, tmp_path, capsy
     assert main(["render", str(small), "-o", str(out), "--frames", "3:6", "-q"]) == 0
     names = [f"{k:06d}" for k in (3, 4, 5)]
     expected = sorted(
-        [f"left/{n}.png" for n in names] + [f"right/{n}.png" for n in names] + [f"depth/{n}.npz" for n in names]
+        [f"{sub}/{n}.png" for sub in ("left", "right") for n in names]
+        + [f"depth/{n}.npz" for n in names]
         + ["render.json"]
     )
     assert listing(out) == expected

@@ -103,7 +103,8 @@ class StereoRenderer:
         self._shift = texture.plane_shifts(self._salt)
         self._ground = sc.ground_z_m
         # small integer plane ids of the faces (last entry: no hit) for the crack search
-        self._plane_id = np.append(np.unique(sc.plane_key[: self.F], return_inverse=True)[1], -1).astype(np.int32)
+        plane_index = np.unique(sc.plane_key[: self.F], return_inverse=True)[1]
+        self._plane_id = np.append(plane_index, -1).astype(np.int32)
         self.recast = 0  # rays cast again in robust mode so far
         self._bands = [(s, min(s + BAND_RAYS, rays.shape[0])) for s in range(0, rays.shape[0], BAND_RAYS)]
         self._pool = ThreadPoolExecutor(max_workers=threads) if threads > 1 else None

@@ -57,7 +57,8 @@ class Raycaster:
             from embreex import rtcore_scene
             from embreex.mesh_construction import TriangleMesh
 
-            v = (np.asarray(scene.mesh.vertices) - scene.origin_m).astype(np.float32)  # precise near the origin
+            # float32 vertices relative to the origin, where float32 is precise
+            v = (np.asarray(scene.mesh.vertices) - scene.origin_m).astype(np.float32)
             faces = np.asarray(scene.mesh.faces, dtype=np.int32)
             self._embree = rtcore_scene.EmbreeScene(robust=False)
             self._robust = rtcore_scene.EmbreeScene(robust=True)  # watertight: for the re-casts

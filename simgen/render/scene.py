@@ -122,7 +122,7 @@ def scene_from_meshes(meshes: list[trimesh.Trimesh], ground_z_m: float | None) -
         axis_b=b,
         plane_key=plane_keys(normal, offset),
         ground_z_m=None if ground_z_m is None else float(ground_z_m),
-        origin_m=np.zeros(3) if mesh is None else 0.5 * (mesh.vertices.min(axis=0) + mesh.vertices.max(axis=0)),
+        origin_m=np.zeros(3) if mesh is None else 0.5 * (mesh.bounds[0] + mesh.bounds[1]),
     )
 
 

@@ -21,10 +21,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from simgen.generate import STREAMS, ground_truth_motion, stereo_camera, streams
+from simgen.render import shade, texture
 from simgen.render.frame import StereoRender, StereoRenderer
 from simgen.render.raycast import Raycaster
 from simgen.render.scene import RenderScene, scenario_scene
-from simgen.render import shade, texture
 from simgen.render.shade import finish
 from simgen.render.writer import FORMAT, write_frame, write_manifest
 from simgen.scenario import Scenario
@@ -127,7 +127,9 @@ def parse_frames(text: str | None, n_frames: int) -> tuple[int, int]:
     a = int(m.group(1)) if m.group(1) else 0
     b = int(m.group(2)) if m.group(2) else n_frames
     if not 0 <= a < b <= n_frames:
-        raise ConfigError(f"--frames {text}: need 0 <= A < B <= {n_frames} (the scenario has {n_frames} frames)")
+        raise ConfigError(
+            f"--frames {text}: need 0 <= A < B <= {n_frames} (the scenario has {n_frames} frames)"
+        )
     return a, b
 
 

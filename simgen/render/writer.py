@@ -39,7 +39,8 @@ def check_output_dir(path: str | Path, overwrite: bool = False) -> Path:
         held = [n for n in (MANIFEST, *SUBDIRS) if (p / n).exists()]
         if held:
             raise ConfigError(
-                f"-o {path}: already holds a rendering ({', '.join(held)}); choose a new folder or pass --overwrite"
+                f"-o {path}: already holds a rendering ({', '.join(held)}); "
+                "choose a new folder or pass --overwrite"
             )
     return p
 
