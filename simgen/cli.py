@@ -287,7 +287,10 @@ def _render_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-embree", action="store_true", help="cast rays with trimesh's intersector (slow)")
     p.add_argument(
-        "--threads", type=positive_int, default=2, help="threads casting and shading image bands (default 2)"
+        "--threads",
+        type=positive_int,
+        default=1,
+        help="threads shading image bands (default 1; 2 can help when both cores are free)",
     )
 
 

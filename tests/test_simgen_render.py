@@ -449,3 +449,11 @@ def test_bench_render_prints_the_median_per_pair(small, capsys):
     out = capsys.readouterr().out
     assert out.count("s per pair (CPU") == 2
     assert "median" in out and "s per stereo pair incl. writing" in out and "load average" in out
+
+
+def test_threads_change_nothing_but_speed(small):
+    s = load_scenario(small)
+    setup = prepare(s, 12)
+    one, two = render_frame(setup, s, 7, threads=1), render_frame(setup, s, 7, threads=3)
+    for a, b in ((one.left, two.left), (one.right, two.right), (one.depth_m, two.depth_m)):
+        np.testing.assert_array_equal(a, b)

@@ -74,7 +74,7 @@ class StereoRenderer:
         width: int,
         height: int,
         texture_seed: int,
-        threads: int = 2,
+        threads: int = 1,
     ) -> None:
         sc = caster.scene
         self.caster = caster

@@ -133,7 +133,7 @@ def parse_frames(text: str | None, n_frames: int) -> tuple[int, int]:
     return a, b
 
 
-def renderer(setup: Setup, scenario: Scenario, threads: int = 2) -> StereoRenderer:
+def renderer(setup: Setup, scenario: Scenario, threads: int = 1) -> StereoRenderer:
     """The :class:`StereoRenderer` of a scenario (close it, or use it as a context manager)."""
     c = scenario.camera
     return StereoRenderer(
@@ -197,7 +197,7 @@ def render_to_dir(
     frames: tuple[int, int] | None = None,
     options: RenderOptions = RenderOptions(),
     setup: Setup | None = None,
-    threads: int = 2,
+    threads: int = 1,
     stereo: StereoRenderer | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> dict:
