@@ -451,7 +451,10 @@ def test_bench_render_prints_the_median_per_pair(small, capsys):
     assert "median" in out and "s per stereo pair incl. writing" in out and "load average" in out
 
 
-def test_threads_change_nothing_but_speed(small):
+def test_threads_change_nothing_but_speed(small, monkeypatch):
+    from simgen.render import frame
+
+    monkeypatch.setattr(frame, "BAND_RAYS", 1000)  # 20 bands of the small image
     s = load_scenario(small)
     setup = prepare(s, 12)
     one, two = render_frame(setup, s, 7, threads=1), render_frame(setup, s, 7, threads=3)
