@@ -460,3 +460,36 @@ def test_threads_change_nothing_but_speed(small, monkeypatch):
     one, two = render_frame(setup, s, 7, threads=1), render_frame(setup, s, 7, threads=3)
     for a, b in ((one.left, two.left), (one.right, two.right), (one.depth_m, two.depth_m)):
         np.testing.assert_array_equal(a, b)
+
+
+def test_a_user_mesh_is_rendered_where_it_stands(tmp_path):
+    """A scenario without an urban canyon but with a mesh_file wall across the road: the
+    rays that reach the wall have exactly the wall's depth, the rest see ground or sky."""
+    wall = trimesh.creation.box(extents=(0.2, 10.0, 10.0))
+    wall.apply_translation([15.0, 0.0, 0.0])
+    wall.export(tmp_path / "wall.stl")
+    (tmp_path / "wall.toml").write_text(
+        '[trajectory]\nkind = "drive"\nn_frames = 5\nspeed_mps = 1.0\nprofile = [[0.0, 1.0, 0.0]]\n'
+        '[landmarks]\ncorridor_density_per_m = 0.0\nmesh_file = "wall.stl"\nsurface_density_per_m2 = 0.0\n'
+        f"[camera]\nwidth_px = {W}\nheight_px = {H}\nfx = 71.2\nfy = 71.2\ncx = 79.5\ncy = 59.5\n"
+    )
+    s = load_scenario(tmp_path / "wall.toml")
+    setup = prepare(s, 0)
+    k = 3
+    depth = render_frame(setup, s, k).depth_m
+    T = setup.world_T_cam[k]
+    u, v = np.meshgrid(np.arange(W), np.arange(H))
+    rays = np.stack([u, v, np.ones((H, W))], -1) @ np.linalg.inv(setup.camera.K).T
+    d = rays @ T[:3, :3].T
+    x_face = float(np.float32(14.9))  # the wall's face towards the camera (STL stores float32)
+    t_wall = (x_face - T[0, 3]) / d[..., 0]
+    p = T[:3, 3] + t_wall[..., None] * d
+    ground = setup.scene.ground_z_m
+    on_wall = (np.abs(p[..., 1]) < 4.99) & (p[..., 2] < 4.99) & (p[..., 2] > ground + 0.01)
+    assert on_wall.mean() > 0.05
+    np.testing.assert_allclose(depth[on_wall], t_wall[on_wall], rtol=1e-9)
+    below = (~on_wall) & (d[..., 2] < 0) & ((ground - T[2, 3]) / d[..., 2] < t_wall)
+    assert below.sum() > 100
+    np.testing.assert_allclose(depth[below], ((ground - T[2, 3]) / d[..., 2])[below], rtol=1e-9)
+    sky = (~on_wall) & (d[..., 2] > 0)
+    assert sky.sum() > 100 and np.all(depth[sky] == 0)
