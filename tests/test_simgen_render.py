@@ -160,23 +160,29 @@ def test_a_marker_covers_exactly_the_pixel_centres_its_projection_covers():
         np.testing.assert_allclose(depth[~expected], 30.0, atol=1e-9)
 
 
-def test_the_right_image_is_the_left_shifted_by_an_integer_disparity_exactly():
-    """Texture is a function of the surface point: at depth z = fx b / 24 the right pixel
-    (u, v) sees the very point the left pixel (u + 24, v) sees, with the same grey (so near
-    that no octave is faded; fading depends on the view, as mip-mapping does)."""
+@pytest.mark.parametrize("disparity", [6, 12, 24])
+def test_the_right_image_is_the_left_shifted_by_an_integer_disparity(disparity):
+    """Texture is a function of the surface point: at depth z = fx b / d the right pixel (u, v)
+    sees the point the left pixel (u + d, v) sees. The grey differs only through the
+    view-dependent anti-aliasing, so the mean absolute difference is near 0 at shift d, and
+    equal on both sides of it (a shift off by 0.05 px would tilt the two sides by ~10 %)."""
     cam = rig()
     world_T_cam = pose(np.random.default_rng(5)) @ cam.imu_T_cam
-    z = K_SMALL[0, 0] * BASELINE / 24.0
+    z = K_SMALL[0, 0] * BASELINE / disparity
     out = render([fronto_parallel(z, 200.0, world_T_cam)], world_T_cam)
-    np.testing.assert_allclose(out.right[:, :-24], out.left[:, 24:], atol=1e-3)
-    assert np.mean(np.abs(out.right[:, :-23] - out.left[:, 23:]) > 1e-3) > 0.1  # one pixel off is not
+
+    def sad(shift):
+        return float(np.abs(out.right[:, 30:-30] - out.left[:, 30 + shift : W - 30 + shift]).mean())
+
+    below, at, above = sad(disparity - 1), sad(disparity), sad(disparity + 1)
+    assert at < 0.25 * min(below, above), (below, at, above)
+    assert abs(above - below) < 0.05 * min(above, below), (below, at, above)
 
 
 @pytest.mark.parametrize("seed", [5, 6, 7])
 def test_the_right_image_is_the_left_shifted_by_a_subpixel_disparity(seed):
     """A textured fronto-parallel plane at depth z: right(u) = left(u + fx b / z) by phase
-    correlation. The tiles are point-sampled (one ray per pixel), which limits phase
-    correlation to about a tenth of a pixel even after a 1.5 px blur."""
+    correlation (whose own sub-pixel estimate is good to about a tenth of a pixel here)."""
     from simgen.render.shade import finish
 
     cam = rig()

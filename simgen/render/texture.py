@@ -4,9 +4,11 @@ The albedo of a surface point is a function of the point alone (its plane and it
 coordinates in that plane), so every view of the same point sees the same grey: trackable,
 view-consistent structure. Each octave is a grid of square cells of one size whose greys are
 drawn by an integer hash of (cell, octave, plane, texture seed); tile junctions give corners at
-every scale. An octave whose cells would span fewer than ``FADE_HI_PX`` pixels at the hit's
-footprint is faded towards its mean grey (gone below ``FADE_LO_PX``), so far or grazing
-surfaces turn smooth instead of flickering from frame to frame.
+every scale. Anti-aliasing, twice over: each octave's tiles are averaged over a square the
+size of the hit's pixel footprint (a box filter: a tile edge inside a pixel gives that pixel
+the covered mix of both greys, so edges move smoothly by fractions of a pixel), and an octave
+whose cells would span fewer than ``FADE_HI_PX`` pixels is faded towards its mean grey (gone
+below ``FADE_LO_PX``), so far or grazing surfaces turn smooth instead of flickering.
 """
 
 from __future__ import annotations
@@ -75,22 +77,35 @@ def _weight(cell_m: float, inv_footprint: NDArray[np.float32]) -> NDArray[np.flo
 
 def cell_value(i: NDArray[np.uint32], j: NDArray[np.uint32], salt: NDArray[np.uint32]) -> NDArray[np.float32]:
     """(P,) uniform values in [0, 1) of cells ``(i, j)`` (P,) (uint32, wrapped) of salts (P,)."""
-    h = i * _U32(0x9E3779B1)
-    j *= _U32(0x85EBCA77)
-    h ^= j
-    h ^= salt
+    return _value(i * _U32(0x9E3779B1) ^ j * _U32(0x85EBCA77) ^ salt)
+
+
+def _value(h: NDArray[np.uint32]) -> NDArray[np.float32]:
+    """Uniform values in [0, 1) of combined cell keys (P,) (scrambled in place)."""
     return hash32(h).astype(np.float32) * np.float32(1.0 / 2**32)
 
 
-def _cells(x_m: NDArray, inv_cell: float) -> NDArray[np.uint32]:
-    """Cell indices floor(x / cell) (P,) as uint32 (two's complement of negative ones)."""
-    return np.floor(x_m * np.float32(inv_cell)).astype(np.int32).view(np.uint32)
+def _box_split(x: NDArray[np.float32], half: NDArray[np.float32]) -> tuple[NDArray, NDArray, NDArray]:
+    """Cell index (uint32), neighbour step (+1 or -1 as uint32) and the neighbour's share in
+    [0, 0.5] of a box of half width ``half`` (< 0.5, in cells) centred at ``x`` (in cells)."""
+    i = np.floor(x)
+    frac = x - i
+    upper = frac >= np.float32(0.5)
+    # distance from the box centre to the nearer cell edge; the box spills past it by half - dist
+    dist = np.where(upper, np.float32(1.0) - frac, frac)
+    share = half - dist
+    np.maximum(share, np.float32(0.0), out=share)
+    share /= np.maximum(half + half, np.float32(1e-12))
+    step = np.where(upper, _U32(1), _U32(0xFFFFFFFF))
+    return i.astype(np.int32).view(np.uint32), step, share
 
 
 def albedo(
     a_m: NDArray, b_m: NDArray, salt: NDArray[np.uint32], shift: NDArray, footprint_m: NDArray
 ) -> NDArray[np.float32]:
-    """Albedo in ``ALBEDO_RANGE`` of surface points.
+    """Albedo in ``ALBEDO_RANGE`` of surface points, each octave's tiles averaged over a square
+    of the pixel's footprint (box-filtered, so tile edges fall between pixels with partial
+    coverage instead of snapping to the nearest pixel).
 
     Parameters
     ----------
@@ -103,15 +118,26 @@ def albedo(
     -------
     (P,) float32 albedo; a faded octave tends to its mean 0.5
     """
-    inv_fp = 1.0 / np.maximum(np.asarray(footprint_m, dtype=np.float32), np.float32(1e-12))
+    fp = np.maximum(np.asarray(footprint_m, dtype=np.float32), np.float32(1e-12))
+    inv_fp = 1.0 / fp
     lo, hi = ALBEDO_RANGE
     total = np.full(np.shape(a_m), np.float32(lo + (hi - lo) * 0.5))  # every octave at its mean
     for o, (cell, w, s) in enumerate(zip(CELL_M, WEIGHT, octave_salts(salt))):
         weight = _weight(cell, inv_fp)
         if not np.any(weight):
             continue
-        off = shift * np.float32(cell * (o + 1) / len(CELL_M))  # float32: coordinates near the origin
-        v = cell_value(_cells(a_m + off, 1.0 / cell), _cells(b_m - off, 1.0 / cell), s)
+        inv = np.float32(1.0 / cell)
+        off = shift * np.float32((o + 1) / len(CELL_M))  # in cells; float32: coordinates near the origin
+        half = np.minimum(fp * np.float32(0.5 / cell), np.float32(0.5))  # where weight > 0: <= 0.25
+        i, di, wa = _box_split(a_m * inv + off, half)
+        j, dj, wb = _box_split(b_m * inv - off, half)
+        # the box's cell and the neighbours it reaches near an edge, weighted by their shares
+        ca, cb = i * _U32(0x9E3779B1), j * _U32(0x85EBCA77)
+        na, nb = (i + di) * _U32(0x9E3779B1), (j + dj) * _U32(0x85EBCA77)
+        v = _value(ca ^ cb ^ s) * ((1 - wa) * (1 - wb))
+        v += _value(na ^ cb ^ s) * (wa * (1 - wb))
+        v += _value(ca ^ nb ^ s) * ((1 - wa) * wb)
+        v += _value(na ^ nb ^ s) * (wa * wb)
         v -= np.float32(0.5)
         v *= weight
         v *= np.float32((hi - lo) * w)
