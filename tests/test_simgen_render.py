@@ -499,3 +499,50 @@ def test_a_user_mesh_is_rendered_where_it_stands(tmp_path):
     np.testing.assert_allclose(depth[below], ((ground - T[2, 3]) / d[..., 2])[below], rtol=1e-9)
     sky = (~on_wall) & (d[..., 2] > 0)
     assert sky.sum() > 100 and np.all(depth[sky] == 0)
+
+
+def test_klt_tracks_follow_the_true_motion_to_a_tenth_of_a_pixel():
+    """Corners tracked by pyramidal Lucas-Kanade from frame k to k + 1 of the KITTI-sized
+    canyon land where depth and the ground-truth poses send them: the images are consistent
+    over time (no flicker) and tile edges move by fractions of a pixel (box-filtered, not
+    snapped to pixels). Features on depth edges are left out (not points of one surface)."""
+    from scipy.ndimage import maximum_filter, minimum_filter
+
+    from simgen.render.sequence import final_images, renderer
+
+    s = load_scenario(PRESET)
+    setup = prepare(s, s.seed)
+    K = setup.camera.K
+    small_motion, all_errors = [], []
+    with renderer(setup, s) as r:
+        for k in (50, 120, 250):
+            p0, p1 = r.render(setup.world_T_cam[k]), r.render(setup.world_T_cam[k + 1])
+            l0 = final_images(p0, s.seed, k, RenderOptions())[0]
+            l1 = final_images(p1, s.seed, k + 1, RenderOptions())[0]
+            c0 = cv2.goodFeaturesToTrack(l0, 1000, 0.01, 7)
+            c1, ok, _ = cv2.calcOpticalFlowPyrLK(l0, l1, c0, None, winSize=(21, 21), maxLevel=3)
+            c0, c1, ok = c0[:, 0].astype(float), c1[:, 0].astype(float), ok[:, 0] == 1
+            u, v = c0.T
+            i, j = np.floor(u).astype(int), np.floor(v).astype(int)
+            d = p0.depth_m
+            lo, hi = minimum_filter(d, 7)[j, i], maximum_filter(d, 7)[j, i]
+            keep = ok & (lo > 0) & (hi < 1.05 * lo)
+            fu, fv = u - i, v - j  # inverse depth is affine in (u, v) on a plane: interpolate it
+            inv = 1.0 / np.where(d > 0, d, np.inf)
+            with np.errstate(divide="ignore"):  # sky pixels: infinite depth, left out by keep
+                z = 1.0 / (
+                    inv[j, i] * (1 - fu) * (1 - fv) + inv[j, i + 1] * fu * (1 - fv)
+                    + inv[j + 1, i] * (1 - fu) * fv + inv[j + 1, i + 1] * fu * fv
+                )
+            u, v, z = u[keep], v[keep], z[keep]
+            X = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z, np.ones_like(z)], 1)
+            Y = X @ (se3.inverse(setup.world_T_cam[k + 1]) @ setup.world_T_cam[k]).T
+            pred = (Y[:, :3] / Y[:, 2:3]) @ K.T
+            err = np.linalg.norm(pred[:, :2] - c1[keep], axis=1)
+            motion = np.linalg.norm(pred[:, :2] - c0[keep], axis=1)
+            small_motion.append(err[motion < 10])
+            all_errors.append(err)
+    small, every = np.concatenate(small_motion), np.concatenate(all_errors)
+    assert small.size > 200 and every.size > 1500
+    assert np.median(small) < 0.15, np.median(small)
+    assert np.median(every) < 0.5, np.median(every)
