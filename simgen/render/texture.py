@@ -75,29 +75,22 @@ def _weight(cell_m: float, inv_footprint: NDArray[np.float32]) -> NDArray[np.flo
     return np.minimum(w, np.float32(1.0), out=w)
 
 
-def cell_value(i: NDArray[np.uint32], j: NDArray[np.uint32], salt: NDArray[np.uint32]) -> NDArray[np.float32]:
-    """(P,) uniform values in [0, 1) of cells ``(i, j)`` (P,) (uint32, wrapped) of salts (P,)."""
-    return _value(i * _U32(0x9E3779B1) ^ j * _U32(0x85EBCA77) ^ salt)
-
-
 def _value(h: NDArray[np.uint32]) -> NDArray[np.float32]:
     """Uniform values in [0, 1) of combined cell keys (P,) (scrambled in place)."""
     return hash32(h).astype(np.float32) * np.float32(1.0 / 2**32)
 
 
-def _box_split(x: NDArray[np.float32], half: NDArray[np.float32]) -> tuple[NDArray, NDArray, NDArray]:
-    """Cell index (uint32), neighbour step (+1 or -1 as uint32) and the neighbour's share in
-    [0, 0.5] of a box of half width ``half`` (< 0.5, in cells) centred at ``x`` (in cells)."""
-    i = np.floor(x)
-    frac = x - i
-    upper = frac >= np.float32(0.5)
-    # distance from the box centre to the nearer cell edge; the box spills past it by half - dist
-    dist = np.where(upper, np.float32(1.0) - frac, frac)
-    share = half - dist
-    np.maximum(share, np.float32(0.0), out=share)
-    share /= np.maximum(half + half, np.float32(1e-12))
-    step = np.where(upper, _U32(1), _U32(0xFFFFFFFF))
-    return i.astype(np.int32).view(np.uint32), step, share
+def _edge_split(x: NDArray[np.float32], inv_box: NDArray[np.float32]) -> tuple[NDArray, NDArray, NDArray]:
+    """The two cells (uint32) on either side of the cell edge nearest to ``x`` (in cells) and the
+    share in [0, 1] of the second one in a box of width ``1 / inv_box`` cells centred at ``x``
+    (the box reaches no other edge while it is narrower than half a cell)."""
+    r = np.floor(x + np.float32(0.5))
+    share = x - r
+    share *= inv_box
+    share += np.float32(0.5)
+    np.clip(share, np.float32(0.0), np.float32(1.0), out=share)
+    right = r.astype(np.int32).view(np.uint32)
+    return right - _U32(1), right, share
 
 
 def albedo(
@@ -128,16 +121,20 @@ def albedo(
             continue
         inv = np.float32(1.0 / cell)
         off = shift * np.float32((o + 1) / len(CELL_M))  # in cells; float32: coordinates near the origin
-        half = np.minimum(fp * np.float32(0.5 / cell), np.float32(0.5))  # where weight > 0: <= 0.25
-        i, di, wa = _box_split(a_m * inv + off, half)
-        j, dj, wb = _box_split(b_m * inv - off, half)
-        # the box's cell and the neighbours it reaches near an edge, weighted by their shares
-        ca, cb = i * _U32(0x9E3779B1), j * _U32(0x85EBCA77)
-        na, nb = (i + di) * _U32(0x9E3779B1), (j + dj) * _U32(0x85EBCA77)
-        v = _value(ca ^ cb ^ s) * ((1 - wa) * (1 - wb))
-        v += _value(na ^ cb ^ s) * (wa * (1 - wb))
-        v += _value(ca ^ nb ^ s) * ((1 - wa) * wb)
-        v += _value(na ^ nb ^ s) * (wa * wb)
+        inv_box = inv_fp * np.float32(cell)  # 1 / box width in cells
+        a0, a1, sa = _edge_split(a_m * inv + off, inv_box)
+        b0, b1, sb = _edge_split(b_m * inv - off, inv_box)
+        a0 *= _U32(0x9E3779B1)
+        a1 *= _U32(0x9E3779B1)
+        b0 *= _U32(0x85EBCA77)
+        b1 *= _U32(0x85EBCA77)
+        b0 ^= s
+        b1 ^= s
+        v = _value(a0 ^ b0)  # bilinear in the two shares: the box average of four cells
+        v += sa * (_value(a1 ^ b0) - v)
+        row1 = _value(a0 ^ b1)  # the cells across the nearest edge in b
+        row1 += sa * (_value(a1 ^ b1) - row1)
+        v += sb * (row1 - v)
         v -= np.float32(0.5)
         v *= weight
         v *= np.float32((hi - lo) * w)
