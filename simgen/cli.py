@@ -283,7 +283,7 @@ def _render_arguments(p: argparse.ArgumentParser) -> None:
         "--texture-seed",
         type=seed_type,
         default=None,
-        help="seed of the surface texture (default: from the seed)",
+        help="seed of the surface texture (default: derived from --map-seed, else --seed)",
     )
     p.add_argument("--no-embree", action="store_true", help="cast rays with trimesh's intersector (slow)")
     p.add_argument(

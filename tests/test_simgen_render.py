@@ -315,6 +315,9 @@ def test_images_are_deterministic_and_noise_follows_the_seed(small, tmp_path):
     assert all(other[n] == a[n] for n in a if n.endswith(".npz"))
     clean = [files(f"d{s}", "--map-seed", "4", "--seed", s, "--noise", "0") for s in ("1", "2")]
     assert clean[0] == clean[1]  # without noise the seed changes nothing once the world is fixed
+    retextured = files("t", "--map-seed", "4", "--seed", "1", "--texture-seed", "99")
+    assert all(retextured[n] != a[n] for n in a if n.endswith(".png"))
+    assert all(retextured[n] == a[n] for n in a if n.endswith(".npz"))  # same geometry
     # a frame is the same whatever range it is rendered in
     wide = files("e", "--map-seed", "4", "--seed", "1", "--frames", "0:5")
     assert {n: wide[n] for n in a} == a
