@@ -84,17 +84,6 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def non_negative_float(text: str) -> float:
-    """A finite number >= 0."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
-    if not 0 <= v < float("inf"):
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
-    return v
-
-
 def _render_options(args: argparse.Namespace):
     from simgen.render.sequence import RenderOptions
 
@@ -263,14 +252,14 @@ def _render_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=seed_type, default=None, help="seed (default: the scenario's)")
     p.add_argument(
         "--noise",
-        type=non_negative_float,
+        type=argtypes.nonnegative_float,
         default=d.noise_sigma_grey,
         metavar="SIGMA_GREY",
         help=f"std of Gaussian image noise in grey levels (default {d.noise_sigma_grey:g}; 0 = none)",
     )
     p.add_argument(
         "--blur",
-        type=non_negative_float,
+        type=argtypes.nonnegative_float,
         default=d.blur_sigma_px,
         metavar="SIGMA_PX",
         help=f"std of the Gaussian blur in pixels (default {d.blur_sigma_px:g}; 0 = none)",
