@@ -239,7 +239,7 @@ def build_parser() -> argparse.ArgumentParser:
     br.add_argument("scenario", help="scenario TOML file")
     _render_arguments(br)
     br.add_argument("--pairs", type=positive_int, default=10, help="consecutive pairs per run (default 10)")
-    br.add_argument("--repeat", type=positive_int, default=3, help="runs, spread over the frames (default 3)")
+    br.add_argument("--repeats", "--repeat", dest="repeat", type=positive_int, default=3, help="runs, spread over the frames (default 3)")
     br.add_argument("--frames", default=None, metavar="A:B", help="spread the runs over frames A..B-1")
     br.set_defaults(handler=_bench_render)
     return p

@@ -39,6 +39,18 @@ n_frames = 12
 [camera]
 max_range_m = 30.0
 """
+TINY_RENDER = """seed = 1
+[trajectory]
+kind = "loop"
+n_frames = 3
+[camera]
+width_px = 64
+height_px = 48
+fx = 40.0
+fy = 40.0
+cx = 32.0
+cy = 24.0
+"""
 
 
 def _options(parser: argparse.ArgumentParser) -> list[tuple[str, str]]:
@@ -60,6 +72,7 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("inputs")
     scenario = d / "tiny.toml"
     scenario.write_text(TINY_SCENARIO)
+    (d / "render.toml").write_text(TINY_RENDER)
     data = save_dataset(generate(override(load_scenario(ROOT / "scenarios" / "kitti03_like.toml"),
                                           trajectory__n_frames=20), seed=1), d / "data.npz")
     assert load_dataset(data).n_landmarks > 20  # so the commands' work is exercised
@@ -71,7 +84,7 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
                                                   n_frames=6))
     assert visslam_main(["track", str(bare), str(img), "-o", str(d / "tracked.npz"), "-q"]) == 0
     return {"data": data, "scenario": scenario, "run": d / "run", "mc": d / "mc.npz", "bare": bare, "img": img,
-            "tracked": d / "tracked.npz"}
+            "tracked": d / "tracked.npz", "dir": d}
 
 
 def _base(prog: str, cmd: str, inputs: dict[str, Path], work: Path) -> list[str]:
@@ -94,6 +107,8 @@ def _base(prog: str, cmd: str, inputs: dict[str, Path], work: Path) -> list[str]
         ("simgen", "generate"): [scenario, "-q", "-o", str(work / "gen.npz")],
         ("simgen", "preview"): [scenario, "-o", str(work / "preview.png")],
         ("simgen", "bench"): [scenario, "--repeats", "1"],
+        ("simgen", "render"): [str(inputs["dir"] / "render.toml"), "-q", "-o", str(work / "img")],
+        ("simgen", "bench-render"): [str(inputs["dir"] / "render.toml"), "--pairs", "1", "--repeats", "1"],
     }[(prog, cmd)]
 
 

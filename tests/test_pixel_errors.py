@@ -59,3 +59,15 @@ def test_a_wrong_baseline_is_caught(kitti_like):
 
 def test_no_ground_truth_gives_none(kitti_like):
     assert pixel_errors(replace(kitti_like, ground_truth=None)) is None
+
+
+def test_mismatch_rate_by_age_and_first_observations_left_out():
+    from visslam.eval.pixel_errors import PixelErrors
+
+    e = np.zeros((6, 4))
+    e[1, 0] = 5.0  # age 1: one of two mismatched
+    e[0, 0] = 50.0  # age 0: a first observation, left out of the summary
+    pe = PixelErrors(error_px=e, age=np.array([0, 1, 1, 2, 2, 2]), in_front=np.ones(6, bool), extrinsic="as stored")
+    assert pe.mismatch_rate_at(1) == 0.5 and pe.mismatch_rate_at(2) == 0.0 and np.isnan(pe.mismatch_rate_at(7))
+    s = pe.summary()
+    assert s["observations"] == 5 and s["mismatch_rate"] == pytest.approx(0.2)

@@ -87,6 +87,9 @@ def run(args: argparse.Namespace) -> int:
             return ["no truth" if s is None else _fmt(scale * s[key], digits) for s in summaries]
 
         rows.append(("mismatch % (> 3 px)", col("mismatch_rate", 100.0)))
+        for age in (1, 5, 10):
+            rows.append((f"  at track age {age}", ["no truth" if e is None else _fmt(100 * e.mismatch_rate_at(age))
+                                                   for e in errors]))
         for ch in CHANNELS:
             rows.append((f"{ch} sigma px (inliers)", col(f"{ch}_robust_sigma_px")))
         for ch in CHANNELS:
@@ -108,7 +111,8 @@ def _plots(args, labels, datasets, stats, errors) -> None:
 
     written = []
     try:
-        with_truth = {lab: e.error_px for lab, e in zip(labels, errors) if e is not None}
+        # a track's first observation defines a tracked file's truth: left out, as in the table
+        with_truth = {lab: e.error_px[e.age > 0] for lab, e in zip(labels, errors) if e is not None}
         if with_truth:
             written.append(save_png(pixel_error_figure(with_truth, "pixel error against the truth"),
                                     args.plots / "feature_errors.png"))

@@ -44,12 +44,23 @@ class PixelErrors:
         e = np.abs(self.error_px)
         return ~self.in_front | np.any(e > MISMATCH_PX, axis=1)
 
+    def mismatch_rate_at(self, age: int) -> float:
+        """Share of mismatches among the observations made ``age`` frames after their track began
+        (how a tracker's error grows with the age of its tracks); NaN when there are none."""
+        at = self.age == age
+        return float(np.mean(self.mismatch()[at])) if np.any(at) else float("nan")
+
     def summary(self) -> dict[str, float]:
         """Median (bias), robust sigma, standard deviation and 99th percentile of |error| per
-        channel over the inliers, and the mismatch rate."""
-        bad = self.mismatch()
-        inl = self.error_px[~bad]
-        out: dict[str, float] = {"observations": float(self.error_px.shape[0]),
+        channel over the inliers, and the mismatch rate.
+
+        A track's first observation is left out: for tracks made from images its true landmark
+        is defined by that observation (the depth under its left pixel), so its left error is 0
+        by construction; for generated files leaving it out changes nothing but the count."""
+        later = self.age > 0
+        bad = self.mismatch()[later]
+        inl = self.error_px[later][~bad]
+        out: dict[str, float] = {"observations": float(np.sum(later)),
                                  "mismatch_rate": float(np.mean(bad)) if bad.size else float("nan")}
         for c, name in enumerate(CHANNELS):
             e = inl[:, c]
