@@ -72,17 +72,19 @@ def track_figure(track_length: dict[str, NDArray[np.int64]], disparity_px: dict[
             ax1.hist(np.minimum(t, len_edges[-1] - 0.5), bins=len_edges, density=True, histtype="step", color=color,
                      lw=1.2, label=f"{label}: mean {t.mean():.1f}, median {np.median(t):g}, max {t.max()}")
         d = disparity_px.get(label, np.zeros(0))
-        if d.size:
-            ax2.hist(np.clip(d, disp_edges[0], disp_edges[-1]), bins=disp_edges, density=True, histtype="step",
-                     color=color, lw=1.2, label=f"{label}: median {np.median(d):.2f} px, "
-                                                f"<= 0: {100 * np.mean(d <= 0):.1f} %")
+        if d.size:  # shares per (log-spaced) bin; disparities below the axis are counted in the label only
+            shown = d[d >= disp_edges[0]]
+            ax2.hist(np.minimum(shown, disp_edges[-1]), bins=disp_edges, weights=np.full(shown.size, 1 / d.size),
+                     histtype="step", color=color, lw=1.2,
+                     label=f"{label}: median {np.median(d):.2f} px, < {disp_edges[0]:g} px: "
+                           f"{100 * np.mean(d < disp_edges[0]):.1f} % (<= 0: {100 * np.mean(d <= 0):.1f} %)")
     ax1.set_xlabel("track length [frames]")
     ax1.set_ylabel("share of tracks")
     ax1.set_yscale("log")
     ax1.legend(fontsize=7)
     ax2.set_xscale("log")
-    ax2.set_xlabel("disparity uL - uR [px] (clipped to the axis)")
-    ax2.set_ylabel("density")
+    ax2.set_xlabel("disparity uL - uR [px]")
+    ax2.set_ylabel("share of observations")
     ax2.legend(fontsize=7)
     fig.suptitle(title or "tracks")
     return fig
