@@ -281,6 +281,9 @@ def _render_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``simgen`` with ``argv`` (default: ``sys.argv[1:]``); returns the exit status."""
+    from visslam.cli.interrupts import unwind_on_termination
+
+    unwind_on_termination()  # SIGTERM / SIGHUP clean up like Ctrl-C
     parser = build_parser()
     args = parser.parse_args(argv)
     argtypes.check_single_values(parser, args)

@@ -333,3 +333,32 @@ def test_preview_refuses_a_name_that_is_not_png(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "p.jpg" in err and ".png" in err
     assert not (tmp_path / "p.jpg").exists()
+
+
+def test_sigterm_during_simgen_render_leaves_only_whole_files(tmp_path):
+    """Terminated mid-run: exit 130, one line, no temporaries; the frames written are whole and
+    render.json (written last) is absent, so the folder reads as incomplete."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "img"
+    proc = subprocess.Popen([sys.executable, "-m", "simgen", "render",
+                             str(SCENARIO.parent / "canyon_kitti.toml"), "-o", str(out), "--frames", "0:60", "-q"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:  # until the first frames are written
+        if (out / "left").is_dir() and len(list((out / "left").glob("*.png"))) >= 2:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert err.strip().splitlines()[-1].endswith("interrupted")
+    leftovers = [p.name for p in out.rglob(".*")]
+    assert leftovers == [] and not (out / "render.json").exists()
+    import cv2
+
+    for png in (out / "left").glob("*.png"):
+        assert cv2.imread(str(png), cv2.IMREAD_UNCHANGED) is not None

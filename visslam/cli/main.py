@@ -44,19 +44,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _terminate(signum: int, frame: object) -> None:
-    """SIGTERM / SIGHUP unwind like Ctrl-C, so temporary files and empty folders are cleaned up."""
-    raise KeyboardInterrupt
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    import signal
+    from visslam.cli.interrupts import unwind_on_termination
 
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        try:
-            signal.signal(sig, _terminate)
-        except (ValueError, OSError, AttributeError):  # not the main thread, or no such signal here
-            pass
+    unwind_on_termination()  # SIGTERM / SIGHUP clean up like Ctrl-C
     parser = build_parser()
     args = parser.parse_args(argv)
     argtypes.check_single_values(parser, args)
