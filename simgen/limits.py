@@ -89,11 +89,12 @@ def main_landmark_key(scenario: Scenario) -> str:
     return max(parts, key=lambda k: parts[k])
 
 
-def check_scenario(scenario: Scenario) -> None:
-    """Refuse (one :class:`ScenarioError` line naming the key) a scenario over a budget."""
+def check_scenario(scenario: Scenario, for_file: bool = True) -> None:
+    """Refuse (one :class:`ScenarioError` line naming the key) a scenario over a budget;
+    ``for_file=False`` leaves out the limit of the dense file layout (nothing is written)."""
     src = scenario.source
     t = scenario.trajectory
-    if scenario.output.layout == "dense" and t.n_frames > DENSE_MAX_FRAMES:
+    if for_file and scenario.output.layout == "dense" and t.n_frames > DENSE_MAX_FRAMES:
         raise ScenarioError(
             src,
             "trajectory.n_frames",

@@ -508,19 +508,24 @@ class Scenario:
         return p if p.is_absolute() else Path(self.base_dir) / p
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario TOML file (raises :class:`ScenarioError`)."""
+def load_scenario(path: str | Path, *, for_file: bool = True) -> Scenario:
+    """Read and validate a scenario TOML file (raises :class:`ScenarioError`).
+
+    ``for_file=False`` when the dataset stays in memory (the generator plugin of ``visslam
+    montecarlo``): the output layout's own limit is not checked then."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ScenarioError(p, None, "no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except OSError as exc:
+        raise ScenarioError(p, None, f"cannot be read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
         raise ScenarioError(p, None, f"cannot be read ({exc})") from None
-    return parse_scenario(text, str(p), base_dir=str(p.resolve().parent))
+    return parse_scenario(text, str(p), base_dir=str(p.resolve().parent), for_file=for_file)
 
 
-def parse_scenario(text: str, source: str, base_dir: str = ".") -> Scenario:
+def parse_scenario(text: str, source: str, base_dir: str = ".", *, for_file: bool = True) -> Scenario:
     """Validate scenario TOML ``text``; ``source`` names it in error messages."""
     try:
         data = tomllib.loads(text)
@@ -537,11 +542,11 @@ def parse_scenario(text: str, source: str, base_dir: str = ".") -> Scenario:
     seed = convert(source, "seed", seed_spec, data["seed"]) if "seed" in data else 0
     sections = {name: parse_section(cls, data.get(name, {}), source, name) for name, cls in SECTIONS.items()}
     scenario = Scenario(seed=seed, source=source, text=text, base_dir=base_dir, **sections)
-    _check_cross_fields(scenario)
+    _check_cross_fields(scenario, for_file=for_file)
     return scenario
 
 
-def _check_cross_fields(s: Scenario) -> None:
+def _check_cross_fields(s: Scenario, for_file: bool = True) -> None:
     """Constraints that involve more than one field."""
     t, c, lm = s.trajectory, s.camera, s.landmarks
     src = s.source
@@ -595,7 +600,7 @@ def _check_cross_fields(s: Scenario) -> None:
         )
     if lm.mesh_file and s.mesh_path() is not None and not s.mesh_path().is_file():
         raise ScenarioError(src, "landmarks.mesh_file", f"no such mesh file: {s.mesh_path()}")
-    limits.check_scenario(s)
+    limits.check_scenario(s, for_file=for_file)
 
 
 def fields_markdown() -> str:

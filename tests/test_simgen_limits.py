@@ -53,6 +53,21 @@ def test_the_cli_refuses_it_with_exit_2_and_one_line(tmp_path, capsys):
     assert not (tmp_path / "o.npz").exists()
 
 
+def test_the_dense_limit_is_a_file_limit_the_in_memory_plugin_does_not_apply(tmp_path):
+    """visslam montecarlo's generator keeps datasets in memory: more than 20000 frames in the
+    dense layout is refused for a file, not for the plugin (which still checks everything else)."""
+    from simgen import plugin
+
+    f = tmp_path / "long.toml"
+    f.write_text("[trajectory]\nn_frames = 20001\n")
+    with pytest.raises(ScenarioError, match="layout"):
+        load_scenario(f)
+    plugin.validate(str(f))  # accepted
+    f.write_text("[trajectory]\nn_frames = 300001\n")
+    with pytest.raises(ScenarioError, match="trajectory.n_frames"):
+        plugin.validate(str(f))
+
+
 def test_at_the_maxima_scenarios_parse():
     parse_scenario("[trajectory]\nn_frames = 300000\n[output]\nlayout = 'sparse'\n", "x.toml")
     parse_scenario("[trajectory]\nn_frames = 20000\n", "x.toml")
