@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 
 from visslam.cli import argtypes
 from visslam.cli.argtypes import positive_int
-from visslam.errors import ConfigError, VisslamError, describe_os_error, one_line
+from visslam.errors import ConfigError
 from visslam.progress import Progress
 
 _SEED_MAX = 2**63 - 1  # seeds are stored as int64 in the file
@@ -95,8 +94,24 @@ def _render_options(args: argparse.Namespace):
     )
 
 
+def parse_frames(text: str | None, n_frames: int) -> tuple[int, int]:
+    """The half-open range ``--frames A:B`` (either end may be omitted) within ``[0, n_frames]``;
+    None = every frame. Raises :class:`ConfigError` naming ``--frames``."""
+    if text is None:
+        return 0, n_frames
+    try:
+        a, b = argtypes.split_frame_range(text)
+    except ValueError:
+        raise ConfigError(f"--frames {text!r}: expected A:B (half-open range of frame indices, e.g. 0:100)") from None
+    a = 0 if a is None else a
+    b = n_frames if b is None else b
+    if not 0 <= a < b <= n_frames:
+        raise ConfigError(f"--frames {text}: need 0 <= A < B <= {n_frames} (the scenario has {n_frames} frames)")
+    return a, b
+
+
 def _render(args: argparse.Namespace) -> int:
-    from simgen.render.sequence import parse_frames, prepare, render_to_dir
+    from simgen.render.sequence import prepare, render_to_dir
     from simgen.render.writer import check_output_dir
     from simgen.scenario import load_scenario
 
@@ -120,48 +135,14 @@ def _render(args: argparse.Namespace) -> int:
 
 
 def _bench_render(args: argparse.Namespace) -> int:
-    import os
-    import statistics
-    import tempfile
-
-    import numpy as np
-
-    from simgen.render.sequence import parse_frames, prepare, render_to_dir, renderer
+    from simgen.render.bench import bench_render
     from simgen.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
-    a, b = parse_frames(args.frames, scenario.trajectory.n_frames)
+    frames = parse_frames(args.frames, scenario.trajectory.n_frames)
     seed = scenario.seed if args.seed is None else args.seed
-    options = _render_options(args)
-    setup = prepare(scenario, seed, None, options)
-    n = min(args.pairs, b - a)
-    starts = np.linspace(a, b - n, args.repeat).round().astype(int)
-    per_pair, gaps, cpu = [], [], []
-    stereo = renderer(setup, scenario, args.threads)  # set up once, as for a whole rendering
-    for i, k0 in enumerate(starts):
-        with tempfile.TemporaryDirectory(prefix="simgen-bench-render-") as tmp:
-            cpu0 = time.process_time()  # all threads of this process: the work, whatever the load
-            stamps = [time.perf_counter()]
-            render_to_dir(
-                scenario, Path(tmp), seed, frames=(int(k0), int(k0) + n), options=options, setup=setup,
-                stereo=stereo, progress=lambda _done: stamps.append(time.perf_counter()),
-            )
-            total = time.perf_counter() - stamps[0]  # includes the last frame's files and render.json
-            cpu.append((time.process_time() - cpu0) / n)
-        per_pair.append(total / n)
-        gaps += np.diff(stamps).tolist()
-        print(f"run {i + 1}: frames {k0}:{k0 + n}, {per_pair[-1]:.3f} s per pair (CPU {cpu[-1]:.3f} s)")
-    stereo.close()
-    c = scenario.camera
-    load = os.getloadavg()
-    print(
-        f"{c.width_px} x {c.height_px}, {setup.caster.engine}, {setup.scene.n_faces} triangles, "
-        f"{args.threads} thread{'s' if args.threads > 1 else ''}: "
-        f"median {statistics.median(per_pair):.3f} s per stereo pair incl. writing over {args.repeat} runs "
-        f"of {n} pairs (median frame-to-frame {statistics.median(gaps):.3f} s, "
-        f"CPU time {statistics.median(cpu):.3f} s per pair), "
-        f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}, {os.cpu_count()} cores"
-    )
+    for line in bench_render(scenario, seed, _render_options(args), frames, args.pairs, args.repeat, args.threads):
+        print(line, flush=True)
     return 0
 
 
@@ -281,28 +262,13 @@ def _render_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``simgen`` with ``argv`` (default: ``sys.argv[1:]``); returns the exit status."""
-    from visslam.cli.interrupts import unwind_on_termination
+    from visslam.cli.entry import run_command, unwind_on_termination
 
     unwind_on_termination()  # SIGTERM / SIGHUP clean up like Ctrl-C
     parser = build_parser()
     args = parser.parse_args(argv)
     argtypes.check_single_values(parser, args)
-    try:
-        return int(args.handler(args))
-    except VisslamError as exc:
-        print(f"simgen {args.command}: error: {one_line(exc)}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:  # the reader went away (``| head``): stop quietly, as other tools do
-        import os
-
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
-    except OSError as exc:
-        print(f"simgen {args.command}: error: {one_line(describe_os_error(exc))}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"simgen {args.command}: interrupted", file=sys.stderr)
-        return 130
+    return run_command("simgen", args)
 
 
 if __name__ == "__main__":

@@ -301,29 +301,37 @@ def test_a_near_zero_disparity_never_makes_the_covariance_indefinite(valid, name
     assert all(np.linalg.eigvalsh(C).min() > 0 for C in r.pose_covariance)
 
 
-def test_sigterm_during_a_monte_carlo_study_is_one_line_and_writes_nothing(tmp_path):
-    """Terminated while its workers start (the worst moment): no worker traceback, exit 130."""
+def terminate_when(argv: list[str], ready, timeout_s: float = 60.0) -> None:
+    """Start ``python argv``, send SIGTERM once ``ready(pid)`` holds (or it has ended), and check
+    it stopped as an interrupted command does: exit 130, last line "interrupted", no traceback."""
     import signal
     import subprocess
     import sys
     import time
 
-    out = tmp_path / "mc.npz"
-    proc = subprocess.Popen([sys.executable, "-m", "visslam.cli.main", "montecarlo", str(SCENARIO), "--runs", "40",
-                             "--mode", "slam", "--workers", "2", "-q", "-o", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and proc.poll() is None:  # until the first worker exists
-        if children.exists() and children.read_text().strip():
+    proc = subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        if ready(proc.pid):
             break
         time.sleep(0.05)
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=timeout_s)
     assert proc.returncode == 130 and "Traceback" not in err, err
     assert err.strip().splitlines()[-1].endswith("interrupted")
-    assert not out.exists() and not any(p.name.startswith(".mc.npz") for p in tmp_path.iterdir())
 
+
+def test_sigterm_during_a_monte_carlo_study_is_one_line_and_writes_nothing(tmp_path):
+    """Terminated while its workers start (the worst moment): no worker traceback, exit 130."""
+    out = tmp_path / "mc.npz"
+
+    def first_worker_exists(pid: int) -> bool:
+        f = Path(f"/proc/{pid}/task/{pid}/children")
+        return f.exists() and bool(f.read_text().strip())
+
+    terminate_when(["-m", "visslam.cli.main", "montecarlo", str(SCENARIO), "--runs", "40", "--mode", "slam",
+                    "--workers", "2", "-q", "-o", str(out)], first_worker_exists)
+    assert not out.exists() and not any(p.name.startswith(".mc.npz") for p in tmp_path.iterdir())
 
 
 def test_preview_refuses_a_name_that_is_not_png(tmp_path, capsys):
@@ -338,24 +346,10 @@ def test_preview_refuses_a_name_that_is_not_png(tmp_path, capsys):
 def test_sigterm_during_simgen_render_leaves_only_whole_files(tmp_path):
     """Terminated mid-run: exit 130, one line, no temporaries; the frames written are whole and
     render.json (written last) is absent, so the folder reads as incomplete."""
-    import signal
-    import subprocess
-    import sys
-    import time
-
     out = tmp_path / "img"
-    proc = subprocess.Popen([sys.executable, "-m", "simgen", "render",
-                             str(SCENARIO.parent / "canyon_kitti.toml"), "-o", str(out), "--frames", "0:60", "-q"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and proc.poll() is None:  # until the first frames are written
-        if (out / "left").is_dir() and len(list((out / "left").glob("*.png"))) >= 2:
-            break
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130 and "Traceback" not in err, err
-    assert err.strip().splitlines()[-1].endswith("interrupted")
+    terminate_when(["-m", "simgen", "render", str(SCENARIO.parent / "canyon_kitti.toml"), "-o", str(out),
+                    "--frames", "0:60", "-q"],
+                   lambda pid: (out / "left").is_dir() and len(list((out / "left").glob("*.png"))) >= 2)
     leftovers = [p.name for p in out.rglob(".*")]
     assert leftovers == [] and not (out / "render.json").exists()
     import cv2

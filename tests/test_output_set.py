@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import time
+from pathlib import Path
 
 import pytest
 
@@ -98,13 +99,22 @@ def test_stale_staging_of_a_killed_writer_is_removed_on_the_next_commit(tmp_path
     assert not stale.exists() and fresh.exists()
 
 
-def test_the_eval_plot_names_are_the_ones_eval_writes():
+def test_a_rerun_drops_the_old_runs_eval_plots_and_keeps_user_files(tmp_path, capsys):
     """The names a rerun drops as the old run's products are exactly what eval writes."""
-    import inspect
+    from simgen.generate import generate
+    from simgen.scenario import load_scenario, override
+    from visslam.cli.main import main
+    from visslam.io.npz import save_dataset
 
-    from visslam.cli.run import EVAL_PLOTS
-    from visslam.plot import run_report
-
-    src = inspect.getsource(run_report)
-    names = {w.strip('"') for w in src.replace("/", " ").replace(")", " ").split() if w.endswith('.png"')}
-    assert names == set(EVAL_PLOTS)
+    root = Path(__file__).resolve().parents[1]
+    data = save_dataset(generate(override(load_scenario(root / "scenarios" / "kitti03_like.toml"),
+                                          trajectory__n_frames=30), seed=1), tmp_path / "d.npz")
+    run = ["run", str(data), "--mode", "slam", "-q", "-o", str(tmp_path / "run"), "--fix-extrinsic", "none"]
+    assert main(run) == 0
+    assert main(["eval", str(tmp_path / "run"), "--truth", str(data)]) == 0
+    plots = {p.name for p in (tmp_path / "run").glob("*.png")} - {"topview.png"}
+    assert plots  # eval wrote its plots beside the run
+    (tmp_path / "run" / "notes.txt").write_text("mine")
+    assert main(run) == 0
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["notes.txt", "results.npz", "topview.png",
+                                                                    "trajectory.tum"]

@@ -11,7 +11,6 @@ range it is rendered in) and the default texture seed from child 8 of the world 
 from __future__ import annotations
 
 import contextlib
-import re
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -30,7 +29,6 @@ from simgen.render.writer import FORMAT, write_frame, write_manifest
 from simgen.scenario import Scenario
 from simgen.world import build_world
 from visslam.core.stereo import StereoCamera
-from visslam.errors import ConfigError
 
 NOISE_STREAM = len(STREAMS)  # child 7: per-frame image noise
 TEXTURE_STREAM = len(STREAMS) + 1  # child 8: default texture seed
@@ -111,26 +109,6 @@ def prepare(
         caster=Raycaster(scene, options.use_embree),
         texture_seed=int(tex),
     )
-
-
-_FRAMES = re.compile(r"^\s*(-?\d*)\s*:\s*(-?\d*)\s*$")
-
-
-def parse_frames(text: str | None, n_frames: int) -> tuple[int, int]:
-    """The half-open range ``A:B`` (either end may be omitted) within ``[0, n_frames]``; None =
-    every frame. Raises :class:`ConfigError` naming ``--frames``."""
-    if text is None:
-        return 0, n_frames
-    m = _FRAMES.match(text)
-    if not m:
-        raise ConfigError(f"--frames {text!r}: expected A:B (half-open range of frame indices, e.g. 0:100)")
-    a = int(m.group(1)) if m.group(1) else 0
-    b = int(m.group(2)) if m.group(2) else n_frames
-    if not 0 <= a < b <= n_frames:
-        raise ConfigError(
-            f"--frames {text}: need 0 <= A < B <= {n_frames} (the scenario has {n_frames} frames)"
-        )
-    return a, b
 
 
 def renderer(setup: Setup, scenario: Scenario, threads: int = 1) -> StereoRenderer:

@@ -3,15 +3,23 @@
 from __future__ import annotations
 
 import argparse
+import os
+import re
 from pathlib import Path
+
+from visslam.errors import ConfigError
+
+
+def _parse(text: str, convert: type, what: str) -> int | float:
+    try:
+        return convert(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
 
 
 def positive_int(text: str) -> int:
     """An integer >= 1."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    v = _parse(text, int, "an integer")
     if v < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
     return v
@@ -19,10 +27,7 @@ def positive_int(text: str) -> int:
 
 def nonnegative_int(text: str) -> int:
     """An integer >= 0."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    v = _parse(text, int, "an integer")
     if v < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
     return v
@@ -30,10 +35,7 @@ def nonnegative_int(text: str) -> int:
 
 def positive_float(text: str) -> float:
     """A finite number > 0."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    v = _parse(text, float, "a number")
     if not 0 < v < float("inf"):
         raise argparse.ArgumentTypeError(f"must be > 0, got {v}")
     return v
@@ -65,17 +67,14 @@ def positive_floats(text: str) -> tuple[float, ...]:
 
 def nonnegative_float(text: str) -> float:
     """A finite number >= 0."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    v = _parse(text, float, "a number")
     if not 0 <= v < float("inf"):
         raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {v}")
     return v
 
 
-def gate_probability(text: str) -> float:
-    """A probability in (0, 1] (1 = no gate)."""
+def unit_interval(text: str) -> float:
+    """A number in (0, 1] (e.g. a gate probability, where 1 = no gate)."""
     v = positive_float(text)
     if v > 1:
         raise argparse.ArgumentTypeError(f"must be in (0, 1], got {v}")
@@ -106,10 +105,6 @@ def noise_scale(text: str) -> float:
 def check_can_create(folder: Path, flag: str) -> None:
     """Raise a one-line ConfigError naming ``flag`` when ``folder`` is not a folder that exists
     or could be created and written; creates nothing (so a failed command leaves nothing behind)."""
-    import os
-
-    from visslam.errors import ConfigError
-
     if folder.exists() and not folder.is_dir():
         raise ConfigError(f"{flag} {folder}: exists and is not a directory")
     base = folder.resolve()
@@ -141,3 +136,28 @@ def significance(text: str) -> float:
     if v < SIGNIFICANCE_MIN:
         raise argparse.ArgumentTypeError(f"must be in [{SIGNIFICANCE_MIN:g}, 1), got {v:g}")
     return v
+
+
+_FRAME_RANGE = re.compile(r"^\s*(-?\d*)\s*:\s*(-?\d*)\s*$")
+
+
+def split_frame_range(text: str) -> tuple[int | None, int | None]:
+    """The ends of ``A:B`` (either may be omitted: None); ValueError when ``text`` is not of that form.
+    Bounds are the caller's (they depend on the file or scenario)."""
+    m = _FRAME_RANGE.match(text)
+    if not m:
+        raise ValueError(f"expected A:B (a half-open range of frame numbers, e.g. 0:100), got {text!r}")
+    a, b = m.groups()
+    return (int(a) if a else None), (int(b) if b else None)
+
+
+def frame_range(text: str) -> tuple[int, int | None]:
+    """``A:B`` (half-open, 0-based), ``A:`` to the end, ``:B`` from the start."""
+    try:
+        start, stop = split_frame_range(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    start = 0 if start is None else start
+    if start < 0 or (stop is not None and stop <= start):
+        raise argparse.ArgumentTypeError(f"expected A:B with 0 <= A < B, got {text!r}")
+    return start, stop

@@ -14,9 +14,6 @@ from collections.abc import Callable, Sequence
 
 from visslam import __version__
 from visslam.cli import argtypes
-from visslam.errors import VisslamError, describe_os_error, one_line
-
-EXIT_USAGE = 2  # bad input: a file, key, field or option
 
 
 def _commands() -> list[Callable[[argparse._SubParsersAction], None]]:
@@ -45,28 +42,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from visslam.cli.interrupts import unwind_on_termination
+    from visslam.cli.entry import run_command, unwind_on_termination
 
     unwind_on_termination()  # SIGTERM / SIGHUP clean up like Ctrl-C
     parser = build_parser()
     args = parser.parse_args(argv)
     argtypes.check_single_values(parser, args)
-    try:
-        return int(args.handler(args) or 0)
-    except VisslamError as exc:
-        print(f"visslam {args.command}: error: {one_line(exc)}", file=sys.stderr)
-        return EXIT_USAGE
-    except BrokenPipeError:  # the reader went away (``| head``): stop quietly, as other tools do
-        import os
-
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
-    except OSError as exc:  # an output path the user named cannot be created or written
-        print(f"visslam {args.command}: error: {one_line(describe_os_error(exc))}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print(f"visslam {args.command}: interrupted", file=sys.stderr)
-        return 130
+    return run_command("visslam", args)
 
 
 if __name__ == "__main__":  # pragma: no cover

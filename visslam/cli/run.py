@@ -42,7 +42,7 @@ def add_noise_options(p: argparse.ArgumentParser) -> None:
 def add_filter_options(p: argparse.ArgumentParser) -> None:
     """Options shared by ``run`` and ``bench``: :func:`add_noise_options` and the filter's gate."""
     add_noise_options(p)
-    p.add_argument("--gate-probability", type=argtypes.gate_probability, default=None, metavar="P",
+    p.add_argument("--gate-probability", type=argtypes.unit_interval, default=None, metavar="P",
                    help="chi-square gate probability of the per-landmark NIS test (default 0.999)")
     p.add_argument("--min-disparity", type=argtypes.nonnegative_float, default=None, metavar="PX",
                    help="skip observations with disparity at or below this (default 1 px)")
@@ -89,10 +89,8 @@ def build_config(args: argparse.Namespace, dataset: Dataset):
         except ConfigError as exc:  # name the flag the user typed, not the internal field
             raise ConfigError(str(exc).replace(f"noise field '{field_name}'", "value")) from None
     config = replace(config, noise=noise)
-    fix = args.fix_extrinsic or toml_fix or "auto"
-    config = config.with_options({"fix_extrinsic": fix}, source="--fix-extrinsic" if args.fix_extrinsic else
-                                 (str(args.config) if toml_fix else "default"))
-    for field_name, flag, value in (("gate_probability", "--gate-probability", getattr(args, "gate_probability", None)),
+    for field_name, flag, value in (("fix_extrinsic", "--fix-extrinsic", args.fix_extrinsic or toml_fix or "auto"),
+                                    ("gate_probability", "--gate-probability", getattr(args, "gate_probability", None)),
                                     ("min_disparity_px", "--min-disparity", getattr(args, "min_disparity", None)),
                                     ("poses", "--poses", getattr(args, "poses", None))):
         if value is not None:  # one at a time, so an error names the flag that was typed
@@ -156,8 +154,6 @@ def summary_lines(result: FilterResult, dataset: Dataset, dead_reckoning: np.nda
 
 
 RUN_SET = ("results.npz", "trajectory.tum", "topview.png")
-# what ``visslam eval`` writes beside a run: products of the old run, dropped when it is replaced
-EVAL_PLOTS = ("pose_errors.png", "nees.png", "nis.png", "landmark_errors.png")
 
 
 def prepare_out_dir(out: Path) -> None:
@@ -185,6 +181,7 @@ def write_outputs(out: Path, result: FilterResult, dataset: Dataset, dead_reckon
     """
     from visslam.io.output_set import commit_output_set
     from visslam.io.results import save_result, save_tum
+    from visslam.plot.run_report import PLOT_NAMES  # eval's plots of the old run go with it
     from visslam.plot.topview import save_topview  # matplotlib only when a plot is wanted
 
     gt = dataset.ground_truth
@@ -197,7 +194,7 @@ def write_outputs(out: Path, result: FilterResult, dataset: Dataset, dead_reckon
                      gt_m_world=None if gt is None else gt.m_world, title=title)
 
     try:
-        commit_output_set(out, write, RUN_SET + EVAL_PLOTS)
+        commit_output_set(out, write, RUN_SET + PLOT_NAMES)
     except OSError as exc:
         raise ConfigError(f"--out {out}: writing the results failed ({exc.strerror or exc})") from None
 

@@ -22,27 +22,6 @@ from visslam.cli import argtypes
 from visslam.errors import ConfigError
 
 
-def frame_range(text: str) -> tuple[int, int | None]:
-    """``A:B`` (half-open, 0-based), ``A:`` (to the end)."""
-    a, sep, b = text.partition(":")
-    try:
-        start = int(a)
-        stop = int(b) if b.strip() else None
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected A:B (frame numbers), got '{text}'") from None
-    if not sep or start < 0 or (stop is not None and stop <= start):
-        raise argparse.ArgumentTypeError(f"expected A:B with 0 <= A < B, got '{text}'")
-    return start, stop
-
-
-def unit_interval(text: str) -> float:
-    """A number in (0, 1]."""
-    v = argtypes.positive_float(text)
-    if v > 1:
-        raise argparse.ArgumentTypeError(f"must be in (0, 1], got {v}")
-    return v
-
-
 def register(sub: argparse._SubParsersAction) -> None:
     from visslam.frontend.params import FrontendParams
 
@@ -54,14 +33,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="left/ + right/ (simgen render), or KITTI image_0/ + image_1/ or image_2/ + image_3/")
     p.add_argument("-o", "--out", "--output", dest="out", type=Path, default=None, metavar="OUT.npz",
                    help="write the dataset with the new features here (atomically); required unless --bench")
-    p.add_argument("--frames", type=frame_range, default=None, metavar="A:B",
+    p.add_argument("--frames", type=argtypes.frame_range, default=None, metavar="A:B",
                    help="track dataset frames A..B-1 only and write those (default: all, or the range of "
                         "render.json)")
     p.add_argument("--max-features", type=argtypes.positive_int, default=d.detect.max_features, metavar="N",
                    help=f"tracks per frame at most; new corners fill up to it (default {d.detect.max_features})")
     p.add_argument("--min-distance", type=argtypes.positive_float, default=d.detect.min_distance_px, metavar="PX",
                    help=f"least distance between corners and from existing tracks (default {d.detect.min_distance_px:g})")
-    p.add_argument("--quality", type=unit_interval, default=d.detect.quality, metavar="Q",
+    p.add_argument("--quality", type=argtypes.unit_interval, default=d.detect.quality, metavar="Q",
                    help=f"corner quality relative to the frame's best, in (0, 1] (default {d.detect.quality:g})")
     p.add_argument("--max-row-diff", type=argtypes.positive_float, default=d.stereo.max_row_diff_px, metavar="PX",
                    help=f"largest |vL - vR| of a right match (default {d.stereo.max_row_diff_px:g})")

@@ -37,9 +37,9 @@ def _submit_uninterrupted(pool: ProcessPoolExecutor, fn: Callable[[T], R], tasks
     import signal
 
     held: list[int] = []
-    sigs = [s for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)]
     try:
-        previous = {s: signal.signal(s, lambda signum, frame: held.append(signum)) for s in sigs}
+        previous = {s: signal.signal(s, lambda signum, frame: held.append(signum))
+                    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     except ValueError:  # not the main thread: signals are not ours to handle
         return [pool.submit(fn, t) for t in tasks]
     try:

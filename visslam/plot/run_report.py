@@ -12,6 +12,9 @@ from visslam.plot.landmark_errors import landmark_error_figure
 from visslam.plot.pose_errors import pose_error_figure
 from visslam.plot.save import save_png
 
+POSE_ERRORS, NEES, NIS, LANDMARK_ERRORS = "pose_errors.png", "nees.png", "nis.png", "landmark_errors.png"
+PLOT_NAMES = (POSE_ERRORS, NEES, NIS, LANDMARK_ERRORS)  # what eval writes beside a run
+
 
 def write_run_plots(result: FilterResult, truth: GroundTruth, ev: RunEvaluation, out_dir: Path,
                     alpha: float = 0.01) -> list[Path]:
@@ -21,13 +24,13 @@ def write_run_plots(result: FilterResult, truth: GroundTruth, ev: RunEvaluation,
     title = f"{result.mode} ({result.n_frames} frames)"
     if ev.pose_nees:
         written.append(save_png(pose_error_figure(result.timestamps_s, result.world_T_imu, truth.world_T_imu,
-                                                  result.pose_covariance, title), out_dir / "pose_errors.png"))
+                                                  result.pose_covariance, title), out_dir / POSE_ERRORS))
         fig = nees_figure(result.timestamps_s, {b: (v, POSE_DOF[b]) for b, v in ev.pose_nees.items()}, alpha, title)
-        written.append(save_png(fig, out_dir / "nees.png"))
+        written.append(save_png(fig, out_dir / NEES))
     if result.nis.size:
-        written.append(save_png(nis_figure(result.nis, 4, gate_probability(result), title), out_dir / "nis.png"))
+        written.append(save_png(nis_figure(result.nis, 4, gate_probability(result), title), out_dir / NIS))
     if result.landmark_initialized.any():
         fig = landmark_error_figure(result.m_world, result.landmark_covariance, result.landmark_initialized,
                                     result.world_T_imu, truth.m_world, truth.world_T_imu, title)
-        written.append(save_png(fig, out_dir / "landmark_errors.png"))
+        written.append(save_png(fig, out_dir / LANDMARK_ERRORS))
     return written
