@@ -186,4 +186,5 @@ def smooth(dataset: Dataset, config: FilterConfig, options: SmoothOptions = Smoo
         pose_covariance=pose_cov, m_world=m_world, landmark_covariance=lm_cov, landmark_initialized=mapped,
         n_updates=n_updates, n_rejected=n_rejected, n_skipped=n_skipped, n_initialized=np.zeros(N, np.int64),
         nis=np.zeros(0), nis_frame=np.zeros(0, np.int64), nis_landmark=np.zeros(0, np.int64),
-        frame_time_s=np.full(N, wall / max(N, 1)), wall_time_s=wall, info=info)
+        frame_time_s=np.full(N, wall / max(N, 1)), wall_time_s=wall, info=info,
+        imu_T_cam=dataset.camera.imu_T_cam.copy())

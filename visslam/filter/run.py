@@ -107,7 +107,7 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
             n_updates=np.zeros(N, np.int64), n_rejected=np.zeros(N, np.int64), n_skipped=np.zeros(N, np.int64),
             n_initialized=np.zeros(N, np.int64), nis=np.zeros(0), nis_frame=np.zeros(0, np.int64),
             nis_landmark=np.zeros(0, np.int64), frame_time_s=frame_time,
-            wall_time_s=time.perf_counter() - t_start, info=info)
+            wall_time_s=time.perf_counter() - t_start, info=info, imu_T_cam=dataset.camera.imu_T_cam.copy())
 
     if mode == "mapping":
         if config.poses == "truth":
@@ -131,7 +131,7 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
         m_world=flt.m_world, landmark_covariance=flt.landmark_covariance, landmark_initialized=flt.initialized.copy(),
         n_updates=c.n_updates, n_rejected=c.n_rejected, n_skipped=c.n_skipped, n_initialized=c.n_initialized,
         nis=nis, nis_frame=nis_frame, nis_landmark=nis_landmark, frame_time_s=frame_time,
-        wall_time_s=time.perf_counter() - t_start, info=info,
+        wall_time_s=time.perf_counter() - t_start, info=info, imu_T_cam=dataset.camera.imu_T_cam.copy(),
         **({} if mode != "slam" else dict(landmark_chart_coordinates=flt.landmark_chart_coordinates,
                                           landmark_chart_covariance=flt.landmark_chart_covariance,
                                           landmark_anchors=flt.landmark_anchors,

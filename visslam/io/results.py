@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from visslam.core import se3
 from visslam.errors import DatasetError
 from visslam.filter.result import RESULT_MODES, FilterResult
 from visslam.io.atomic import atomic_write
@@ -31,7 +32,7 @@ _SPEC: dict[str, tuple[tuple[str, ...] | None, str]] = {
     "nis": (("Q",), "f"), "nis_frame": (("Q",), "i"), "nis_landmark": (("Q",), "i"), "frame_time_s": (("N",), "f"),
     "wall_time_s": (None, "f"), "landmark_chart_coordinates": (("M", "3"), "f"),
     "landmark_chart_covariance": (("M", "3", "3"), "f"), "landmark_anchors": (("M", "4", "4"), "f"),
-    "landmark_init_frame": (("M",), "i"),
+    "landmark_init_frame": (("M",), "i"), "imu_T_cam": (("4", "4"), "f"),
 }
 
 
@@ -58,7 +59,8 @@ def _check(p: Path, name: str, a: NDArray, sizes: dict[str, int]) -> None:
 
 
 # Fields a results file may lack (runs without them, older files).
-_OPTIONAL = {"landmark_chart_coordinates", "landmark_chart_covariance", "landmark_anchors", "landmark_init_frame"}
+_OPTIONAL = {"landmark_chart_coordinates", "landmark_chart_covariance", "landmark_anchors", "landmark_init_frame",
+             "imu_T_cam"}
 
 
 def save_result(result: FilterResult, path: str | os.PathLike[str]) -> Path:
@@ -111,8 +113,10 @@ def load_result(path: str | os.PathLike[str]) -> FilterResult:
                 raise DatasetError(p, f.name, f"cannot be read ({exc})") from None
             if f.name in _SPEC:
                 _check(p, f.name, a, sizes)
-            if f.name in ("world_T_imu", "timestamps_s") and not np.all(np.isfinite(a)):
+            if f.name in ("world_T_imu", "timestamps_s", "imu_T_cam") and not np.all(np.isfinite(a)):
                 raise DatasetError(p, f.name, "has non-finite values (NaN or Inf)")
+            if f.name == "imu_T_cam" and not se3.is_rigid(a):
+                raise DatasetError(p, f.name, "is not a rigid transform (rotation block not orthonormal)")
             if f.name == "mode":
                 if a.dtype.kind != "U" or a.shape != ():
                     raise DatasetError(p, "mode", f"must be a string, got dtype {a.dtype} shape {a.shape}")
