@@ -41,6 +41,45 @@ def pose_error(est_world_T_imu: NDArray, gt_world_T_imu: NDArray) -> NDArray[np.
     return se3.log(se3.inverse(np.asarray(est_world_T_imu)) @ np.asarray(gt_world_T_imu))
 
 
+def truth_pose_covariance(sigma_position_m: float, sigma_rotation_rad: float = 0.0) -> NDArray[np.float64]:
+    """Covariance of a truth pose's own error in the pose error convention ``[v; w]`` (position
+    block first): ``diag(s_p^2, s_p^2, s_p^2, s_r^2, s_r^2, s_r^2)``, added to the filter's
+    covariance before the NEES when the truth is itself a measurement (e.g. GPS/INS).
+
+    Parameters
+    ----------
+    sigma_position_m : std of each position component (m), >= 0
+    sigma_rotation_rad : std of each rotation component (rad), >= 0
+
+    Returns
+    -------
+    (6, 6)
+    """
+    if not (sigma_position_m >= 0 and sigma_rotation_rad >= 0):
+        raise ConfigError(f"truth sigmas must be >= 0, got {sigma_position_m}, {sigma_rotation_rad}")
+    return np.diag([sigma_position_m**2] * 3 + [sigma_rotation_rad**2] * 3)
+
+
+def transport_pose_covariance(pose_covariance: NDArray, body_T_other: NDArray) -> NDArray[np.float64]:
+    """Covariance of the right-perturbation error of the poses ``world_T_body @ body_T_other``.
+
+    ``T exp(xi^) X = (T X) exp((Ad(X^-1) xi)^)``, so the error of the other frame is
+    ``Ad(X^-1) xi`` with covariance ``Ad(X^-1) P Ad(X^-1)'`` (e.g. ``X = imu_T_cam``: the
+    left camera's pose error from the IMU's).
+
+    Parameters
+    ----------
+    pose_covariance : (N, 6, 6) covariance of ``xi = log(mu^-1 T_true)``
+    body_T_other : (4, 4) fixed transform ``X``
+
+    Returns
+    -------
+    (N, 6, 6)
+    """
+    A = se3.adjoint(se3.inverse(np.asarray(body_T_other, dtype=np.float64)))
+    return A @ np.asarray(pose_covariance, dtype=np.float64) @ A.T
+
+
 def nees(error: NDArray, covariance: NDArray) -> NDArray[np.float64]:
     """Normalized estimation error squared ``e' P^-1 e``, batched.
 

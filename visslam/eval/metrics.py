@@ -7,8 +7,9 @@ Definitions follow evo's APE/RPE so numbers agree on the same TUM files:
 - RPE: for frame pairs ``(i, j)``, the error ``E = (gt_i^-1 gt_j)^-1 (est_i^-1 est_j)``;
   translation ``|t(E)|`` and rotation angle of ``R(E)``.
 
-Alignment (estimate mapped onto ground truth, least squares on positions, Umeyama without scale):
-``none``, ``se3`` (rotation + translation) or ``posyaw`` (translation + rotation about world z).
+Alignment (estimate mapped onto ground truth, least squares on positions, Umeyama): ``none``,
+``se3`` (rotation + translation), ``sim3`` (rotation + translation + scale, evo's ``-as``) or
+``posyaw`` (translation + rotation about world z).
 """
 
 from __future__ import annotations
@@ -25,8 +26,8 @@ from scipy.spatial.transform import Rotation
 from visslam.core import so3
 from visslam.errors import ConfigError
 
-Alignment = Literal["none", "se3", "posyaw"]
-ALIGNMENTS: tuple[str, ...] = ("none", "se3", "posyaw")
+Alignment = Literal["none", "se3", "sim3", "posyaw"]
+ALIGNMENTS: tuple[str, ...] = ("none", "se3", "sim3", "posyaw")
 
 
 def _check_poses(T: NDArray, name: str) -> NDArray[np.float64]:
@@ -37,18 +38,20 @@ def _check_poses(T: NDArray, name: str) -> NDArray[np.float64]:
 
 
 def umeyama_alignment(src_xyz: NDArray, dst_xyz: NDArray, mode: Alignment = "se3") -> NDArray[np.float64]:
-    """Rigid transform ``dst_T_src`` minimizing ``sum |dst - (R src + t)|^2`` (no scale).
+    """Transform ``dst_T_src`` minimizing ``sum |dst - (s R src + t)|^2`` (Umeyama 1991).
 
     Parameters
     ----------
     src_xyz : (N, 3) points to be moved (estimate)
     dst_xyz : (N, 3) target points (ground truth)
-    mode : "none" (identity), "se3" (Umeyama/Kabsch rotation + translation) or
-        "posyaw" (rotation restricted to the world z axis + translation)
+    mode : "none" (identity), "se3" (Umeyama/Kabsch rotation + translation, s = 1), "sim3"
+        (the same with the scale s, as evo's ``align(correct_scale=True)``) or "posyaw"
+        (rotation restricted to the world z axis + translation, s = 1)
 
     Returns
     -------
-    (4, 4) transform ``T`` with ``dst ~= T[:3, :3] src + T[:3, 3]``.
+    (4, 4) transform ``T = [[s R, t], [0, 1]]`` with ``dst ~= T[:3, :3] src + T[:3, 3]``
+    (rigid unless ``mode`` is "sim3"; :func:`alignment_scale` gives ``s``).
     """
     src = np.asarray(src_xyz, dtype=np.float64)
     dst = np.asarray(dst_xyz, dtype=np.float64)
@@ -61,7 +64,7 @@ def umeyama_alignment(src_xyz: NDArray, dst_xyz: NDArray, mode: Alignment = "se3
         raise ConfigError(f"alignment: unknown mode '{mode}' (choose from {', '.join(ALIGNMENTS)})")
     mu_src, mu_dst = src.mean(axis=0), dst.mean(axis=0)
     a, b = src - mu_src, dst - mu_dst
-    if mode == "se3":
+    if mode in ("se3", "sim3"):
         if src.shape[0] < 3:
             R = np.eye(3)
         else:
@@ -75,9 +78,43 @@ def umeyama_alignment(src_xyz: NDArray, dst_xyz: NDArray, mode: Alignment = "se3
         s = np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
         c = np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1])
         R = Rotation.from_euler("z", np.arctan2(s, c)).as_matrix()
-    T[:3, :3] = R
-    T[:3, 3] = mu_dst - R @ mu_src
+    s = 1.0
+    if mode == "sim3":
+        # Umeyama's scale: trace(D S) / sigma_src^2 = sum b . (R a) / sum |a|^2
+        var = float(np.sum(a * a))
+        if not var > 0:
+            raise ConfigError("sim3 alignment needs an estimate whose positions are not all the same")
+        s = float(np.sum(b * (a @ R.T))) / var
+        if not s > 0:
+            raise ConfigError(f"sim3 alignment: the least-squares scale is {s:.3g}, not positive")
+    T[:3, :3] = s * R
+    T[:3, 3] = mu_dst - s * R @ mu_src
     return T
+
+
+def alignment_scale(align_T: NDArray) -> float:
+    """The scale ``s`` of an alignment ``[[s R, t], [0, 1]]`` (1 for a rigid one)."""
+    return float(np.cbrt(np.linalg.det(np.asarray(align_T, dtype=np.float64)[:3, :3])))
+
+
+def apply_alignment(align_T: NDArray, world_T_body: NDArray) -> NDArray[np.float64]:
+    """Poses moved by an alignment: positions ``s R p + t``, rotations ``R R_body`` (evo: scale
+    the translations, then transform).
+
+    Parameters
+    ----------
+    align_T : (4, 4) from :func:`umeyama_alignment`
+    world_T_body : (N, 4, 4)
+
+    Returns
+    -------
+    (N, 4, 4) new array
+    """
+    out = np.asarray(align_T, dtype=np.float64) @ np.asarray(world_T_body, dtype=np.float64)
+    s = alignment_scale(align_T)
+    if abs(s - 1.0) > 1e-12:  # a similarity: take the scale out of the rotation blocks
+        out[:, :3, :3] /= s
+    return out
 
 
 def align_trajectory(est_world_T_imu: NDArray, gt_world_T_imu: NDArray,
@@ -90,14 +127,14 @@ def align_trajectory(est_world_T_imu: NDArray, gt_world_T_imu: NDArray,
 
     Returns
     -------
-    (N, 4, 4) new array ``T_align @ est``.
+    (N, 4, 4) new array, the estimate moved by :func:`apply_alignment`.
     """
     est = _check_poses(est_world_T_imu, "estimate")
     gt = _check_poses(gt_world_T_imu, "ground truth")
     if est.shape != gt.shape:
         raise ConfigError(f"estimate has {est.shape[0]} poses, ground truth {gt.shape[0]}")
     T = umeyama_alignment(est[:, :3, 3], gt[:, :3, 3], mode)
-    return T @ est
+    return apply_alignment(T, est)
 
 
 def rotation_angle_deg(R: NDArray) -> NDArray[np.float64]:
@@ -115,7 +152,7 @@ class TrajectoryError:
     rotation_error_deg : (N,) angle of ``R_gt^T R_est``
     position_rmse_m, rotation_rmse_deg : RMSE over frames
     alignment : the alignment used
-    align_T : (4, 4) the transform applied to the estimate
+    align_T : (4, 4) the transform applied to the estimate (``[[s R, t], [0, 1]]``)
     """
 
     position_error_m: NDArray[np.float64]
@@ -136,7 +173,7 @@ def ate(est_world_T_imu: NDArray, gt_world_T_imu: NDArray, alignment: Alignment 
     Parameters
     ----------
     est_world_T_imu, gt_world_T_imu : (N, 4, 4) poses at the same timestamps
-    alignment : "none", "se3" or "posyaw"
+    alignment : "none", "se3", "sim3" or "posyaw"
 
     Returns
     -------
@@ -147,7 +184,7 @@ def ate(est_world_T_imu: NDArray, gt_world_T_imu: NDArray, alignment: Alignment 
     if est.shape != gt.shape:
         raise ConfigError(f"estimate has {est.shape[0]} poses, ground truth {gt.shape[0]}")
     T = umeyama_alignment(est[:, :3, 3], gt[:, :3, 3], alignment)
-    aligned = T @ est
+    aligned = apply_alignment(T, est)
     dp = np.linalg.norm(aligned[:, :3, 3] - gt[:, :3, 3], axis=1)
     dR = rotation_angle_deg(np.swapaxes(gt[:, :3, :3], 1, 2) @ aligned[:, :3, :3])  # log(R_gt^T R_est)
     return TrajectoryError(dp, dR, _rmse(dp), _rmse(dR), alignment, T)
@@ -166,6 +203,45 @@ def path_length_m(world_T_imu: NDArray) -> NDArray[np.float64]:
     """
     p = np.asarray(world_T_imu, dtype=np.float64)[:, :3, 3]
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+
+
+@dataclass(frozen=True)
+class FinalDrift:
+    """Position error at the last frame relative to the distance travelled (see :func:`final_drift`).
+
+    Attributes
+    ----------
+    error_m : ``|p_est[-1] - p_gt[-1]|``
+    path_m : ground-truth path length
+    percent : ``100 error_m / path_m`` (NaN for a path of length 0)
+    """
+
+    error_m: float
+    path_m: float
+    percent: float
+
+
+def final_drift(est_world_T_body: NDArray, gt_world_T_body: NDArray) -> FinalDrift:
+    """Final drift: distance between the last estimated and true positions, in % of the truth's
+    path length. The two must share their world frame at the start (the origin alignment:
+    the truth re-anchored at the first pose, or the run started at the truth's first pose).
+
+    Parameters
+    ----------
+    est_world_T_body, gt_world_T_body : (N, 4, 4), N >= 1
+
+    Returns
+    -------
+    FinalDrift
+    """
+    est = _check_poses(est_world_T_body, "estimate")
+    gt = _check_poses(gt_world_T_body, "ground truth")
+    if est.shape != gt.shape or est.shape[0] == 0:
+        raise ConfigError(f"drift needs as many poses (>= 1) in the estimate ({est.shape[0]}) as in the truth "
+                          f"({gt.shape[0]})")
+    err = float(np.linalg.norm(est[-1, :3, 3] - gt[-1, :3, 3]))
+    path = float(path_length_m(gt)[-1])
+    return FinalDrift(err, path, 100.0 * err / path if path > 0 else float("nan"))
 
 
 def distance_pairs(gt_world_T_imu: NDArray, segment_m: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:

@@ -28,15 +28,30 @@ def gate_probability(result: FilterResult) -> float | None:
     return g if g < 1.0 else None
 
 
-def pose_nees_blocks(result: FilterResult, truth: GroundTruth) -> dict[str, NDArray[np.float64]]:
-    """Per-frame NEES (N,) of the full pose and its position and rotation blocks; empty when
-    the run held its poses fixed (zero covariance, e.g. mapping) or has no pose covariance
-    (NaN, e.g. a batch solved without marginals)."""
-    P = result.pose_covariance
+def has_pose_covariance(pose_covariance: NDArray) -> bool:
+    """False when a run held its poses fixed (zero covariance, e.g. mapping) or has no pose
+    covariance (NaN, e.g. a batch solved without marginals)."""
+    P = np.asarray(pose_covariance)
     finite = np.isfinite(P)
-    if not finite.any() or not np.any(P[finite]):
+    return bool(finite.any() and np.any(P[finite]))
+
+
+def nees_blocks(est_world_T_body: NDArray, gt_world_T_body: NDArray, pose_covariance: NDArray,
+                truth_covariance: NDArray | None = None) -> dict[str, NDArray[np.float64]]:
+    """Per-pose NEES (N,) of the full pose and its position and rotation blocks, with the
+    truth's own covariance (6, 6) added to ``pose_covariance`` (N, 6, 6) when given; empty
+    without a pose covariance (:func:`has_pose_covariance`)."""
+    if not has_pose_covariance(pose_covariance):
         return {}
-    return {b: C.pose_nees(result.world_T_imu, truth.world_T_imu, P, b) for b in POSE_DOF}
+    P = pose_covariance if truth_covariance is None else pose_covariance + truth_covariance  # P + Q_truth
+    return {b: C.pose_nees(est_world_T_body, gt_world_T_body, P, b) for b in POSE_DOF}
+
+
+def pose_nees_blocks(result: FilterResult, truth: GroundTruth,
+                     truth_covariance: NDArray | None = None) -> dict[str, NDArray[np.float64]]:
+    """Per-frame NEES (N,) of the full pose and its position and rotation blocks (see
+    :func:`nees_blocks`)."""
+    return nees_blocks(result.world_T_imu, truth.world_T_imu, result.pose_covariance, truth_covariance)
 
 
 def landmark_chart_nees(result: FilterResult, truth: GroundTruth) -> NDArray[np.float64]:
@@ -108,13 +123,15 @@ def evaluate_run(result: FilterResult, truth: GroundTruth, *, alpha: float = 0.0
                  alignment: metrics.Alignment = "se3",
                  segments_m: tuple[float, ...] = DEFAULT_SEGMENTS_M,
                  frame_deltas: tuple[int, ...] = (1, 10),
-                 checkpoints: NDArray | None = None, observations: Observations | None = None) -> RunEvaluation:
+                 checkpoints: NDArray | None = None, observations: Observations | None = None,
+                 truth_covariance: NDArray | None = None) -> RunEvaluation:
     """ATE (unaligned and with ``alignment``), RPE, map error and the single-run consistency
     checks: pose NEES at checkpoints against the chi2(n) interval (N = 1, Bonferroni),
-    pooled landmark NEES and pooled (gate-aware) NIS."""
+    pooled landmark NEES and pooled (gate-aware) NIS. ``truth_covariance`` (6, 6), the truth's
+    own pose error, is added to the pose covariance before the NEES."""
     check_match(result, truth)
     est, gt = result.world_T_imu, truth.world_T_imu
-    nees = pose_nees_blocks(result, truth)
+    nees = pose_nees_blocks(result, truth, truth_covariance)
     lm = C.landmark_nees(result.m_world, truth.m_world, result.landmark_covariance, result.landmark_initialized)
     checks = [C.checkpoint_test(v[None, :], POSE_DOF[b], b, alpha, checkpoints) for b, v in nees.items()]
     if np.isfinite(lm).any():  # modes without landmarks (predict) have nothing to test here

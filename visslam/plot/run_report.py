@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from visslam.eval.external_truth import TruthEvaluation
 from visslam.eval.run_eval import POSE_DOF, RunEvaluation, gate_probability
 from visslam.filter.result import FilterResult
 from visslam.io.dataset import GroundTruth
@@ -33,4 +34,20 @@ def write_run_plots(result: FilterResult, truth: GroundTruth, ev: RunEvaluation,
         fig = landmark_error_figure(result.m_world, result.landmark_covariance, result.landmark_initialized,
                                     result.world_T_imu, truth.m_world, truth.world_T_imu, title)
         written.append(save_png(fig, out_dir / LANDMARK_ERRORS))
+    return written
+
+
+def write_truth_plots(result: FilterResult, ev: TruthEvaluation, out_dir: Path, alpha: float = 0.01) -> list[Path]:
+    """The figures of a run evaluated against external truth poses (pose errors and NEES of the
+    compared frame at the paired frames, NIS; no landmark figure: no landmark truth)."""
+    out_dir = Path(out_dir)
+    written: list[Path] = []
+    title = f"{result.mode} ({ev.truth.n_pairs} frames with truth, {ev.truth.body} poses)"
+    if ev.pose_nees:
+        written.append(save_png(pose_error_figure(ev.timestamps_s, ev.est_world_T_body, ev.gt_world_T_body,
+                                                  ev.pose_covariance, title), out_dir / POSE_ERRORS))
+        fig = nees_figure(ev.timestamps_s, {b: (v, POSE_DOF[b]) for b, v in ev.pose_nees.items()}, alpha, title)
+        written.append(save_png(fig, out_dir / NEES))
+    if result.nis.size:
+        written.append(save_png(nis_figure(result.nis, 4, gate_probability(result), title), out_dir / NIS))
     return written
