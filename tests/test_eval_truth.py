@@ -4,6 +4,7 @@ run's extrinsic, sim3, drift, NEES with the truth's own sigma, and the command l
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -48,7 +49,7 @@ def _kitti_cam_truth(world_T_imu: np.ndarray, imu_T_cam: np.ndarray = IMU_T_CAM)
 
 def _file(poses: np.ndarray, stamps=None) -> PoseFile:
     kind = "tum" if stamps is not None else "kitti"
-    return PoseFile(__import__("pathlib").Path("truth.txt"), kind, poses, stamps, np.arange(1, poses.shape[0] + 1))
+    return PoseFile(Path("truth.txt"), kind, poses, stamps, np.arange(1, poses.shape[0] + 1))
 
 
 # --- association ---------------------------------------------------------------------------
@@ -211,7 +212,6 @@ def test_results_keep_the_extrinsic(tmp_path):
 
 def test_run_filter_records_the_extrinsic_after_the_fix():
     from simgen.plugin import generate
-    from pathlib import Path
 
     from visslam.filter.config import FilterConfig
     from visslam.filter.run import FLIP, run_filter
@@ -328,3 +328,13 @@ def test_cli_choices_match_the_library():
     from visslam.eval.external_truth import TRUTH_FRAMES
 
     assert eval_cli.ALIGNMENTS == metrics.ALIGNMENTS and eval_cli.TRUTH_FRAMES == TRUTH_FRAMES
+
+
+def test_no_pose_nees_without_the_runs_covariance_even_with_truth_sigma():
+    from visslam.eval.external_truth import format_truth_evaluation
+
+    gt = _drive(np.random.default_rng(11))
+    res = _result(gt, P=np.zeros((N, 6, 6)))  # poses held fixed (mapping)
+    ev = evaluate_against_poses(res, pair_truth(_file(gt), res.timestamps_s),
+                                truth_covariance=truth_pose_covariance(0.1, 0.01))
+    assert ev.pose_nees == {} and ev.checks == [] and "no pose NEES" in format_truth_evaluation(ev)

@@ -229,9 +229,9 @@ def evaluate_against_poses(result: FilterResult, truth: PoseTruth, *, alpha: flo
     est = body_poses(result.world_T_imu[f], truth.body, result.imu_T_cam)
     gt = anchor_truth(est, truth.world_T_body)
     P = body_covariance(result.pose_covariance[f], truth.body, result.imu_T_cam)
+    nees = nees_blocks(est, gt, P, truth_covariance)  # P + Q_truth: the truth is a measurement too
     if truth_covariance is not None:
-        P = P + truth_covariance  # P + Q_truth: the truth is a measurement too
-    nees = nees_blocks(est, gt, P)
+        P = P + truth_covariance
     ks = C.default_checkpoints(truth.n_pairs, checkpoint_count)
     checks = [C.checkpoint_test(v[None, :], POSE_DOF[b], b, alpha, ks) for b, v in nees.items()]
     if result.nis.size:
