@@ -19,7 +19,7 @@ from visslam.errors import ConfigError, DatasetError
 from visslam.eval.association import DEFAULT_MAX_DT_S
 
 # the library's metrics.ALIGNMENTS and external_truth.TRUTH_FRAMES, spelled out so that the
-# command line starts without importing scipy (tests/test_eval_truth_cli.py checks they agree)
+# command line starts without importing scipy (tests/test_eval_truth.py checks they agree)
 ALIGNMENTS = ("none", "se3", "sim3", "posyaw")
 TRUTH_FRAMES = ("imu", "cam")
 
