@@ -34,7 +34,8 @@ def small():
 
 
 def test_marginalizing_filter_equals_dense_reference(small):
-    cfg = FilterConfig(noise=from_dataset(small), variant="ekf", landmark_chart="cartesian")  # the dense reference is the standard EKF
+    # the dense reference is the standard EKF, which keeps a landmark whatever its gate says
+    cfg = FilterConfig(noise=from_dataset(small), variant="ekf", landmark_chart="cartesian", track_policy="keep")
     r = run_filter(small, "slam", cfg)
     T, C, _, _ = run_dense_reference(small, cfg, initial_pose(small))
     assert r.n_rejected.sum() > 0  # the gate was exercised, identically in both
@@ -52,7 +53,7 @@ def test_companion_dense_comparison_detects_a_different_filter(small):
 
 
 def test_covariance_symmetric_pd_and_state_is_the_active_set(small):
-    flt = SlamFilter(small, FilterConfig(noise=from_dataset(small)), initial_pose(small))
+    flt = SlamFilter(small, FilterConfig(noise=from_dataset(small), track_policy="keep"), initial_pose(small))
     obs = small.observations
     first = np.full(small.n_landmarks, -1)
     first[obs.landmark[::-1]] = obs.frame[::-1]  # first observed frame
@@ -145,10 +146,11 @@ def test_joint_update_equals_textbook_four_row_update_on_noisy_rows_of_unequal_v
 def test_default_filter_equals_its_dense_reference(small):
     """The default filter (invariant pose error, inverse-depth landmarks, marginalizing, fused
     rows, symmetric covariance form) against the same filter written densely over every
-    landmark with 4-row updates in Joseph form."""
+    landmark with 4-row updates in Joseph form. The references keep one landmark per column, so
+    the track policy is ``keep`` here (its ``split`` bookkeeping: tests/test_track_policy.py)."""
     from visslam.filter.dense_reference import run_dense_invariant_reference
 
-    cfg = FilterConfig(noise=from_dataset(small))
+    cfg = FilterConfig(noise=from_dataset(small), track_policy="keep")
     assert (cfg.variant, cfg.landmark_chart) == ("iekf", "inverse_depth")
     r = run_filter(small, "slam", cfg)
     T, C, theta = run_dense_invariant_reference(small, cfg, initial_pose(small))

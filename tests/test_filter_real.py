@@ -53,7 +53,9 @@ def test_flipped_extrinsic_makes_vision_agree_with_the_imu(real_data_dir):
 
 
 def rejection_rate(r) -> float:
-    return float(r.n_rejected.sum() / (r.n_updates.sum() + r.n_rejected.sum()))
+    """Share of the gated observations that failed the gate (rejected, or split their track)."""
+    failed = r.n_rejected.sum() + (0 if r.n_split is None else r.n_split.sum())
+    return float(failed / (r.n_updates.sum() + failed))
 
 
 # The gate is for outliers: with sensible defaults it rejects a minority of a real file's

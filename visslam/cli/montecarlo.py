@@ -8,7 +8,7 @@ from pathlib import Path
 
 from visslam.cli import argtypes
 from visslam.cli.argtypes import check_can_create
-from visslam.cli.run import add_variant_options
+from visslam.cli.run import add_track_policy_options, add_variant_options
 from visslam.errors import ConfigError
 from visslam.filter.result import MODES
 
@@ -28,6 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--poses", choices=("deadreckoning", "truth"), default=None,
                    help="pose source in mapping mode")
     add_variant_options(p)
+    add_track_policy_options(p)
     p.add_argument("--scale-w", type=argtypes.noise_scale, default=1.0, metavar="S",
                    help="multiply the dataset's matched process noise W, in [1e-6, 100] "
                         "(to see the harness catch a mistuned filter)")

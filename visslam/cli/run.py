@@ -47,6 +47,18 @@ def add_filter_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--min-disparity", type=argtypes.nonnegative_float, default=None, metavar="PX",
                    help="skip observations with disparity at or below this (default 1 px)")
     add_variant_options(p)
+    add_track_policy_options(p)
+
+
+def add_track_policy_options(p: argparse.ArgumentParser) -> None:
+    """``--track-policy`` and ``--split-after``: shared by run, bench and montecarlo."""
+    from visslam.filter.track_policy import DEFAULT_SPLIT_AFTER, DEFAULT_TRACK_POLICY, TRACK_POLICIES
+
+    p.add_argument("--track-policy", choices=TRACK_POLICIES, default=None,
+                   help=f"what consecutive gate rejections of a landmark mean: split (its column changed "
+                        f"feature: end the landmark, start a new one) or keep; default {DEFAULT_TRACK_POLICY}")
+    p.add_argument("--split-after", type=argtypes.positive_int, default=None, metavar="N",
+                   help=f"consecutive rejections that split a column (default {DEFAULT_SPLIT_AFTER})")
 
 
 def add_variant_options(p: argparse.ArgumentParser) -> None:
@@ -64,8 +76,9 @@ def add_variant_options(p: argparse.ArgumentParser) -> None:
 
 
 def variant_options(args: argparse.Namespace) -> dict[str, object]:
-    """The variant flags that were given, as FilterConfig options."""
-    return {k: v for k in ("variant", "covariance_update", "landmark_chart") if (v := getattr(args, k, None)) is not None}
+    """The variant and track-policy flags that were given, as FilterConfig options."""
+    return {k: v for k in ("variant", "covariance_update", "landmark_chart", "track_policy", "split_after")
+            if (v := getattr(args, k, None)) is not None}
 
 
 def build_config(args: argparse.Namespace, dataset: Dataset):
@@ -132,15 +145,17 @@ def summary_lines(result: FilterResult, dataset: Dataset, dead_reckoning: np.nda
          f"real-time factor {duration / max(wall, 1e-9):.1f}x"),
         (f"landmarks mapped {int(result.landmark_initialized.sum())}/{M}; observations: "
          f"{int(result.n_updates.sum())} updates, {int(result.n_initialized.sum())} initializations, "
-         f"{int(result.n_rejected.sum())} rejected by the gate, {int(result.n_skipped.sum())} skipped"),
+         f"{int(result.n_rejected.sum())} rejected by the gate, "
+         + (f"{int(result.n_split.sum())} split their track, " if result.n_split is not None else "")
+         + f"{int(result.n_skipped.sum())} skipped"),
     ]
     if result.nis.size:
         lines.append(f"mean NIS {float(np.mean(result.nis)):.2f} (4 expected when consistent)")
-    for key in ("noise", "fix_extrinsic"):
+    for key in ("noise", "fix_extrinsic", "track_policy"):
         if key in result.info:
             lines.append(f"{key}: {result.info[key]}")
-    if result.info.get("fix_extrinsic", "").startswith("auto") and "fix_extrinsic_s" in result.info:
-        lines[-1] += f"; check took {result.info['fix_extrinsic_s']} s (not in the time above)"
+            if key == "fix_extrinsic" and result.info[key].startswith("auto") and "fix_extrinsic_s" in result.info:
+                lines[-1] += f"; check took {result.info['fix_extrinsic_s']} s (not in the time above)"
     p = result.world_T_imu[-1, :3, 3]
     lines.append(f"final position [{p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}] m")
     gt = dataset.ground_truth

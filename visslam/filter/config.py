@@ -10,7 +10,9 @@ from typing import Any, Literal
 from scipy.special import chdtri  # chi-square quantile without importing scipy.stats (~1 s)
 
 from visslam.errors import ConfigError
+from visslam.filter import track_policy
 from visslam.filter.noise import NoiseConfig, noise_overrides_from_toml, read_toml
+from visslam.filter.track_policy import DEFAULT_SPLIT_AFTER, DEFAULT_TRACK_POLICY
 
 PoseSource = Literal["deadreckoning", "truth"]
 ExtrinsicFix = Literal["none", "flip", "auto"]
@@ -41,6 +43,9 @@ class FilterConfig:
         "cartesian" (:mod:`visslam.filter.charts`); every variant takes either
     covariance_update : form of the joint update's covariance, "symmetric" (Cholesky,
         ``P - (L^-1 C')'(L^-1 C')``) or "joseph"; equal in exact arithmetic
+    track_policy : what consecutive gate rejections of a landmark mean, "split" (its column
+        changed feature: end it, start a new one) or "keep" (:mod:`visslam.filter.track_policy`)
+    split_after : consecutive rejections that split a column (``split`` only), >= 1
     """
 
     noise: NoiseConfig = field(default_factory=NoiseConfig)
@@ -53,6 +58,8 @@ class FilterConfig:
     variant: str = "iekf"
     covariance_update: str = "symmetric"
     landmark_chart: str = "inverse_depth"
+    track_policy: str = DEFAULT_TRACK_POLICY
+    split_after: int = DEFAULT_SPLIT_AFTER
 
     def __post_init__(self) -> None:
         for name in ("gate_probability", "min_disparity_px", "min_depth_m", "initial_pose_sigma"):
@@ -82,6 +89,7 @@ class FilterConfig:
             raise ConfigError(f"landmark_chart must be one of {', '.join(CHARTS)}, got {self.landmark_chart!r}")
         if not isinstance(self.covariance_update, str) or self.covariance_update not in ("symmetric", "joseph"):
             raise ConfigError(f"covariance_update must be symmetric or joseph, got {self.covariance_update!r}")
+        track_policy.check(self.track_policy, self.split_after)
         if not 0.0 <= self.initial_pose_sigma <= 1e3:  # m and rad; beyond, its square overflows nothing useful
             raise ConfigError(f"initial_pose_sigma must be in [0, 1000], got {self.initial_pose_sigma}")
 

@@ -43,6 +43,10 @@ class FilterResult:
         ``theta(m_true) - theta``, and landmark_anchors (M, 4, 4) (NaN for charts without)
     landmark_init_frame : (M,) int or None, the frame whose observation initialized each
         landmark (-1: never), so an evaluation can tell landmarks born of a flagged outlier
+    n_split : (N,) int or None, observations of frame k that failed the gate and, by the track
+        policy, started a new landmark of their column (counted in ``n_initialized`` when they
+        could be triangulated, else in ``n_skipped``; so a gate failure is ``n_rejected + n_split``);
+        None for runs without a track policy
     imu_T_cam : (4, 4) or None, the left camera's pose in the IMU frame that the run used (after
         any extrinsic fix it applied), so an evaluation can compare camera poses; None in older files
     info : free-form metadata (noise used, fix applied, options); str -> str
@@ -70,6 +74,7 @@ class FilterResult:
     landmark_anchors: NDArray[np.float64] | None = None
     landmark_init_frame: NDArray[np.int64] | None = None
     imu_T_cam: NDArray[np.float64] | None = None
+    n_split: NDArray[np.int64] | None = None
 
     @property
     def n_frames(self) -> int:

@@ -123,6 +123,8 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
     with single_threaded_blas():
         _loop(flt, mode, poses, pose_cov, frame_time, progress, every)
     flt.finish()
+    if mode == "slam":
+        info["track_policy"] = flt.track_policy.describe()
     check_finite(poses, pose_cov, dataset)
     nis, nis_frame, nis_landmark = flt.counts.nis_arrays()
     c = flt.counts
@@ -135,7 +137,7 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
         **({} if mode != "slam" else dict(landmark_chart_coordinates=flt.landmark_chart_coordinates,
                                           landmark_chart_covariance=flt.landmark_chart_covariance,
                                           landmark_anchors=flt.landmark_anchors,
-                                          landmark_init_frame=flt.init_frame)))
+                                          landmark_init_frame=flt.init_frame, n_split=c.n_split)))
 
 
 def check_finite(poses: NDArray, pose_cov: NDArray, dataset: Dataset) -> None:

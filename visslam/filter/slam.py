@@ -3,7 +3,13 @@
 Per frame k: predict with twist k-1; marginalize landmarks whose track ended (the data
 says when: a column's last observed frame); update with the observations of landmarks in
 the state (one batched, gated update); then initialize the newly seen landmarks from the
-updated pose. The observation that initializes a landmark is not used as an update.
+updated pose. The observation that initializes a landmark is not used as an update. The
+track policy (:mod:`visslam.filter.track_policy`) may end a landmark whose observations keep
+failing the gate and start a new one of the same column from the last of them.
+
+Landmarks have internal ids: a column's first landmark has the column's index, landmarks
+started by the track policy get ids from M on; the map (``m_world`` ...) stays per column and
+holds, of a column's landmarks, the one with the most accepted updates.
 
 The loop is the same for every filter variant; the variant (a component, chosen by
 ``config.variant`` or passed in) does the predict, update, initialize and marginalize steps
@@ -17,6 +23,7 @@ from numpy.typing import NDArray
 
 from visslam.filter.config import FilterConfig
 from visslam.filter.state import JointState
+from visslam.filter.track_policy import TrackPolicy
 from visslam.filter.update import usable
 from visslam.filter.variants import SlamVariant, get_variant
 from visslam.io.dataset import Dataset
@@ -38,6 +45,7 @@ class FrameCounts:
         self.n_rejected = np.zeros(n_frames, np.int64)
         self.n_skipped = np.zeros(n_frames, np.int64)
         self.n_initialized = np.zeros(n_frames, np.int64)
+        self.n_split = np.zeros(n_frames, np.int64)
         self._nis: list[NDArray] = []
         self._nis_frame: list[NDArray] = []
         self._nis_landmark: list[NDArray] = []
@@ -63,9 +71,11 @@ class SlamFilter:
     state : JointState after the last step
     m_world : (M, 3) map so far (marginalized landmarks final; NaN where not initialized)
     landmark_covariance : (M, 3, 3) marginal covariances at marginalization
-    initialized : (M,) bool
+    initialized : (M,) bool, columns with an initialized landmark
+    init_frame : (M,) frame whose observation initialized the column's mapped landmark (-1: none)
     counts : FrameCounts
     variant : the SlamVariant component
+    track_policy : the TrackPolicy component
     """
 
     def __init__(self, dataset: Dataset, config: FilterConfig, world_T_imu0: NDArray[np.float64],
@@ -82,8 +92,19 @@ class SlamFilter:
         self.init_frame = np.full(M, -1, np.int64)  # frame whose observation initialized each landmark
         self.initialized = np.zeros(M, bool)
         self.counts = FrameCounts(dataset.n_frames)
-        self._last = last_observed_frame(dataset)
-        self._slot = np.full(M, -1, np.int64)  # landmark column -> position in the state
+        # Internal landmark ids: column j's first landmark is j; the track policy's new ones get
+        # M, M + 1, ... (at most one per observation, so M + P ids cover every case).
+        n_ids = M + len(dataset.observations)
+        self.track_policy = TrackPolicy(config.track_policy, config.split_after, n_ids)
+        self._lid = np.arange(M, dtype=np.int64)  # column -> id of its current landmark
+        self._column = np.concatenate([np.arange(M, dtype=np.int64), np.full(n_ids - M, -1, np.int64)])
+        self._next_id = M
+        self._last = np.concatenate([last_observed_frame(dataset), np.full(n_ids - M, -1, np.int64)])
+        self._slot = np.full(n_ids, -1, np.int64)  # landmark id -> position in the state
+        self._started = np.zeros(n_ids, bool)  # landmark ids initialized
+        self._start_frame = np.full(n_ids, -1, np.int64)
+        self._n_accepted = np.zeros(n_ids, np.int64)  # accepted updates per landmark id
+        self._mapped_updates = np.full(M, -1, np.int64)  # accepted updates of each column's mapped landmark
         self._twists, self._tau = dataset.twists_imu, dataset.tau_s
         self._v = config.noise.pixel_variance
         self._gate = config.gate_threshold
@@ -94,15 +115,34 @@ class SlamFilter:
         self.state = state
 
     def _store(self, mask: NDArray[np.bool_]) -> None:
-        """Copy the active landmarks where ``mask`` into the map (their final estimate)."""
+        """Copy the active landmarks where ``mask`` into the map (their final estimate), each
+        into its column unless the column already holds a landmark with more accepted updates."""
         s = self.state
         ids = s.ids[mask]
-        self.m_world[ids] = self.variant.landmark_points(s)[mask]
-        self.landmark_covariance[ids] = self.variant.landmark_covariances(s)[mask]
-        self.landmark_chart_coordinates[ids] = s.m_world[mask]
-        self.landmark_chart_covariance[ids] = self.variant.landmark_chart_covariances(s)[mask]
+        cols = self._column[ids]
+        better = self._n_accepted[ids] >= self._mapped_updates[cols]
+        rows, cols, ids = np.flatnonzero(mask)[better], cols[better], ids[better]
+        self._mapped_updates[cols] = self._n_accepted[ids]
+        self.init_frame[cols] = self._start_frame[ids]
+        self.m_world[cols] = self.variant.landmark_points(s)[rows]
+        self.landmark_covariance[cols] = self.variant.landmark_covariances(s)[rows]
+        self.landmark_chart_coordinates[cols] = s.m_world[rows]
+        self.landmark_chart_covariance[cols] = self.variant.landmark_chart_covariances(s)[rows]
         if s.anchors is not None:
-            self.landmark_anchors[ids] = s.anchors[mask]
+            self.landmark_anchors[cols] = s.anchors[rows]
+
+    def _split(self, columns: NDArray[np.int64], k: int) -> None:
+        """End the current landmarks of ``columns`` (marginalize, map) and give each column a new
+        landmark id that lives until the column's last frame; it is initialized this frame."""
+        s = self.state
+        ending = np.isin(s.ids, self._lid[columns])
+        self._store(ending)
+        self._set_state(self.variant.marginalize(s, ~ending))
+        new = self._next_id + np.arange(columns.size)
+        self._next_id += columns.size
+        self._column[new] = columns
+        self._last[new] = self._last[self._lid[columns]]
+        self._lid[columns] = new
 
     def pose_covariance(self) -> NDArray[np.float64]:
         """(6, 6) current pose covariance in the harness's convention ``T_true = mu exp(xi^)``."""
@@ -123,7 +163,7 @@ class SlamFilter:
 
         lm, z = self.ds.observations.at_frame(k)
         ok = usable(z, cfg.min_disparity_px)
-        slot = self._slot[lm]
+        slot = self._slot[self._lid[lm]]
         upd = np.flatnonzero(ok & (slot >= 0))
         front = var.in_front(self.ds.camera, s, slot[upd], cfg.min_depth_m) if upd.size else np.zeros(0, bool)
         upd = upd[front]
@@ -135,17 +175,26 @@ class SlamFilter:
             self.counts.n_updates[k] = int(np.count_nonzero(out.accepted))
             self.counts.n_rejected[k] = upd.size - self.counts.n_updates[k]
             self.counts.record_nis(k, lm[upd][out.accepted], out.nis[out.accepted])
+            self._n_accepted[self._lid[lm[upd][out.accepted]]] += 1
+            split = self.track_policy.after_update(self._lid[lm[upd]], out.accepted)
+            if np.any(split):  # their last observation initializes the new landmark: counted there
+                self._split(lm[upd][split], k)
+                self.counts.n_rejected[k] -= int(np.count_nonzero(split))
+                self.counts.n_split[k] = int(np.count_nonzero(split))
+            slot = self._slot[self._lid[lm]]
 
-        known = self.initialized[lm]
+        ids = self._lid[lm]
+        known = self._started[ids]
         # seen again after its track was marginalized: impossible with the last-frame rule, but counted
         self.counts.n_skipped[k] += int(np.count_nonzero(ok & (slot < 0) & known))
         new = np.flatnonzero(ok & (slot < 0) & ~known)
         if new.size:
-            s_new, valid = var.initialize(self.ds.camera, s, lm[new], z[new], self._v, cfg.min_disparity_px)
+            s_new, valid = var.initialize(self.ds.camera, self.state, ids[new], z[new], self._v, cfg.min_disparity_px)
             self.counts.n_skipped[k] += int(np.count_nonzero(~valid))
             self._set_state(s_new)
+            self._started[ids[new[valid]]] = True
+            self._start_frame[ids[new[valid]]] = k
             self.initialized[lm[new[valid]]] = True
-            self.init_frame[lm[new[valid]]] = k
             self.counts.n_initialized[k] = int(np.count_nonzero(valid))
 
     def finish(self) -> None:

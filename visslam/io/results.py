@@ -32,7 +32,7 @@ _SPEC: dict[str, tuple[tuple[str, ...] | None, str]] = {
     "nis": (("Q",), "f"), "nis_frame": (("Q",), "i"), "nis_landmark": (("Q",), "i"), "frame_time_s": (("N",), "f"),
     "wall_time_s": (None, "f"), "landmark_chart_coordinates": (("M", "3"), "f"),
     "landmark_chart_covariance": (("M", "3", "3"), "f"), "landmark_anchors": (("M", "4", "4"), "f"),
-    "landmark_init_frame": (("M",), "i"), "imu_T_cam": (("4", "4"), "f"),
+    "landmark_init_frame": (("M",), "i"), "n_split": (("N",), "i"), "imu_T_cam": (("4", "4"), "f"),
 }
 
 
@@ -60,7 +60,7 @@ def _check(p: Path, name: str, a: NDArray, sizes: dict[str, int]) -> None:
 
 # Fields a results file may lack (runs without them, older files).
 _OPTIONAL = {"landmark_chart_coordinates", "landmark_chart_covariance", "landmark_anchors", "landmark_init_frame",
-             "imu_T_cam"}
+             "imu_T_cam", "n_split"}
 
 
 def save_result(result: FilterResult, path: str | os.PathLike[str]) -> Path:
