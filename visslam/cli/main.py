@@ -21,7 +21,7 @@ def _commands() -> list[Callable[[argparse._SubParsersAction], None]]:
 
     registrars = [info.register]
     # Optional commands register themselves when their modules exist.
-    for name in ("run", "smooth", "doctor", "eval", "montecarlo", "compare", "bench", "track", "features"):
+    for name in ("run", "smooth", "doctor", "eval", "montecarlo", "compare", "bench", "benchmark", "track", "features"):
         try:
             module = __import__(f"visslam.cli.{name}", fromlist=["register"])
         except ModuleNotFoundError as exc:
@@ -48,6 +48,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     argtypes.check_single_values(parser, args)
+    args.command_line = ["visslam", *(sys.argv[1:] if argv is None else argv)]  # for reports
     return run_command("visslam", args)
 
 

@@ -39,14 +39,16 @@ def add_noise_options(p: argparse.ArgumentParser) -> None:
                    help="mirrored-extrinsic fix: auto (doctor decides; default), none, or flip")
 
 
-def add_filter_options(p: argparse.ArgumentParser) -> None:
-    """Options shared by ``run`` and ``bench``: :func:`add_noise_options` and the filter's gate."""
+def add_filter_options(p: argparse.ArgumentParser, *, choose_variant: bool = True) -> None:
+    """Options shared by ``run``, ``bench`` and ``benchmark``: :func:`add_noise_options`, the
+    filter's gate and :func:`add_variant_options` (without ``--filter`` and ``--landmark-chart``
+    when ``choose_variant`` is False: ``benchmark``'s rows choose them)."""
     add_noise_options(p)
     p.add_argument("--gate-probability", type=argtypes.unit_interval, default=None, metavar="P",
                    help="chi-square gate probability of the per-landmark NIS test (default 0.999)")
     p.add_argument("--min-disparity", type=argtypes.nonnegative_float, default=None, metavar="PX",
                    help="skip observations with disparity at or below this (default 1 px)")
-    add_variant_options(p)
+    add_variant_options(p, choose_variant=choose_variant)
     add_track_policy_options(p)
 
 
@@ -61,18 +63,21 @@ def add_track_policy_options(p: argparse.ArgumentParser) -> None:
                    help=f"consecutive rejections that split a column (default {DEFAULT_SPLIT_AFTER})")
 
 
-def add_variant_options(p: argparse.ArgumentParser) -> None:
-    """``--filter`` and ``--covariance-update``: shared by run, bench and montecarlo."""
+def add_variant_options(p: argparse.ArgumentParser, *, choose_variant: bool = True) -> None:
+    """``--filter``, ``--covariance-update`` and ``--landmark-chart``: shared by run, bench and
+    montecarlo (``--covariance-update`` only when ``choose_variant`` is False)."""
     from visslam.filter.variants import DEFAULT_VARIANT, VARIANTS
 
-    p.add_argument("--filter", dest="variant", choices=tuple(VARIANTS), default=None,
-                   help=f"SLAM filter variant: ekf (standard), fej (first-estimate Jacobians), iekf "
-                        f"(right-invariant EKF); default {DEFAULT_VARIANT} or the config file's [filter] variant")
+    if choose_variant:
+        p.add_argument("--filter", dest="variant", choices=tuple(VARIANTS), default=None,
+                       help=f"SLAM filter variant: ekf (standard), fej (first-estimate Jacobians), iekf "
+                            f"(right-invariant EKF); default {DEFAULT_VARIANT} or the config file's [filter] variant")
     p.add_argument("--covariance-update", choices=("symmetric", "joseph"), default=None,
                    help="covariance form of the SLAM update (default symmetric; joseph is the reference form)")
-    p.add_argument("--landmark-chart", choices=("cartesian", "inverse_depth"), default=None,
-                   help="SLAM landmark coordinates: anchored inverse depth (default) or world points "
-                        "(cartesian); or the config file's [filter] landmark_chart")
+    if choose_variant:
+        p.add_argument("--landmark-chart", choices=("cartesian", "inverse_depth"), default=None,
+                       help="SLAM landmark coordinates: anchored inverse depth (default) or world points "
+                            "(cartesian); or the config file's [filter] landmark_chart")
 
 
 def variant_options(args: argparse.Namespace) -> dict[str, object]:
