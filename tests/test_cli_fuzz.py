@@ -27,6 +27,7 @@ from visslam.cli.main import build_parser as visslam_parser
 from visslam.cli.main import main as visslam_main
 from visslam.errors import one_line
 from visslam.io.npz import load_dataset, save_dataset
+from visslam.io.results import save_tum
 
 ROOT = Path(__file__).resolve().parents[1]
 NASTY = ["", " ", "nan", "inf", "-inf", "-1", "0", "1e400", "1e300", "-1e300", "1e-320", "abc", "1,2",
@@ -76,6 +77,7 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
     data = save_dataset(generate(override(load_scenario(ROOT / "scenarios" / "kitti03_like.toml"),
                                           trajectory__n_frames=20), seed=1), d / "data.npz")
     assert load_dataset(data).n_landmarks > 20  # so the commands' work is exercised
+    truth = save_tum(d / "truth.tum", load_dataset(data).timestamps_s, load_dataset(data).ground_truth.world_T_imu)
     assert visslam_main(["run", str(data), "-q", "-o", str(d / "run"), "--fix-extrinsic", "none"]) == 0
     assert visslam_main(["montecarlo", str(scenario), "--runs", "2", "--mode", "predict", "--workers", "1", "-q",
                          "-o", str(d / "mc.npz")]) == 0
@@ -84,7 +86,7 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
                                                   n_frames=6))
     assert visslam_main(["track", str(bare), str(img), "-o", str(d / "tracked.npz"), "-q"]) == 0
     return {"data": data, "scenario": scenario, "run": d / "run", "mc": d / "mc.npz", "bare": bare, "img": img,
-            "tracked": d / "tracked.npz", "dir": d}
+            "tracked": d / "tracked.npz", "truth": truth, "dir": d}
 
 
 def _base(prog: str, cmd: str, inputs: dict[str, Path], work: Path) -> list[str]:
@@ -104,6 +106,8 @@ def _base(prog: str, cmd: str, inputs: dict[str, Path], work: Path) -> list[str]
         ("visslam", "features"): [str(inputs["tracked"]), data, "--plots", str(work / "plots"),
                                   "--images", str(inputs["img"])],
         ("visslam", "bench"): [data, "--repeats", "1", "--fix-extrinsic", "none"],
+        ("visslam", "benchmark"): [data, "--truth", str(inputs["truth"]), "--rows", "predict", "--no-batch", "-q",
+                                   "-o", str(work / "out"), "--fix-extrinsic", "none"],
         ("simgen", "generate"): [scenario, "-q", "-o", str(work / "gen.npz")],
         ("simgen", "preview"): [scenario, "-o", str(work / "preview.png")],
         ("simgen", "bench"): [scenario, "--repeats", "1"],

@@ -80,6 +80,9 @@ def handle(args: argparse.Namespace) -> int:
                           "(TUM or KITTI), e.g. its gt_world_T_imu written as TUM (visslam.io.results.save_tum)")
     dataset = load_dataset(args.file)
     pose_file = read_pose_file(args.truth)
+    if args.truth_times is not None and pose_file.kind == "tum":
+        raise ConfigError(f"--truth-times {args.truth_times}: {args.truth} is a TUM file, which carries its own "
+                          "time stamps; a times file goes with KITTI poses")
     times = read_times_file(args.truth_times) if args.truth_times is not None else None
     truth = pair_truth(pose_file, dataset.timestamps_s, body=args.truth_frame, max_dt_s=args.max_dt, times_s=times,
                        times_name=f"--truth-times {args.truth_times}")

@@ -288,30 +288,31 @@ def format_csv(scores: Sequence[RowScore]) -> str:
 
 
 def topview_tracks(evaluations: Sequence[TruthEvaluation]) -> tuple[NDArray[np.float64], list[NDArray[np.float64]]]:
-    """Positions x-y for a top view: the truth and each run, se3-aligned as for the ATE.
+    """Positions for a top view: the truth and each run, se3-aligned as for the ATE.
 
     Each evaluation carries the truth re-anchored at its own first pose; rows with another
-    extrinsic (camera truth) or start differ by a rigid motion, so each row is moved by
-    ``B = gt_ref_0 gt_0^-1`` into the first evaluation's frame (ATE unchanged).
+    extrinsic (camera truth) differ from the first by a rigid motion, so each row is moved by
+    ``B = gt_ref_0 gt_0^-1`` into the first evaluation's frame, which leaves its errors unchanged.
 
     Parameters
     ----------
-    evaluations : one per row, the same pairs
+    evaluations : one per row, of the same pairs
 
     Returns
     -------
-    truth_xy : (K, 2) the first evaluation's re-anchored truth
-    rows_xy : list of (K, 2) each estimate after its se3 alignment (``ate_aligned.align_T``)
+    truth_xyz : (K, 3) the first evaluation's re-anchored truth
+    rows_xyz : list of (K, 3), each estimate after its se3 alignment (``ate_aligned.align_T``),
+        at distance ``ate_aligned.position_error_m`` from ``truth_xyz``
     """
     if not evaluations:
-        return np.zeros((0, 2)), []
+        return np.zeros((0, 3)), []
     ref = evaluations[0].gt_world_T_body
     rows = []
     for ev in evaluations:
-        B = ref[0] @ se3.inverse(ev.gt_world_T_body[0])
-        aligned = apply_alignment(ev.ate_aligned.align_T, ev.est_world_T_body)
-        rows.append((B[:3, :3] @ aligned[:, :3, 3].T + B[:3, 3:4]).T[:, :2])
-    return ref[:, :2, 3].copy(), rows
+        B = ref[0] @ se3.inverse(ev.gt_world_T_body[0])  # row's anchored world -> the reference's
+        p = apply_alignment(ev.ate_aligned.align_T, ev.est_world_T_body)[:, :3, 3]
+        rows.append(p @ B[:3, :3].T + B[:3, 3])
+    return ref[:, :3, 3].copy(), rows
 
 
 def machine_lines(load_before: tuple[float, float, float], load_after: tuple[float, float, float],

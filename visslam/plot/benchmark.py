@@ -19,11 +19,13 @@ def benchmark_topview_figure(truth_xy: NDArray, rows: Sequence[tuple[str, NDArra
 
     Parameters
     ----------
-    truth_xy : (K, 2) truth positions
-    rows : (label, (K, 2) positions) per row, drawn in order over the truth
+    truth_xy : (K, 2) or (K, 3) truth positions (x and y are drawn)
+    rows : (label, (K, 2) or (K, 3) positions) per row, drawn in order over the truth
     title : figure title
     axis_note : appended to the axis labels (e.g. the frame compared)
     """
+    truth_xy = np.asarray(truth_xy, dtype=np.float64)[:, :2]
+    rows = [(label, np.asarray(xy, dtype=np.float64)[:, :2]) for label, xy in rows]
     fig = Figure(figsize=(9, 7), layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
     ax.plot(truth_xy[:, 0], truth_xy[:, 1], "-", c="k", lw=3.5, label="ground truth", zorder=2)
