@@ -5,7 +5,9 @@ exit 2, nothing written), and its top view puts every row where its ATE says."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
+import io
 import re
 from pathlib import Path
 
@@ -44,9 +46,6 @@ def loop(tmp_path_factory) -> dict[str, Path]:
 @pytest.fixture(scope="module")
 def bench(loop, tmp_path_factory) -> dict[str, object]:
     out = tmp_path_factory.mktemp("bench") / "out"
-    import contextlib
-    import io
-
     stdout = io.StringIO()
     with contextlib.redirect_stdout(stdout):
         code = main(["benchmark", str(loop["data"]), "--truth", str(loop["tum"]), "--rows", ",".join(ROWS),

@@ -21,7 +21,7 @@ import platform
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,6 +33,11 @@ from visslam.eval.metrics import apply_alignment
 from visslam.filter.charts import CHARTS, DEFAULT_CHART
 from visslam.filter.result import FilterResult
 from visslam.filter.variants import DEFAULT_VARIANT, VARIANTS
+
+if TYPE_CHECKING:
+    from visslam.eval.external_truth import PoseTruth
+    from visslam.filter.config import FilterConfig
+    from visslam.io.dataset import Dataset
 
 UserOptions = Literal["all", "noise", "none"]
 # the evaluation of ``visslam eval --truth`` with its defaults
@@ -138,7 +143,7 @@ def row_options(user: Mapping[str, object], row: Row, run_options: Iterable[str]
     return out
 
 
-def run_row(row: Row, dataset, config) -> FilterResult:
+def run_row(row: Row, dataset: Dataset, config: FilterConfig) -> FilterResult:
     """Run a row as ``visslam run --mode MODE`` or ``visslam smooth`` (default solver options) do.
 
     Parameters
@@ -358,7 +363,7 @@ def benchmark_markdown(title: str, command_line: str, table: str, notes: Sequenc
                       "Rows:", "", *rows, "", "Machine:", "", *(f"- {m}" for m in machine)]) + "\n"
 
 
-def evaluate_row(result: FilterResult, truth, truth_covariance: NDArray | None = None) -> TruthEvaluation:
+def evaluate_row(result: FilterResult, truth: PoseTruth, truth_covariance: NDArray | None = None) -> TruthEvaluation:
     """Score a row as ``visslam eval RUN --truth POSES`` does with its defaults (the external-truth path).
 
     Parameters
