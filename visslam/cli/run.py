@@ -35,8 +35,11 @@ def add_noise_options(p: argparse.ArgumentParser) -> None:
                    help="angular velocity noise std per sample (rad/s), 1 or 3 values")
     p.add_argument("--sigma-px", type=argtypes.floats, default=None, metavar="S[,S,S,S]",
                    help="pixel noise std (px) of uL,vL,uR,vR, 1 or 4 values")
-    p.add_argument("--fix-extrinsic", choices=("auto", "none", "flip"), default=None,
-                   help="mirrored-extrinsic fix: auto (doctor decides; default), none, or flip")
+    from visslam.filter.config import EXTRINSIC_FIXES
+
+    p.add_argument("--fix-extrinsic", choices=EXTRINSIC_FIXES, default=None,
+                   help="extrinsic fixes: auto (the doctor's rotation and translation checks decide; default), none, "
+                        "flip (mirrored rotation), invert-translation (t <- -R t on the stored matrix), or both")
 
 
 def add_filter_options(p: argparse.ArgumentParser) -> None:

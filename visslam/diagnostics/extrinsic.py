@@ -1,4 +1,4 @@
-"""Is the extrinsic mirrored relative to the gyro? Decided from the data alone.
+"""Is the extrinsic rotation mirrored relative to the gyro? Decided from the data alone.
 
 Between consecutive frames, landmarks seen in both are triangulated in each camera frame;
 their rigid alignment (Kabsch, trimmed to be robust to mismatches) gives the camera
@@ -20,6 +20,7 @@ from scipy.stats import theilslopes
 from visslam.core.stereo import triangulate
 from visslam.io.dataset import Dataset
 
+NAME = "extrinsic rotation"
 FIX = "imu_T_cam = diag(1, -1, -1, 1) @ imu_T_cam"
 MIN_POINTS = 8  # landmarks seen in both frames needed for a rotation estimate
 
@@ -47,7 +48,7 @@ class ExtrinsicReport:
     fix: str
 
     def describe(self) -> str:
-        """Three lines: the verdict, the slope with its interval, and the fix."""
+        """One line: the verdict, the slope with its interval, and the fix."""
         if np.isfinite(self.slope):
             slope = (f"slope of vision yaw rate vs gyro z: {self.slope:+.3f} "
                      f"(95% CI {self.slope_low:+.3f} .. {self.slope_high:+.3f}; {self.n_pairs} frame pairs, "
@@ -55,14 +56,13 @@ class ExtrinsicReport:
         else:  # too little data for a regression: say why instead of printing nan
             slope = (f"slope of vision yaw rate vs gyro z: not computed ({self.n_pairs} frame pairs with a "
                      f"camera rotation, gyro z std {self.gyro_z_std:.3f} rad/s)")
-        lines = [f"extrinsic: {self.verdict}", slope]
         if self.verdict == "mirrored":
-            lines.append(f"fix: {self.fix}   (visslam run --fix-extrinsic flip, or auto)")
+            fix = f"fix: {self.fix} (visslam run --fix-extrinsic flip, or auto)"
         elif self.verdict == "fine":
-            lines.append("fix: none needed")
+            fix = "fix: none needed"
         else:
-            lines.append("fix: cannot tell (too few turns or too few shared landmarks)")
-        return "\n".join(lines)
+            fix = "fix: cannot tell (too few turns or too few shared landmarks)"
+        return f"{NAME}: {self.verdict}; {slope}; {fix}"
 
 
 def kabsch_trimmed(a: NDArray[np.float64], b: NDArray[np.float64], keep: float = 0.6) -> NDArray[np.float64]:

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import eigh
+from scipy.ndimage import uniform_filter1d
 
 from visslam.core import se3, so3
 from visslam.diagnostics.twoframe import PairMotions
@@ -50,6 +51,7 @@ MIN_PAIRS = 30
 MIN_SIGNAL_SHARE = 0.5  # a direction of p is observable when at least half its information is signal
 MAX_TIMING_CORRELATION = 0.97  # fit delta only when its correlation with p stays below this
 BLOCK_PAIRS = 20  # consecutive pairs per block of the sandwich covariance
+SMOOTH_PAIRS = 11  # pairs over which vision's covariance is averaged for the weights
 
 
 @dataclass(frozen=True)
@@ -96,9 +98,13 @@ def pair_arrays(dataset: Dataset, motions: PairMotions, imu_R_cam: NDArray) -> d
     u = dataset.twists_imu[k]
     dt_file = se3.exp(tau[:, None] * u)[:, :3, 3]
     b = motions.cam_t_cam @ imu_R_cam.T
+    S_tc = np.einsum("ij,fjk,lk->fil", imu_R_cam, motions.cov_theta_t[:, 3:, 3:], imu_R_cam)
+    # A pair's own covariance is computed at its own estimate and correlates with its error (a
+    # translation that came out short looks more precise), which biases a weighted scale by
+    # ~0.2 %; the mean over neighbouring pairs keeps the local geometry's precision without it.
+    S_tc = uniform_filter1d(S_tc, size=SMOOTH_PAIRS, axis=0, mode="nearest")
     return dict(tau=tau, w=u[:, 3:], v=u[:, :3], y=dt_file - b, A=np.eye(3) - so3.exp(tau[:, None] * u[:, 3:]), b=b,
-                c=-np.cross(u[:, 3:], dt_file),
-                S_tc=np.einsum("ij,fjk,lk->fil", imu_R_cam, motions.cov_theta_t[:, 3:, 3:], imu_R_cam))
+                c=-np.cross(u[:, 3:], dt_file), S_tc=S_tc)
 
 
 def _noise_maps(q: dict[str, NDArray], timing: bool) -> NDArray:
@@ -236,7 +242,8 @@ def _fit(q: dict[str, NDArray], frame: NDArray, sigma_v: NDArray, sigma_w: NDArr
     corr = 0.0
     if timing:
         j = G.shape[2] - 1
-        corr = float(np.max(np.abs(Hinv[j, :r_dim]) / np.sqrt(np.diag(Hinv)[:r_dim] * Hinv[j, j])))
+        den = np.sqrt(np.abs(np.diag(Hinv)[:r_dim] * Hinv[j, j]))  # corrected H may be indefinite: then 1
+        corr = float(np.max(np.where(den > 0, np.abs(Hinv[j, :r_dim]) / np.where(den > 0, den, 1.0), 1.0)))
     return MotionFit(imu_p_cam=basis @ theta[:r_dim] + p_fixed, cov_p=basis @ cov[:r_dim, :r_dim] @ basis.T,
                      observable=keep, scale=float(1.0 + theta[r_dim]), scale_sd=float(sd[r_dim]),
                      delta_s=float(theta[-1]) if timing else float("nan"),

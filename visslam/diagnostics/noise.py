@@ -29,6 +29,7 @@ MAD_TO_SIGMA = 1.482602218505602
 MIN_SAMPLES = 30
 DRIFT_GAP = 10  # frames between the views of the drift estimate
 DRIFT_RATIO = 1.3  # sigma at DRIFT_GAP over sigma at gap 1 beyond which the pixel errors are called drifting
+DRIFT_PAIRS = 300  # frame pairs of the drift estimate at most (a median of ~10000 residuals)
 
 
 @dataclass(frozen=True)
@@ -166,7 +167,8 @@ def diagnose(dataset: Dataset, motions: twoframe.PairMotions | None = None,
     if motions is None:
         motions = twoframe.estimate(dataset, pairs=pairs)
     if drift is None:
-        drift = twoframe.estimate(dataset, pairs=spread_pairs(N - drift_gap, max_pairs), gap=drift_gap)
+        drift = twoframe.estimate(dataset, pairs=spread_pairs(N - drift_gap, min(max_pairs or DRIFT_PAIRS, DRIFT_PAIRS)),
+                                  gap=drift_gap)
     return NoiseReport("measured", sv, sv_se, sw, sw_se, lag1_of_differences(dataset.linear_velocity_imu),
                        lag1_of_differences(dataset.angular_velocity_imu), np.asarray(motions.sigma_px, float),
                        np.asarray(drift.sigma_px, float), int(drift.gap), int(motions.n_points), assumed_noise(dataset))

@@ -25,8 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from visslam.core import se3
-from visslam.core.stereo import dpi_dq
+from visslam.core import se3, so3
 from visslam.io.dataset import Dataset
 
 MIN_POINTS = 8  # landmarks seen in both frames needed for a pair
@@ -109,7 +108,7 @@ def _sum(x: NDArray, starts: NDArray) -> NDArray:
 
 
 def estimate(dataset: Dataset, pairs: NDArray[np.int64] | None = None, gap: int = 1,
-             min_disparity_px: float = 1.0, iterations: int = 5, rounds: int = 2) -> PairMotions:
+             min_disparity_px: float = 1.0, iterations: int = 4, rounds: int = 2) -> PairMotions:
     """Camera motion of frame pairs (k, k+gap) from stereo observations, robust to mismatches.
 
     Parameters
@@ -143,17 +142,18 @@ def estimate(dataset: Dataset, pairs: NDArray[np.int64] | None = None, gap: int 
     frames = group[starts]
     g = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, group.size]))  # pair index of each point
 
-    K, M = cam.K, cam.M
+    K = cam.K
     s = np.stack([(zb[:, 0] - K[0, 2]) / K[0, 0], (0.5 * (zb[:, 1] + zb[:, 3]) - K[1, 2]) / K[1, 1],
                   np.ones(g.size), (zb[:, 0] - zb[:, 2]) / (K[0, 0] * cam.baseline_m)], axis=1)
     # start at no motion: from there Gauss-Newton with the robust scale converges at driving speeds
     # (a Kabsch start of triangulated points is worse: far depths are metres off, near mismatches dominate)
     T = np.tile(np.eye(4), (starts.size, 1, 1))
     sigma = np.ones(4)
+    M = cam.M
     w = np.ones(g.size)
     for rnd in range(rounds):
         for it in range(iterations):
-            r, J_xi, J_s = _linearize(T[g], s, za, zb, M)
+            r, J_xi, J_s = _linearize(T[g, :3, :3], T[g, :3, 3], s, za, zb, cam)
             Wc = np.tile(1.0 / sigma**2, 2)  # (8,) channel weights of frames k and k+gap
             chi2 = np.einsum("pi,i,pi->p", r, Wc, r)
             scale = float(np.median(chi2) / CHI2_5_MEDIAN)
@@ -163,9 +163,9 @@ def estimate(dataset: Dataset, pairs: NDArray[np.int64] | None = None, gap: int 
             else:
                 w = (chi2 / scale <= CHI2_5_CUT).astype(float)
             dxi, ds = _step(r, J_xi, J_s, Wc, w, starts, g, M)
-            T = T @ se3.exp(dxi)
+            T = se3.exp(dxi) @ T
             s[:, POINT] += ds
-        r, J_xi, J_s = _linearize(T[g], s, za, zb, M)
+        r, J_xi, J_s = _linearize(T[g, :3, :3], T[g, :3, 3], s, za, zb, cam)
         chi2 = np.einsum("pi,i,pi->p", r, np.tile(1.0 / sigma**2, 2), r)
         inlier = chi2 <= CHI2_5_CUT * float(np.median(chi2) / CHI2_5_MEDIAN)
         n = _sum(inlier.astype(float), starts)[g]
@@ -173,38 +173,63 @@ def estimate(dataset: Dataset, pairs: NDArray[np.int64] | None = None, gap: int 
         sigma = _channel_sigma(r[inlier], J_s[inlier], sigma, M, dof_factor[inlier])
 
     Wc = np.tile(1.0 / sigma**2, 2)
-    r, J_xi, J_s = _linearize(T[g], s, za, zb, M)
+    r, J_xi, J_s = _linearize(T[g, :3, :3], T[g, :3, 3], s, za, zb, cam)
     chi2 = np.einsum("pi,i,pi->p", r, Wc, r)
     inlier = chi2 <= CHI2_5_CUT
     info = _reduced_information(J_xi, J_s, Wc, inlier.astype(float), starts, M)
     n_in = _sum(inlier.astype(np.int64), starts)
     good = n_in >= MIN_POINTS
-    cov_xi = np.linalg.inv(info[good] + 1e-12 * np.eye(6))  # [dv; dtheta] with T <- T exp(xi^)
-    R = T[good, :3, :3]
-    # dt = R dv, dtheta = dtheta: reorder to [dtheta; dt]
+    cov_xi = np.linalg.inv(info[good] + 1e-12 * np.eye(6))  # [dv; dtheta] with T <- exp(xi^) T
+    R, t = T[good, :3, :3], T[good, :3, 3]
+    # exp(xi^) [R, t] = [exp(dtheta^) R, t + dv + dtheta x t]: the right rotation error is R' dtheta
     A = np.zeros((int(good.sum()), 6, 6))
-    A[:, :3, 3:] = np.eye(3)
-    A[:, 3:, :3] = R
+    A[:, :3, 3:] = np.swapaxes(R, 1, 2)
+    A[:, 3:, :3] = np.eye(3)
+    A[:, 3:, 3:] = -so3.hat(t)
     cov = A @ cov_xi @ np.swapaxes(A, 1, 2)
     return PairMotions(frame=frames[good].astype(np.int64), gap=int(gap), cam_R_cam=R, cam_t_cam=T[good, :3, 3],
                        cov_theta_t=cov, n_inliers=n_in[good].astype(np.int64), sigma_px=sigma,
                        n_points=int(inlier.sum()), n_frozen=int(frozen.size))
 
 
-def _linearize(T: NDArray, s: NDArray, za: NDArray, zb: NDArray, M: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-    """Residuals (P, 8) and the Jacobians of frame k's four channels wrt the motion's right
-    perturbation (P, 4, 6) and the point (P, 4, 3).
+def _linearize(R: NDArray, t: NDArray, s: NDArray, za: NDArray, zb: NDArray, cam) -> tuple[NDArray, NDArray, NDArray]:
+    """Residuals (P, 8) and the Jacobians of frame k's four channels wrt the motion's left
+    perturbation (P, 4, 6) and the point (P, 4, 3), written out (no 4x4 products: this is the
+    inner loop).
 
-    Frame k: ``z = M pi(T s)``; frame k+gap (the anchor): ``z = M s`` (``s[2] = 1``), whose
-    Jacobian is the constant ``M[:, POINT]`` and zero wrt the motion.
+    Frame k: ``z = M pi(q)``, ``q = [R, t] s = R [a, b, 1] + t rho``; frame k+gap (the anchor):
+    ``z = M s``, whose Jacobian is the constant ``M[:, POINT]`` and zero wrt the motion. With
+    ``[R, t] <- exp(xi^) [R, t]``, ``dq/dxi = [rho I, -hat(q)]``.
     """
-    q = np.einsum("pij,pj->pi", T, s)
-    front = q[:, 2] > 1e-3  # behind the camera (a diverged mismatch): no residual, no Jacobian
-    q[~front] = [0.0, 0.0, 1.0, 0.0]
-    MJT = (M @ dpi_dq(q)) @ T  # (P, 4, 4)
-    r = np.concatenate([za - (q / q[:, 2:3]) @ M.T, zb - s @ M.T], axis=1)
-    r[~front] = 1e6  # far outside any cut
-    return r, MJT @ se3.odot(s), MJT[:, :, POINT]
+    K, base = cam.K, cam.baseline_m
+    fu, fv, cu, cv = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    rho = s[:, 3]
+    q = np.einsum("pij,pj->pi", R, s[:, :3]) + t * rho[:, None]
+    front = q[:, 2] > 1e-3  # behind the camera (a diverged mismatch): residual far outside any cut
+    qz = np.where(front, q[:, 2], 1.0)
+    x, y = q[:, 0] / qz, q[:, 1] / qz
+    u, v, disp = fu * x + cu, fv * y + cv, fu * base * rho / qz
+    r = np.empty((s.shape[0], 8))
+    r[:, 0], r[:, 1], r[:, 2], r[:, 3] = za[:, 0] - u, za[:, 1] - v, za[:, 2] - (u - disp), za[:, 3] - v
+    r[:, 4:] = zb - s @ cam.M.T
+    r[~front] = 1e6
+    Jq = np.zeros((s.shape[0], 4, 3))  # d z / d q
+    Jq[:, 0, 0] = fu / qz
+    Jq[:, 0, 2] = -fu * x / qz
+    Jq[:, 1, 1] = fv / qz
+    Jq[:, 1, 2] = -fv * y / qz
+    Jq[:, 2] = Jq[:, 0]
+    Jq[:, 2, 2] += disp / qz
+    Jq[:, 3] = Jq[:, 1]
+    J_xi = np.empty((s.shape[0], 4, 6))
+    J_xi[:, :, :3] = Jq * rho[:, None, None]
+    J_xi[:, :, 3:] = np.cross(q[:, None, :], Jq)  # row (Jq_i) times -hat(q) is q x Jq_i
+    J_s = np.empty((s.shape[0], 4, 3))
+    J_s[:, :, 0] = np.einsum("pik,pk->pi", Jq, R[:, :, 0])
+    J_s[:, :, 1] = np.einsum("pik,pk->pi", Jq, R[:, :, 1])
+    J_s[:, :, 2] = np.einsum("pik,pk->pi", Jq, t)
+    J_s[:, 2, 2] -= fu * base / qz  # uR's direct dependence on rho
+    return r, J_xi, J_s
 
 
 def _inv3(C: NDArray) -> NDArray:

@@ -13,7 +13,8 @@ from visslam.errors import ConfigError
 from visslam.filter.noise import NoiseConfig, noise_overrides_from_toml, read_toml
 
 PoseSource = Literal["deadreckoning", "truth"]
-ExtrinsicFix = Literal["none", "flip", "auto"]
+ExtrinsicFix = Literal["none", "flip", "invert-translation", "flip+invert-translation", "auto"]
+EXTRINSIC_FIXES: tuple[str, ...] = ("auto", "none", "flip", "invert-translation", "flip+invert-translation")
 
 
 @dataclass(frozen=True)
@@ -29,8 +30,9 @@ class FilterConfig:
         (neither triangulated nor used as updates: their depth is unobservable)
     min_depth_m : an update is skipped when the landmark's predicted depth is below this
         (point behind or at the camera, where the projection Jacobian is meaningless)
-    fix_extrinsic : "none", "flip" (``imu_T_cam = diag(1,-1,-1,1) imu_T_cam``) or "auto"
-        (apply the doctor's verdict); applied by :func:`visslam.filter.run.run_filter`
+    fix_extrinsic : "none", "flip" (``imu_T_cam = diag(1,-1,-1,1) imu_T_cam``), "invert-translation"
+        (the stored extrinsic's ``t <- -R t``), "flip+invert-translation" or "auto" (apply the
+        doctor's two extrinsic verdicts); applied by :func:`visslam.filter.run.run_filter`
     poses : pose source in mapping mode: dead reckoning or the file's ground truth
     initial_pose_sigma : std of the initial pose error (m and rad) in predict and SLAM; the
         first pose defines the world frame, so the default is a tiny value that only keeps
@@ -68,8 +70,8 @@ class FilterConfig:
             raise ConfigError(f"min_disparity_px must be >= 0, got {self.min_disparity_px}")
         if not self.min_depth_m > 0.0:
             raise ConfigError(f"min_depth_m must be > 0, got {self.min_depth_m}")
-        if self.fix_extrinsic not in ("none", "flip", "auto"):
-            raise ConfigError(f"fix_extrinsic must be none, flip or auto, got {self.fix_extrinsic!r}")
+        if self.fix_extrinsic not in EXTRINSIC_FIXES:
+            raise ConfigError(f"fix_extrinsic must be one of {', '.join(EXTRINSIC_FIXES)}, got {self.fix_extrinsic!r}")
         if self.poses not in ("deadreckoning", "truth"):
             raise ConfigError(f"poses must be deadreckoning or truth, got {self.poses!r}")
         from visslam.filter.variants import VARIANTS

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
 
-from visslam.core.stereo import StereoCamera
+from visslam.diagnostics.fixes import flip_extrinsic, invert_translation
 from visslam.errors import ConfigError, DatasetError, FilterError
-from visslam.filter.config import FilterConfig
+from visslam.filter.config import EXTRINSIC_FIXES, FilterConfig
 from visslam.filter.mapping import MappingFilter
 from visslam.filter.predict import dead_reckoning, predict_covariances
 from visslam.filter.result import MODES, FilterResult
@@ -21,33 +20,40 @@ from visslam.io.dataset import Dataset
 
 Progress = Callable[[int, int], None]  # called with (frames done, total)
 
-# Rotation by pi about the IMU x axis: maps a y-right/z-down body frame to y-left/z-up.
-FLIP = np.diag([1.0, -1.0, -1.0, 1.0])
-
-
-def flip_extrinsic(dataset: Dataset) -> Dataset:
-    """The dataset with ``imu_T_cam = diag(1, -1, -1, 1) @ imu_T_cam`` (the mirrored-extrinsic fix)."""
-    cam = dataset.camera
-    return replace(dataset, camera=StereoCamera(cam.K, cam.baseline_m, FLIP @ cam.imu_T_cam))
-
-
 def resolve_extrinsic(dataset: Dataset, fix: str) -> tuple[Dataset, str]:
-    """Apply ``fix`` ("none", "flip", "auto") and return the dataset and a description.
+    """Apply ``fix`` (one of :data:`EXTRINSIC_FIXES`) and return the dataset and a description.
 
-    "auto" runs the extrinsic doctor and flips only when it reports a mirrored extrinsic.
+    "flip" is the mirrored-rotation fix (``imu_T_cam = diag(1, -1, -1, 1) @ imu_T_cam``),
+    "invert-translation" replaces the stored extrinsic's translation by ``-R t`` (cam_T_imu in
+    format A, imu_T_cam in B), "flip+invert-translation" does both in that order. "auto" runs
+    the doctor's two extrinsic checks (:mod:`visslam.diagnostics.extrinsic`, then
+    :mod:`visslam.diagnostics.translation` on the rotation-corrected extrinsic) and applies what
+    they find: flip when mirrored, invert when the translation is inverted.
     """
     if fix == "none":
         return dataset, "none"
     if fix == "flip":
         return flip_extrinsic(dataset), "flip"
+    if fix == "invert-translation":
+        return invert_translation(dataset), "invert-translation"
+    if fix == "flip+invert-translation":
+        return invert_translation(flip_extrinsic(dataset)), "flip+invert-translation"
     if fix == "auto":
-        from visslam.diagnostics.extrinsic import diagnose
+        from visslam.diagnostics import extrinsic, translation
 
-        report = diagnose(dataset)
-        if report.verdict == "mirrored":
-            return flip_extrinsic(dataset), f"auto: flipped (doctor: mirrored, slope {report.slope:+.2f})"
-        return dataset, f"auto: unchanged (doctor: {report.verdict}, slope {report.slope:+.2f})"
-    raise ConfigError(f"fix_extrinsic must be none, flip or auto, got {fix!r}")
+        rot = extrinsic.diagnose(dataset)
+        if rot.verdict == "mirrored":
+            dataset, rot_info = flip_extrinsic(dataset), f"rotation flipped (doctor: mirrored, slope {rot.slope:+.2f})"
+        else:
+            rot_info = f"rotation unchanged (doctor: {rot.verdict}, slope {rot.slope:+.2f})"
+        tr = translation.diagnose(dataset)
+        chi2 = f"chi2 given {tr.chi2_given:.1f}, inverse {tr.chi2_inverted:.1f}, limit {tr.limit:.1f}"
+        if tr.verdict == "inverted":
+            dataset, tr_info = invert_translation(dataset), f"translation inverted (doctor: inverted, {chi2})"
+        else:
+            tr_info = f"translation unchanged (doctor: {tr.verdict}, {chi2})"
+        return dataset, f"auto: {rot_info}; {tr_info}"
+    raise ConfigError(f"fix_extrinsic must be one of {', '.join(EXTRINSIC_FIXES)}, got {fix!r}")
 
 
 def initial_pose(dataset: Dataset) -> NDArray[np.float64]:
