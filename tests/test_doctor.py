@@ -62,11 +62,11 @@ def test_doctor_cli(real_data_dir, capsys):
     """Verdict, slope and fix on both real files."""
     assert main(["doctor", str(real_data_dir / "03.npz")]) == 0
     out = capsys.readouterr().out
-    assert "extrinsic: mirrored" in out and f"fix: {FIX}" in out and "--fix-extrinsic flip" in out
+    assert "extrinsic rotation: mirrored" in out and f"fix: {FIX}" in out and "--fix-extrinsic flip" in out
     assert float(out.split("gyro z: ")[1].split()[0]) < -0.5  # the slope is printed
     assert main(["doctor", str(real_data_dir / "0027.npz")]) == 0
     out = capsys.readouterr().out
-    assert "extrinsic: fine" in out and "fix: none needed" in out and float(out.split("gyro z: ")[1].split()[0]) > 0.5
+    assert "extrinsic rotation: fine" in out and "fix: none needed" in out and float(out.split("gyro z: ")[1].split()[0]) > 0.5
 
 
 def test_doctor_cli_bad_file(tmp_path, capsys):

@@ -36,8 +36,9 @@ def test_real_file_every_mode(real_data_dir, name, mode):
     ds = dataset(real_data_dir, name)
     r = run_filter(ds, mode, FilterConfig(fix_extrinsic="auto"))
     check_result(r, ds)
-    expected_fix = "flipped" if name == "03.npz" else "unchanged"
-    assert expected_fix in r.info["fix_extrinsic"]
+    expected = ["rotation flipped", "translation unchanged"] if name == "03.npz" else \
+        ["rotation unchanged", "translation inverted"]  # the doctor's verdicts (docs/doctor.md)
+    assert all(e in r.info["fix_extrinsic"] for e in expected), r.info["fix_extrinsic"]
     if mode == "slam":
         _cache[f"slam-{name}"] = r
         # the pose covariance is a proper covariance at every frame

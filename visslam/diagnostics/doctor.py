@@ -13,7 +13,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from visslam.diagnostics import extrinsic, motion_fit, noise, repeats, scale, translation, twoframe
+from visslam.diagnostics import extrinsic, noise, repeats, scale, translation, twoframe
 from visslam.diagnostics.fixes import flip_extrinsic
 from visslam.io.dataset import Dataset
 
@@ -69,10 +69,11 @@ def examine(dataset: Dataset, max_pairs: int | None = 1200) -> DoctorReport:
     t = time.perf_counter()
     sigma_v = noise.white_sigma(dataset.linear_velocity_imu)[0]
     sigma_w = noise.white_sigma(dataset.angular_velocity_imu)[0]
-    X = fixed.camera.imu_T_cam
-    fit = motion_fit.fit(fixed, motions, X[:3, :3], sigma_v, sigma_w, imu_p_ref=X[:3, 3])
-    tr = translation.from_fit(fit, fixed, motions)
-    sc = scale.from_fit(fit, len(motions), float(dataset.camera.baseline_m))
+    fit, fit_inverted = translation.candidate_fits(fixed, motions, sigma_v, sigma_w)
+    tr = translation.from_fits(fit, fit_inverted, fixed, motions)
+    # the scale from the fit that holds the lever arm where the translation check found it
+    sc = scale.from_fit(fit_inverted if tr.verdict == "inverted" else fit, len(motions),
+                        float(dataset.camera.baseline_m))
     seconds["translation and scale fit"] = time.perf_counter() - t
 
     t = time.perf_counter()

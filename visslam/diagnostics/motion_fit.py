@@ -23,12 +23,16 @@ translation's (yaw against lateral motion, about the scene depth), which would b
 metres when the true rotation is small. The gyro's errors are independent, but attenuate
 ``p`` by ``var(noise) / var(rate)``; corrected least squares removes it (the expected
 ``dG' W dG`` of the gyro noise, with the gyro's white-noise sigma measured from the data) and
-directions where more than half the information is gyro noise are reported unobservable.
+directions where more than half the information is gyro noise are reported unobservable. The
+scale's regressor is vision's translation, whose noise is also in ``y``: uncorrected, it would
+pull ``s`` down by ``tr(W S_e) / (b' W b)``, 0.2 % on ``loop_small``; the same correction
+removes it, with vision's error covariance as the residuals measure it.
 
 Weights: per pair ``Q_k = tau^2 Sv + phi^2 R S_tc R'`` with ``Sv`` the velocity white noise
 measured from the data and ``phi`` the factor that makes the median chi-square (3 dof) right.
-Robust: Huber, then a hard cut at the 99.9 % quantile. The covariance is a sandwich over
-blocks of consecutive pairs, so serially correlated or misweighted errors widen it honestly.
+Robust: Huber, then a hard cut at the 99.9 % quantile. The covariance is, in every direction, the
+larger of the model's and a sandwich over blocks of consecutive pairs, so serially correlated or
+misweighted errors widen it honestly while a short file's few blocks cannot shrink it.
 """
 
 from __future__ import annotations
@@ -121,9 +125,13 @@ def _noise_maps(q: dict[str, NDArray], timing: bool) -> NDArray:
     return np.stack(cols, axis=1)
 
 
-def _solve(G: NDArray, y: NDArray, W: NDArray, w: NDArray, L: NDArray, Sw: NDArray
+def _solve(G: NDArray, y: NDArray, W: NDArray, w: NDArray, L: NDArray, Sw: NDArray, Se: NDArray, j_scale: int
            ) -> tuple[NDArray, NDArray, NDArray]:
-    """Corrected weighted least squares: theta, corrected and raw information."""
+    """Corrected weighted least squares: theta, corrected and raw information.
+
+    Two noises sit in regressors: the gyro's (``dG = L n``, covariance ``Sw``) and vision's in the
+    scale column, which is ``R t_c`` itself while ``y`` holds ``-R t_c`` (covariance ``Se``).
+    Their expected products are removed from the normal equations (corrected least squares)."""
     WG = W @ G
     H_raw = np.einsum("f,fki,fkj->ij", w, G, WG)
     g = np.einsum("f,fki,fk->i", w, WG, y)
@@ -132,15 +140,35 @@ def _solve(G: NDArray, y: NDArray, W: NDArray, w: NDArray, L: NDArray, Sw: NDArr
     n = G.shape[2]
     H = H_raw - LWL[:n, :n]
     g = g - LWL[:n, n]
+    # vision: E[e' W e] = tr(W Se) on the scale's diagonal, E[e' W (-e)] in its score
+    trWSe = float(np.einsum("f,fij,fji->", w, W, Se))
+    H[j_scale, j_scale] -= trWSe
+    g[j_scale] += trWSe
     return np.linalg.solve(H, g), H, H_raw
+
+
+def _larger(model: NDArray, sandwich: NDArray) -> NDArray:
+    """The larger of two covariances in every direction: the model's (right when the weights are)
+    and the block sandwich (right when errors are correlated or misweighted, but noisy and too
+    small with few blocks)."""
+    model = 0.5 * (model + model.T)
+    vals, vecs = np.linalg.eigh(model)
+    if np.any(vals <= 0):  # corrected information not positive: keep the sandwich
+        return sandwich
+    half = vecs * np.sqrt(vals)
+    inv_half = vecs / np.sqrt(vals)
+    m_vals, m_vecs = np.linalg.eigh(inv_half.T @ sandwich @ inv_half)
+    grown = (m_vecs * np.maximum(m_vals, 1.0)) @ m_vecs.T
+    return half @ grown @ half.T
 
 
 def _chi2(r: NDArray, Q: NDArray) -> NDArray:
     return np.einsum("fi,fi->f", r, np.linalg.solve(Q, r[..., None])[..., 0])
 
 
-def _weights_scale(r: NDArray, tau2Sv: NDArray, S_tc: NDArray) -> tuple[NDArray, NDArray]:
-    """Per-pair covariance with ``phi`` (vision's factor) set so that the median chi-square is right."""
+def _weights_scale(r: NDArray, tau2Sv: NDArray, S_tc: NDArray) -> tuple[NDArray, NDArray, float]:
+    """Per-pair covariance with ``phi`` (vision's factor) set so that the median chi-square is right;
+    the chi-squares; and ``phi``."""
     lo, hi = 0.0, 1e3
     if np.median(_chi2(r, tau2Sv + 1e-18 * np.eye(3))) <= CHI2_3_MEDIAN:
         hi = 0.0  # the velocity noise alone explains the residuals
@@ -155,7 +183,7 @@ def _weights_scale(r: NDArray, tau2Sv: NDArray, S_tc: NDArray) -> tuple[NDArray,
     Q = tau2Sv + hi**2 * S_tc + 1e-18 * np.eye(3)
     chi2 = _chi2(r, Q)
     kappa2 = max(float(np.median(chi2) / CHI2_3_MEDIAN), 1.0)  # when even phi = 0 leaves them too large
-    return Q * kappa2, chi2 / kappa2
+    return Q * kappa2, chi2 / kappa2, hi
 
 
 def fit(dataset: Dataset, motions: PairMotions, imu_R_cam: NDArray, sigma_v: NDArray, sigma_w: NDArray,
@@ -179,22 +207,30 @@ def fit(dataset: Dataset, motions: PairMotions, imu_R_cam: NDArray, sigma_v: NDA
     -------
     MotionFit or None
     """
+    ref = np.zeros(3) if imu_p_ref is None else np.asarray(imu_p_ref, float)
+    return fit_candidates(dataset, motions, imu_R_cam, sigma_v, sigma_w, [ref], iterations)[0]
+
+
+def fit_candidates(dataset: Dataset, motions: PairMotions, imu_R_cam: NDArray, sigma_v: NDArray,
+                   sigma_w: NDArray, imu_p_refs: list[NDArray], iterations: int = 6) -> list[MotionFit | None]:
+    """:func:`fit` once per candidate lever arm, each holding the unobservable directions at its
+    own value (so a candidate is tested against a fit that agrees with it where the data are
+    blind); the first, free fit is shared."""
     if motions.gap != 1:
         raise ValueError("the motion fit needs consecutive frame pairs (gap 1)")
     if len(motions) < MIN_PAIRS:
-        return None
+        return [None] * len(imu_p_refs)
     q = pair_arrays(dataset, motions, imu_R_cam)
-    p_ref = np.zeros(3) if imu_p_ref is None else np.asarray(imu_p_ref, float)
+    p0 = np.asarray(imu_p_refs[0], float)
     free = np.eye(3)
-    first = _fit(q, motions.frame, sigma_v, sigma_w, iterations, True, free, p_ref)
+    first = _fit(q, motions.frame, sigma_v, sigma_w, iterations, True, free, p0)
     timing = first is not None and first.timing_correlation < MAX_TIMING_CORRELATION
     if not timing:
-        first = _fit(q, motions.frame, sigma_v, sigma_w, iterations, False, free, p_ref)
-    if first is None:
-        return None
-    if first.observable.shape[1] == 3:
-        return first
-    return _fit(q, motions.frame, sigma_v, sigma_w, iterations, timing, first.observable, p_ref)
+        first = _fit(q, motions.frame, sigma_v, sigma_w, iterations, False, free, p0)
+    if first is None or first.observable.shape[1] == 3:
+        return [first] * len(imu_p_refs)
+    return [_fit(q, motions.frame, sigma_v, sigma_w, iterations, timing, first.observable, np.asarray(p, float))
+            for p in imu_p_refs]
 
 
 def _fit(q: dict[str, NDArray], frame: NDArray, sigma_v: NDArray, sigma_w: NDArray, iterations: int,
@@ -213,16 +249,18 @@ def _fit(q: dict[str, NDArray], frame: NDArray, sigma_v: NDArray, sigma_w: NDArr
     tau2Sv = q["tau"][:, None, None] ** 2 * np.diag(np.asarray(sigma_v, float) ** 2)
     w = np.ones(y.shape[0])
     W = np.linalg.inv(tau2Sv + q["S_tc"] + 1e-18 * np.eye(3))
+    Se = q["S_tc"]
     try:
         for it in range(iterations):
-            theta, H, H_raw = _solve(G, y, W, w, L, Sw)
+            theta, H, H_raw = _solve(G, y, W, w, L, Sw, Se, r_dim)
             r = y - np.einsum("fki,i->fk", G, theta)
-            Q, chi2 = _weights_scale(r, tau2Sv, q["S_tc"])
+            Q, chi2, phi = _weights_scale(r, tau2Sv, q["S_tc"])
+            Se = phi**2 * q["S_tc"]  # vision's error covariance as the residuals measure it
             W = np.linalg.inv(Q)
             x = np.sqrt(chi2)
             w = np.where(x <= HUBER_K, 1.0, HUBER_K / np.maximum(x, 1e-300)) if it < iterations // 2 \
                 else (chi2 <= CHI2_3_CUT).astype(float)
-        theta, H, H_raw = _solve(G, y, W, w, L, Sw)
+        theta, H, H_raw = _solve(G, y, W, w, L, Sw, Se, r_dim)
         Hinv = np.linalg.inv(H)
     except np.linalg.LinAlgError:
         return None
@@ -231,7 +269,7 @@ def _fit(q: dict[str, NDArray], frame: NDArray, sigma_v: NDArray, sigma_w: NDArr
     _, block = np.unique(frame // BLOCK_PAIRS, return_inverse=True)
     gb = np.zeros((block.max() + 1, G.shape[2]))
     np.add.at(gb, block, score)
-    cov = Hinv @ (gb.T @ gb) @ Hinv
+    cov = _larger(Hinv, Hinv @ (gb.T @ gb) @ Hinv)
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     # observable directions of beta: the share of each direction's information that is signal
     info_c = np.linalg.inv(Hinv[:r_dim, :r_dim])

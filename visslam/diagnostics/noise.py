@@ -2,8 +2,7 @@
 
 IMU: the second difference ``x[k+1] - 2 x[k] + x[k-1]`` cancels motion that is smooth over three
 samples (constant acceleration) and leaves ``6 sigma^2`` of white noise; its robust spread
-(MAD) gives ``sigma`` per axis, and the spread of the estimates over ten blocks of the file
-its standard error. The lag-1 autocorrelation of the first differences is reported beside it
+(MAD) gives ``sigma`` per axis, with the estimator's standard error for white noise. The lag-1 autocorrelation of the first differences is reported beside it
 (-0.5 for white noise; near +1 when the differences are motion, i.e. the noise is below what
 the samples resolve, so ``sigma`` is an upper bound).
 
@@ -26,6 +25,10 @@ from visslam.filter.noise import (DEFAULT_SIGMA_ANGULAR_VELOCITY, DEFAULT_SIGMA_
 from visslam.io.dataset import Dataset
 
 MAD_TO_SIGMA = 1.482602218505602
+# std of white_sigma / sigma times sqrt(N) for white Gaussian noise: 1.40 by simulation (3000 draws
+# each of N = 100, 400, 1000; 1.45 at N = 4000), about 1.2x the MAD's 1.17 for iid samples
+# because neighbouring second differences are correlated
+SE_FACTOR = 1.40
 MIN_SAMPLES = 30
 DRIFT_GAP = 10  # frames between the views of the drift estimate
 DRIFT_RATIO = 1.3  # sigma at DRIFT_GAP over sigma at gap 1 beyond which the pixel errors are called drifting
@@ -39,7 +42,7 @@ class NoiseReport:
     Attributes
     ----------
     verdict : "measured" or "inconclusive"
-    sigma_v, sigma_v_se : (3,) m/s per axis and its standard error
+    sigma_v, sigma_v_se : (3,) m/s per axis and its standard error (for white noise)
     sigma_w, sigma_w_se : (3,) rad/s per axis and its standard error
     whiteness_v, whiteness_w : (3,) lag-1 autocorrelation of first differences (-0.5 when white)
     sigma_px : (4,) px for uL, vL, uR, vR between consecutive frames (NaN when not measured)
@@ -101,25 +104,20 @@ def _short(v: tuple[float, ...]) -> str:
     return "/".join(f"{x:g}" for x in v) if len(set(v)) > 1 else f"{v[0]:g}"
 
 
-def white_sigma(x: NDArray[np.float64], n_blocks: int = 10) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def white_sigma(x: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """White-noise std per column of samples (N, d) from their second differences, and its standard error.
 
     Returns
     -------
     sigma : (d,) robust ``MAD(d2) / sqrt(6)``
-    se : (d,) spread of the estimate over ``n_blocks`` consecutive blocks / sqrt(n_blocks) (NaN if too short)
+    se : (d,) ``SE_FACTOR sigma / sqrt(N)``, the estimator's standard error for white Gaussian noise
     """
     x = np.asarray(x, float)
     d2 = np.diff(x, n=2, axis=0)
-
-    def est(d: NDArray) -> NDArray:
-        return MAD_TO_SIGMA * np.median(np.abs(d - np.median(d, axis=0)), axis=0) / np.sqrt(6.0)
-
-    sigma = est(d2)
-    if d2.shape[0] < n_blocks * MIN_SAMPLES:
-        return sigma, np.full(x.shape[1], np.nan)
-    parts = np.array([est(b) for b in np.array_split(d2, n_blocks)])
-    return sigma, parts.std(axis=0, ddof=1) / np.sqrt(n_blocks)
+    if d2.shape[0] == 0:
+        return np.full(x.shape[1], np.nan), np.full(x.shape[1], np.nan)
+    sigma = MAD_TO_SIGMA * np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) / np.sqrt(6.0)
+    return sigma, SE_FACTOR * sigma / np.sqrt(x.shape[0])
 
 
 def lag1_of_differences(x: NDArray[np.float64]) -> NDArray[np.float64]:

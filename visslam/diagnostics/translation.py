@@ -9,6 +9,8 @@ candidates are tested against the fit's 99.9 % confidence region in its observab
   ``cam_T_imu``, format B's ``imu_T_cam``), the mistake of 0027.npz, whose ``cam_T_imu``
   carries the camera's position in the IMU frame instead of the IMU's in the camera frame.
 
+A candidate fits when it is inside the region or within :data:`TOLERANCE_M` of the fit in the
+observable directions (a few centimetres of lever arm matter to no filter, however significant).
 Verdicts: ``fine`` (the given one fits, the inverse does not or is the same), ``inverted``
 (the inverse fits, the given does not), ``off`` (neither: the fitted lever arm is reported),
 ``inconclusive`` (too little turning or both fit). Call it on a dataset whose extrinsic
@@ -29,7 +31,7 @@ from visslam.io.dataset import Dataset
 
 NAME = "extrinsic translation"
 CONFIDENCE = 0.999
-SAME_M = 0.05  # candidates closer than this are the same lever arm for any purpose
+TOLERANCE_M = 0.15  # a lever arm this close to the fit (in its observable directions) is fine whatever the chi2
 
 
 def stored_key(fmt: str) -> str:
@@ -148,13 +150,22 @@ def diagnose(dataset: Dataset, motions: twoframe.PairMotions | None = None,
         sigma_v = white_sigma(dataset.linear_velocity_imu)[0]
     if sigma_w is None:
         sigma_w = white_sigma(dataset.angular_velocity_imu)[0]
+    return from_fits(*candidate_fits(dataset, motions, sigma_v, sigma_w), dataset, motions)
+
+
+def candidate_fits(dataset: Dataset, motions: twoframe.PairMotions, sigma_v: NDArray, sigma_w: NDArray
+                   ) -> tuple[motion_fit.MotionFit | None, motion_fit.MotionFit | None]:
+    """Motion fits holding the unobservable lever arm at the given and at the inverse's translation."""
     X = dataset.camera.imu_T_cam
-    return from_fit(motion_fit.fit(dataset, motions, X[:3, :3], sigma_v, sigma_w, imu_p_ref=X[:3, 3]), dataset,
-                    motions)
+    X_inv = inverted_translation(X, dataset.format)
+    fits = motion_fit.fit_candidates(dataset, motions, X[:3, :3], sigma_v, sigma_w, [X[:3, 3], X_inv[:3, 3]])
+    return fits[0], fits[1]
 
 
-def from_fit(fit: motion_fit.MotionFit | None, dataset: Dataset, motions: twoframe.PairMotions) -> TranslationReport:
-    """The translation verdict of a motion fit of ``dataset`` (None: inconclusive)."""
+def from_fits(fit: motion_fit.MotionFit | None, fit_inverted: motion_fit.MotionFit | None, dataset: Dataset,
+              motions: twoframe.PairMotions) -> TranslationReport:
+    """The translation verdict of the motion fits of ``dataset`` held at the given and at the
+    inverse's translation (None: inconclusive)."""
     fmt = dataset.format
     X = dataset.camera.imu_T_cam
     R = X[:3, :3]
@@ -162,14 +173,20 @@ def from_fit(fit: motion_fit.MotionFit | None, dataset: Dataset, motions: twofra
     inverted = stored_translation(inverted_translation(X, fmt), fmt)
     nan3 = np.full(3, np.nan)
     yaw_std = float(np.std(dataset.angular_velocity_imu[motions.frame, 2])) if len(motions) else 0.0
-    if fit is None or fit.observable.shape[1] == 0:
+    if fit is None or fit_inverted is None or fit.observable.shape[1] == 0:
         return TranslationReport("inconclusive", fmt, given, inverted, nan3, nan3, float("nan"), float("nan"), 0,
                                  float("nan"), len(motions), yaw_std, "")
+    X_inv = inverted_translation(X, fmt)
     d2_given, dof = fit.mahalanobis2(X[:3, 3])
-    d2_inv, _ = fit.mahalanobis2(inverted_translation(X, fmt)[:3, 3])
+    d2_inv, _ = fit_inverted.mahalanobis2(X_inv[:3, 3])
     limit = float(chdtri(dof, 1.0 - CONFIDENCE))
-    given_ok, inv_ok = d2_given <= limit, d2_inv <= limit
-    same = float(np.linalg.norm(given - inverted)) < SAME_M
+
+    def close(f: motion_fit.MotionFit, p: NDArray) -> bool:  # within the tolerance where the data can see
+        return float(np.linalg.norm(f.observable.T @ (p - f.imu_p_cam))) <= TOLERANCE_M
+
+    given_ok = d2_given <= limit or close(fit, X[:3, 3])
+    inv_ok = d2_inv <= limit or close(fit_inverted, X_inv[:3, 3])
+    same = float(np.linalg.norm(fit.observable.T @ (X[:3, 3] - X_inv[:3, 3]))) <= TOLERANCE_M
     if given_ok and (not inv_ok or same):
         verdict, fix = "fine", ""
     elif inv_ok and not given_ok:
@@ -178,7 +195,7 @@ def from_fit(fit: motion_fit.MotionFit | None, dataset: Dataset, motions: twofra
         verdict, fix = "off", ""
     else:
         verdict, fix = "inconclusive", ""
-    fitted, sd = _stored_fit(fit, fmt, R)
+    fitted, sd = _stored_fit(fit_inverted if verdict == "inverted" else fit, fmt, R)
     return TranslationReport(verdict, fmt, given, inverted, fitted, sd, d2_given, d2_inv, dof, limit, fit.n_pairs,
                              fit.yaw_rate_std, fix)
 
