@@ -267,3 +267,28 @@ def test_real_files(real_data_dir):
     assert b.rotation.verdict == "mirrored" and b.translation.verdict == "fine"
     assert b.scale.verdict == "scaled" and b.scale.ci_high < 0.98
     assert b.noise.pixel_drift and b.repeats.frames.size == 153
+
+
+# --- velocity timing (beside the scale) -------------------------------------------------------------
+
+# a drive that stops and turns: speed 1-12 m/s, so the timing is told apart from the lever arm
+PROFILE = [[0, 2, 0], [5, 8, 0], [8, 8, 0.3], [14, 3, 0.3], [18, 3, -0.3], [24, 10, -0.3], [27, 10, 0], [32, 1, 0],
+           [35, 6, 0.4], [40, 6, 0.4], [44, 12, 0], [50, 4, -0.4], [56, 4, -0.4], [60, 9, 0]]
+
+
+def test_velocity_timing_is_measured_and_leaves_the_lever_arm():
+    """Velocities expressed in the body frame 0.1 s earlier (v_file = exp(0.1 w^) v): the fitted
+    timing moves by -0.1 s and the translation stays fine."""
+    from visslam.core import so3
+
+    ds = generate(override(load_scenario(SCENARIO.parent / "kitti03_like.toml"), trajectory__profile=PROFILE,
+                           trajectory__n_frames=570, camera__imu_t_cam_m=LEVER_ARM), seed=2)
+    gt = ds.ground_truth
+    noise_v = ds.linear_velocity_imu - gt.linear_velocity_imu
+    late = dataclasses.replace(ds, linear_velocity_imu=np.einsum("fij,fj->fi", so3.exp(0.1 * gt.angular_velocity_imu),
+                                                                 gt.linear_velocity_imu) + noise_v)
+    base, shifted = scale.diagnose(ds), scale.diagnose(late)
+    assert np.isfinite(base.delta_s) and abs(base.delta_s) < 3 * base.delta_sd
+    assert abs(shifted.delta_s - base.delta_s + 0.1) < 3 * shifted.delta_sd
+    assert "earlier (delta -0." in shifted.describe()
+    assert translation.diagnose(late).verdict == "fine" and shifted.verdict == "fine"

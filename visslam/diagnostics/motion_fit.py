@@ -56,6 +56,11 @@ MIN_SIGNAL_SHARE = 0.5  # a direction of p is observable when at least half its 
 MAX_TIMING_CORRELATION = 0.97  # fit delta only when its correlation with p stays below this
 BLOCK_PAIRS = 20  # consecutive pairs per block of the sandwich covariance
 SMOOTH_PAIRS = 11  # pairs over which vision's covariance is averaged for the weights
+# Floors of the noise levels behind the weights, far below any real sensor: noiseless data would
+# otherwise give weights of 1e25 and singular systems
+FLOOR_SIGMA_V = 1e-4  # m/s
+FLOOR_SIGMA_W = 1e-5  # rad/s
+FLOOR_VISION_M = 1e-4  # m, per axis of a pair's translation
 
 
 @dataclass(frozen=True)
@@ -106,7 +111,7 @@ def pair_arrays(dataset: Dataset, motions: PairMotions, imu_R_cam: NDArray) -> d
     # A pair's own covariance is computed at its own estimate and correlates with its error (a
     # translation that came out short looks more precise), which biases a weighted scale by
     # ~0.2 %; the mean over neighbouring pairs keeps the local geometry's precision without it.
-    S_tc = uniform_filter1d(S_tc, size=SMOOTH_PAIRS, axis=0, mode="nearest")
+    S_tc = uniform_filter1d(S_tc, size=SMOOTH_PAIRS, axis=0, mode="nearest") + FLOOR_VISION_M**2 * np.eye(3)
     return dict(tau=tau, w=u[:, 3:], v=u[:, :3], y=dt_file - b, A=np.eye(3) - so3.exp(tau[:, None] * u[:, 3:]), b=b,
                 c=-np.cross(u[:, 3:], dt_file), S_tc=S_tc)
 
@@ -144,7 +149,30 @@ def _solve(G: NDArray, y: NDArray, W: NDArray, w: NDArray, L: NDArray, Sw: NDArr
     trWSe = float(np.einsum("f,fij,fji->", w, W, Se))
     H[j_scale, j_scale] -= trWSe
     g[j_scale] += trWSe
-    return np.linalg.solve(H, g), H, H_raw
+    # a direction with no information at all (noiseless data without pitch and roll) must not make
+    # the system singular: a ridge far below any real information, whose direction is then unobservable
+    ridge = 1e-10 * max(float(np.max(np.diag(H_raw))), 1e-300) * np.eye(n)
+    return np.linalg.solve(H + ridge, g), H + ridge, H_raw
+
+
+def _observable(H: NDArray, H_raw: NDArray, r: int) -> NDArray | None:
+    """(r, k) orthonormal directions of the first r parameters (the lever arm) that the data see:
+    some information at all, at least :data:`MIN_SIGNAL_SHARE` of it signal rather than gyro
+    noise (corrected information ``H`` over raw ``H_raw``, each with the others eliminated)."""
+    def info(A: NDArray) -> NDArray:
+        S = A[:r, :r] - A[:r, r:] @ np.linalg.solve(A[r:, r:], A[r:, :r])
+        return 0.5 * (S + S.T)
+
+    try:
+        raw, corrected = info(H_raw), info(H)
+        lam, V = np.linalg.eigh(raw)
+        V = V[:, lam > 1e-9 * max(float(lam.max()), 1e-300)]  # directions with information at all
+        if V.shape[1] == 0:
+            return np.zeros((r, 0))
+        share, U = eigh(V.T @ corrected @ V, V.T @ raw @ V)
+    except np.linalg.LinAlgError:
+        return None
+    return V @ U[:, share >= MIN_SIGNAL_SHARE]
 
 
 def _larger(model: NDArray, sandwich: NDArray) -> NDArray:
@@ -245,8 +273,8 @@ def _fit(q: dict[str, NDArray], frame: NDArray, sigma_v: NDArray, sigma_w: NDArr
     L_p = np.einsum("faij,ab->fbij", L_all[:, :3], basis)
     L_y = L_all[:, -1] - np.einsum("faij,a->fij", L_all[:, :3], p_fixed)
     L = np.concatenate([L_p, L_all[:, 3:-1], L_y[:, None]], axis=1)
-    Sw = np.diag(np.asarray(sigma_w, float) ** 2)
-    tau2Sv = q["tau"][:, None, None] ** 2 * np.diag(np.asarray(sigma_v, float) ** 2)
+    Sw = np.diag(np.maximum(np.asarray(sigma_w, float), FLOOR_SIGMA_W) ** 2)
+    tau2Sv = q["tau"][:, None, None] ** 2 * np.diag(np.maximum(np.asarray(sigma_v, float), FLOOR_SIGMA_V) ** 2)
     w = np.ones(y.shape[0])
     W = np.linalg.inv(tau2Sv + q["S_tc"] + 1e-18 * np.eye(3))
     Se = q["S_tc"]
@@ -272,10 +300,10 @@ def _fit(q: dict[str, NDArray], frame: NDArray, sigma_v: NDArray, sigma_w: NDArr
     cov = _larger(Hinv, Hinv @ (gb.T @ gb) @ Hinv)
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     # observable directions of beta: the share of each direction's information that is signal
-    info_c = np.linalg.inv(Hinv[:r_dim, :r_dim])
-    info_raw = np.linalg.inv(np.linalg.inv(H_raw)[:r_dim, :r_dim])
-    share, vec = eigh(0.5 * (info_c + info_c.T), 0.5 * (info_raw + info_raw.T))
-    keep = basis @ vec[:, share >= MIN_SIGNAL_SHARE]
+    vec = _observable(H, H_raw, r_dim)
+    if vec is None:
+        return None
+    keep = basis @ vec
     keep = np.linalg.qr(keep)[0] if keep.shape[1] else np.zeros((3, 0))
     corr = 0.0
     if timing:

@@ -5,8 +5,9 @@ the lever arm and the velocity timing fitted beside it): ``v_file = s v_true``.
 Verdicts: ``fine`` (``|s - 1|`` below 0.5 % or not significant at 99.9 %), ``scaled`` (the fix:
 divide the velocities by ``s``), ``inconclusive`` (the fit cannot resolve half a percent). The
 scale is relative to the file's baseline ``b``: a baseline ``x`` too long reads as ``s = 1 / x``.
-The fit's timing ``delta`` (the velocity's direction belongs to the body frame ``delta`` seconds
-off the gyro's) is reported beside it when the speed varies enough to tell it from the lever arm.
+The fit's timing ``delta`` is reported beside it when the speed varies enough to tell it from the
+lever arm: ``v_file = exp(-delta w^) v``, i.e. the velocity is expressed in the body frame of time
+``t + delta`` (``delta < 0``: an earlier frame, as if rotated with a previous attitude).
 """
 
 from __future__ import annotations
@@ -56,8 +57,12 @@ class ScaleReport:
         """One line: verdict, s with its interval, the timing, the fix."""
         if not np.isfinite(self.scale):
             return f"{NAME}: {self.verdict}; not fitted ({self.n_pairs} frame pairs with vision motion); fix: cannot tell"
-        timing = (f"; velocity direction timing {self.delta_s:+.3f} +- {self.delta_sd:.3f} s against the gyro"
-                  if np.isfinite(self.delta_s) else "; velocity timing not identifiable (speed too constant)")
+        if np.isfinite(self.delta_s):
+            when = "earlier" if self.delta_s < 0 else "later"
+            timing = (f"; velocity direction is the body frame's {abs(self.delta_s):.3f} +- {self.delta_sd:.3f} s "
+                      f"{when} (delta {self.delta_s:+.3f} s)")
+        else:
+            timing = "; velocity timing not identifiable (speed too constant)"
         line = (f"{NAME}: {self.verdict}; s = {self.scale:.4f} +- {self.scale_sd:.4f} (95% CI {self.ci_low:.4f} .. "
                 f"{self.ci_high:.4f}; v_file = s v, vision scaled by b = {self.baseline_m:g} m; {self.n_pairs} frame "
                 f"pairs){timing}; ")

@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visslam.core import se3, so3
+from visslam.filter.threads import single_threaded_blas
 from visslam.io.dataset import Dataset
 
 MIN_POINTS = 8  # landmarks seen in both frames needed for a pair
@@ -33,6 +34,7 @@ CHI2_1_MEDIAN = 0.45493642311957283  # median of chi-square, 1 dof
 CHI2_5_MEDIAN = 4.351460191095526  # ... 5 dof (8 pixels minus 3 point coordinates)
 CHI2_5_CUT = 20.515005652432873  # 99.9 % quantile of chi-square, 5 dof: the final inliers
 HUBER_K = 3.0  # Huber threshold on sqrt(chi-square / scale)
+SIGMA_FLOOR_PX = 1e-6  # the estimated pixel sigma is kept above this (noiseless data)
 POINT = [0, 1, 3]  # the free coordinates of s = [a, b, 1, rho]
 
 
@@ -118,7 +120,8 @@ def estimate(dataset: Dataset, pairs: NDArray[np.int64] | None = None, gap: int 
     gap : frames between the two of a pair
     min_disparity_px : landmarks with disparity ``uL - uR`` at or below this in either frame are
         left out (unknown depth, and often mismatched)
-    iterations : Gauss-Newton iterations per round (the first half with Huber weights)
+    iterations : Gauss-Newton iterations of the first round (its first half with Huber weights);
+        later rounds, which start converged, take half as many
     rounds : rounds of (fit, re-estimate the per-channel pixel sigma)
 
     Returns
@@ -142,6 +145,13 @@ def estimate(dataset: Dataset, pairs: NDArray[np.int64] | None = None, gap: int 
     frames = group[starts]
     g = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, group.size]))  # pair index of each point
 
+    with single_threaded_blas():  # thousands of tiny matrices: BLAS threads only contend
+        return _solve_pairs(dataset, za, zb, starts, frames, g, frozen, gap, iterations, rounds)
+
+
+def _solve_pairs(dataset: Dataset, za: NDArray, zb: NDArray, starts: NDArray, frames: NDArray, g: NDArray,
+                 frozen: NDArray, gap: int, iterations: int, rounds: int) -> PairMotions:
+    cam = dataset.camera
     K = cam.K
     s = np.stack([(zb[:, 0] - K[0, 2]) / K[0, 0], (0.5 * (zb[:, 1] + zb[:, 3]) - K[1, 2]) / K[1, 1],
                   np.ones(g.size), (zb[:, 0] - zb[:, 2]) / (K[0, 0] * cam.baseline_m)], axis=1)
@@ -152,11 +162,11 @@ def estimate(dataset: Dataset, pairs: NDArray[np.int64] | None = None, gap: int 
     M = cam.M
     w = np.ones(g.size)
     for rnd in range(rounds):
-        for it in range(iterations):
+        for it in range(iterations if rnd == 0 else max(1, iterations // 2)):
             r, J_xi, J_s = _linearize(T[g, :3, :3], T[g, :3, 3], s, za, zb, cam)
             Wc = np.tile(1.0 / sigma**2, 2)  # (8,) channel weights of frames k and k+gap
             chi2 = np.einsum("pi,i,pi->p", r, Wc, r)
-            scale = float(np.median(chi2) / CHI2_5_MEDIAN)
+            scale = max(float(np.median(chi2) / CHI2_5_MEDIAN), 1e-12)  # noiseless data: no zero division
             x = np.sqrt(chi2 / scale)
             if rnd == 0 and it < iterations // 2:
                 w = np.where(x <= HUBER_K, 1.0, HUBER_K / np.maximum(x, 1e-300))
@@ -167,7 +177,7 @@ def estimate(dataset: Dataset, pairs: NDArray[np.int64] | None = None, gap: int 
             s[:, POINT] += ds
         r, J_xi, J_s = _linearize(T[g, :3, :3], T[g, :3, 3], s, za, zb, cam)
         chi2 = np.einsum("pi,i,pi->p", r, np.tile(1.0 / sigma**2, 2), r)
-        inlier = chi2 <= CHI2_5_CUT * float(np.median(chi2) / CHI2_5_MEDIAN)
+        inlier = chi2 <= CHI2_5_CUT * max(float(np.median(chi2) / CHI2_5_MEDIAN), 1e-12)
         n = _sum(inlier.astype(float), starts)[g]
         dof_factor = 5.0 * n / np.maximum(5.0 * n - 6.0, 1.0)  # 6 motion dof shared by the pair's points
         sigma = _channel_sigma(r[inlier], J_s[inlier], sigma, M, dof_factor[inlier])
@@ -295,7 +305,7 @@ def _channel_sigma(r: NDArray, J_s: NDArray, sigma: NDArray, M: NDArray, dof_fac
     h = np.einsum("pki,pij,pkj->pk", J, _inv3(C), J) * Wc  # diag of J C^-1 J' W
     x = r**2 / np.maximum(1.0 - h, 1e-6) * dof_factor[:, None]
     both = np.concatenate([x[:, :4], x[:, 4:]], axis=0)  # frames k and k+gap alike
-    return np.sqrt(np.median(both, axis=0) / CHI2_1_MEDIAN)
+    return np.maximum(np.sqrt(np.median(both, axis=0) / CHI2_1_MEDIAN), SIGMA_FLOOR_PX)
 
 
 def _empty(gap: int, n_frozen: int) -> PairMotions:
