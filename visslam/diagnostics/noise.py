@@ -2,9 +2,10 @@
 
 IMU: the second difference ``x[k+1] - 2 x[k] + x[k-1]`` cancels motion that is smooth over three
 samples (constant acceleration) and leaves ``6 sigma^2`` of white noise; its robust spread
-(MAD) gives ``sigma`` per axis, with the estimator's standard error for white noise. The lag-1 autocorrelation of the first differences is reported beside it
-(-0.5 for white noise; near +1 when the differences are motion, i.e. the noise is below what
-the samples resolve, so ``sigma`` is an upper bound).
+(MAD) gives ``sigma`` per axis, with the estimator's standard error for white noise. The lag-1
+autocorrelation of the first differences is reported beside it (-0.5 for white noise; near +1
+when the differences are motion, i.e. the noise is below what the samples resolve, so ``sigma``
+is an upper bound).
 
 Pixels: the per-channel sigma of two-view stereo fits (:mod:`.twoframe`) of consecutive frames
 and of frames ``drift_gap`` apart. For white noise the two agree; when the tracks' errors are a
@@ -165,8 +166,8 @@ def diagnose(dataset: Dataset, motions: twoframe.PairMotions | None = None,
     if motions is None:
         motions = twoframe.estimate(dataset, pairs=pairs)
     if drift is None:
-        drift = twoframe.estimate(dataset, pairs=spread_pairs(N - drift_gap, min(max_pairs or DRIFT_PAIRS, DRIFT_PAIRS)),
-                                  gap=drift_gap)
+        n_drift = min(max_pairs or DRIFT_PAIRS, DRIFT_PAIRS)
+        drift = twoframe.estimate(dataset, pairs=spread_pairs(N - drift_gap, n_drift), gap=drift_gap)
     return NoiseReport("measured", sv, sv_se, sw, sw_se, lag1_of_differences(dataset.linear_velocity_imu),
                        lag1_of_differences(dataset.angular_velocity_imu), np.asarray(motions.sigma_px, float),
                        np.asarray(drift.sigma_px, float), int(drift.gap), int(motions.n_points), assumed_noise(dataset))

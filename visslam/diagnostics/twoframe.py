@@ -9,8 +9,9 @@ coordinates, so the fit has no triangulation bias (``E[1/d] != 1/E[d]``, which w
 translation from triangulated 3-D points by ~(sigma_d / d)^2, 5 % on ``kitti03_like``) and no
 weights that depend on a noisy depth. Gauss-Newton with the points eliminated (Schur
 complement), batched over every pair and point at once; Huber weights on the point's
-chi-square (5 dof), then a hard cut at its 99.9 % quantile. The start is a trimmed, weighted
-Kabsch fit of triangulated points.
+chi-square (5 dof), then a hard cut at its 99.9 % quantile. It starts at no motion (a Kabsch fit
+of triangulated points is a worse start: far points' depths are metres off and a near mismatch
+dominates it). Pairs whose features repeat the previous frame's exactly are left out.
 
 Pixel noise: after each round the per-channel sigma is re-estimated from the inliers'
 residuals, ``sigma_c^2 = median(r_c^2 / (1 - h_c)) / median(chi2_1)`` (``h_c`` the leverage of
@@ -26,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visslam.core import se3, so3
+from visslam.core.stereo import StereoCamera
 from visslam.filter.threads import single_threaded_blas
 from visslam.io.dataset import Dataset
 
@@ -202,7 +204,8 @@ def _solve_pairs(dataset: Dataset, za: NDArray, zb: NDArray, starts: NDArray, fr
                        n_points=int(inlier.sum()), n_frozen=int(frozen.size))
 
 
-def _linearize(R: NDArray, t: NDArray, s: NDArray, za: NDArray, zb: NDArray, cam) -> tuple[NDArray, NDArray, NDArray]:
+def _linearize(R: NDArray, t: NDArray, s: NDArray, za: NDArray, zb: NDArray,
+               cam: StereoCamera) -> tuple[NDArray, NDArray, NDArray]:
     """Residuals (P, 8) and the Jacobians of frame k's four channels wrt the motion's left
     perturbation (P, 4, 6) and the point (P, 4, 3), written out (no 4x4 products: this is the
     inner loop).
