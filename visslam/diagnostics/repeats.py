@@ -2,8 +2,9 @@
 
 Measured on both real files (0027.npz: 91 of 1105 frame pairs, 03.npz: 153 of 1009): every
 landmark seen in frames k and k+1 has identical ``uL, vL, uR, vR`` in both, so vision says "no
-motion" where the IMU moves a metre; a filter's update there pulls the pose back. The other
-checks leave such pairs out (:func:`visslam.diagnostics.twoframe.frozen_pairs`).
+motion" where the IMU moves a metre. The other checks leave such pairs out
+(:func:`visslam.diagnostics.twoframe.frozen_pairs`). Against 0027.npz's truth the tracks that go on
+past such a pair stay one frame behind; what a filter should do about it is open (docs/doctor.md).
 """
 
 from __future__ import annotations
@@ -57,4 +58,4 @@ def diagnose(dataset: Dataset) -> RepeatsReport:
     if frames.size == 0:
         return RepeatsReport("none", frames, n_pairs, moving, "")
     return RepeatsReport("found", frames, n_pairs, moving,
-                         "drop those frames' features (not applied; the doctor's other checks leave them out)")
+                         "none known (docs/doctor.md); the doctor's other checks leave them out")
