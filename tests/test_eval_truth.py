@@ -214,7 +214,8 @@ def test_run_filter_records_the_extrinsic_after_the_fix():
     from simgen.plugin import generate
 
     from visslam.filter.config import FilterConfig
-    from visslam.filter.run import FLIP, run_filter
+    from visslam.diagnostics.fixes import FLIP
+    from visslam.filter.run import run_filter
 
     ds = generate(str(Path(__file__).resolve().parent / "data" / "mc_near_field.toml"), seed=3)
     r = run_filter(ds, "predict", FilterConfig(fix_extrinsic="flip"))
