@@ -19,6 +19,7 @@ from simgen.tracks import TrackFormer
 from simgen.twists import true_twists
 from simgen.visibility import MAX_CANDIDATES_PER_BLOCK, visible_blocks
 from simgen.world import World, build_world
+from visslam.core import level
 from visslam.core.stereo import StereoCamera
 from visslam.io.dataset import Dataset, GroundTruth, NoiseParams, Observations, frozen_array
 
@@ -62,6 +63,17 @@ def mirrored(camera: StereoCamera) -> StereoCamera:
     return StereoCamera(
         K=camera.K, baseline_m=camera.baseline_m, imu_T_cam=frozen_array(flip @ camera.imu_T_cam)
     )
+
+
+def measured_frame(u_body: NDArray, world_T_imu: NDArray, frame: str) -> NDArray[np.float64]:
+    """True twists (N, 6) in the frame the file reports them in: the body twists, or with
+    ``frame = "level"`` their linear parts in the level frame of the pose each step starts from,
+    ``Rz(yaw)' R v_body`` (what ``visslam``'s level model inverts exactly)."""
+    if frame == "body":
+        return u_body
+    out = u_body.copy()
+    out[:, :3] = level.level_velocity(world_T_imu[:, :3, :3], u_body[:, :3])
+    return out
 
 
 def ground_truth_motion(scenario: Scenario, rng: np.random.Generator) -> tuple[NDArray, NDArray]:
@@ -170,7 +182,7 @@ def generate(
     z, is_outlier = noise.outliers(z, cam_cfg, rng["outliers"])
     report(0.85)
 
-    u_true = true_twists(world_T_imu, t_s)
+    u_true = measured_frame(true_twists(world_T_imu, t_s), world_T_imu, scenario.imu.velocity_frame)
     tau = np.append(np.diff(t_s), 0.0)
     bias = noise.imu_bias(scenario.imu, tau, rng["bias"])
     u_meas = noise.imu_measurements(u_true, bias, scenario.imu, rng["motion"])
@@ -184,6 +196,7 @@ def generate(
         outlier=frozen_array(is_outlier, np.bool_),
         bias_linear_velocity=None if bias is None else frozen_array(bias[:, :3]),
         bias_angular_velocity=None if bias is None else frozen_array(bias[:, 3:]),
+        velocity_frame=scenario.imu.velocity_frame,
     )
     params = NoiseParams(
         sigma_linear_velocity=frozen_array(scenario.imu.noise_sigma_v),

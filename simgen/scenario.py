@@ -137,6 +137,24 @@ class TrajectoryConfig:
     attitude_period_s: float = spec(
         8.0, "float", "helix: period of the roll/pitch oscillations", unit="s", lo=0.0, hi=1e5, open_lo=True
     )
+    hill_amplitude_m: float = spec(
+        0.0,
+        "float",
+        "drive, waypoints, loop, figure8: rolling terrain, height `A sin(2 pi s / hill_wavelength_m)` "
+        "at distance driven s; the vehicle pitches with the slope (0 = flat, the default)",
+        unit="m",
+        lo=0.0,
+        hi=1e3,
+    )
+    hill_wavelength_m: float = spec(
+        200.0,
+        "float",
+        "length of one hill and valley; on closed paths rounded so that a lap holds a whole number "
+        "of them (the terrain repeats every lap)",
+        unit="m",
+        lo=1.0,
+        hi=1e6,
+    )
 
 
 @dataclass(frozen=True)
@@ -405,6 +423,15 @@ class ImuConfig:
         lo=0.0,
         hi=10.0,
     )
+    velocity_frame: str = spec(
+        "body",
+        "str",
+        "frame of the written `linear_velocity` (and `gt_linear_velocity`): `body` (the course's "
+        "convention) or `level`, heading-only as KITTI's OXTS `vf, vl, vu` (the body velocity with "
+        "roll and pitch removed, `R_tilt v_body` at the pose where the step starts); noise and bias "
+        "are added in that frame",
+        choices=("body", "level"),
+    )
 
 
 @dataclass(frozen=True)
@@ -584,6 +611,12 @@ def _check_cross_fields(s: Scenario, for_file: bool = True) -> None:
         raise ScenarioError(
             src, "trajectory.speed_mps", f"kind '{t.kind}' needs a speed in (0, 100] m/s, got 0"
         )
+    if t.hill_amplitude_m > 0 and t.kind == "helix":
+        raise ScenarioError(src, "trajectory.hill_amplitude_m", "applies to ground vehicles (drive, waypoints, "
+                            "loop, figure8), not to kind 'helix'; set it to 0")
+    if t.hill_amplitude_m > 0 and lm.urban_canyon:
+        raise ScenarioError(src, "trajectory.hill_amplitude_m", "the urban canyon's buildings and ground are "
+                            "flat; set hill_amplitude_m to 0 or landmarks.urban_canyon to false")
     if c.imu_R_cam:
         R = np.array(c.imu_R_cam)
         if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0):

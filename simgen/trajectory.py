@@ -1,8 +1,9 @@
 """Ground-truth time stamps and IMU poses ``world_T_imu`` for each trajectory kind.
 
 IMU frame: x forward, y left, z up; world z is up. Planar kinds keep z = 0 and turn
-about z only; ``helix`` moves in 3-D with roll and pitch so all six twist axes are
-excited. Twists are derived from these poses afterwards (see :mod:`simgen.twists`),
+about z only, unless ``hill_amplitude_m`` puts them on rolling terrain (height along the
+distance driven, pitching with the slope); ``helix`` moves in 3-D with roll and pitch so all
+six twist axes are excited. Twists are derived from these poses afterwards (see :mod:`simgen.twists`),
 so the poses are the truth and need not come from integrating a model.
 """
 
@@ -34,11 +35,34 @@ def poses(cfg: TrajectoryConfig, t_s: NDArray[np.float64], rng: np.random.Genera
     if cfg.kind == "helix":
         return _helix(cfg, rel)
     if cfg.kind == "drive":
-        x, y, yaw = _drive(cfg, rel, rng)
+        x, y, yaw, s = _drive(cfg, rel, rng)
     else:
         curve, closed = _curve(cfg)
-        x, y, yaw = _follow(curve, closed, cfg.speed_mps * rel)
+        s = cfg.speed_mps * rel
+        x, y, yaw = _follow(curve, closed, s)
+    if cfg.hill_amplitude_m > 0:
+        return hilly_poses(x, y, yaw, s, cfg)
     return planar_poses(x, y, yaw)
+
+
+def hill_wavelength_m(cfg: TrajectoryConfig) -> float:
+    """The terrain's wavelength: ``hill_wavelength_m``, on a closed path the nearest that puts a
+    whole number of hills in a lap."""
+    lap = lap_length_m(cfg)
+    if lap is None:
+        return cfg.hill_wavelength_m
+    return lap / max(1, round(lap / cfg.hill_wavelength_m))
+
+
+def hilly_poses(x: NDArray, y: NDArray, yaw: NDArray, s: NDArray, cfg: TrajectoryConfig) -> NDArray[np.float64]:
+    """(N, 4, 4) poses of a ground vehicle on rolling terrain ``z = A sin(2 pi s / L)`` at the
+    distances driven ``s`` (N,): heading ``yaw``, nose along the slope (pitch ``-atan(dz/ds)``
+    in ``Rz(yaw) Ry(pitch)``), no roll."""
+    A, L = cfg.hill_amplitude_m, hill_wavelength_m(cfg)
+    phase = 2 * np.pi * s / L
+    z = A * np.sin(phase)
+    pitch = -np.arctan(A * 2 * np.pi / L * np.cos(phase))  # nose up (negative) when climbing
+    return pose_matrices(np.stack([x, y, z], axis=1), yaw, pitch, np.zeros_like(x))
 
 
 def lap_length_m(cfg: TrajectoryConfig) -> float | None:
@@ -124,8 +148,11 @@ def drive_profile(cfg: TrajectoryConfig, duration_s: float, rng: np.random.Gener
     return np.array(knots, dtype=np.float64)
 
 
-def _drive(cfg: TrajectoryConfig, rel: NDArray, rng: np.random.Generator) -> tuple[NDArray, NDArray, NDArray]:
-    """Integrate the unicycle ``x' = v cos(yaw), y' = v sin(yaw), yaw' = w`` on a fine grid."""
+def _drive(
+    cfg: TrajectoryConfig, rel: NDArray, rng: np.random.Generator
+) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """Integrate the unicycle ``x' = v cos(yaw), y' = v sin(yaw), yaw' = w`` on a fine grid;
+    returns x, y, yaw and the distance driven at the times ``rel``."""
     knots = drive_profile(cfg, float(rel[-1]), rng)
     n_fine = int(np.ceil(rel[-1] * cfg.rate_hz * 20)) + 2
     tf = np.linspace(0.0, rel[-1], n_fine)
@@ -137,7 +164,8 @@ def _drive(cfg: TrajectoryConfig, rel: NDArray, rng: np.random.Generator) -> tup
     v_mid = 0.5 * (v[1:] + v[:-1])
     x = np.concatenate([[0.0], np.cumsum(v_mid * np.cos(yaw_mid) * dt)])
     y = np.concatenate([[0.0], np.cumsum(v_mid * np.sin(yaw_mid) * dt)])
-    return np.interp(rel, tf, x), np.interp(rel, tf, y), np.interp(rel, tf, yaw)
+    s = np.concatenate([[0.0], np.cumsum(v_mid * dt)])
+    return np.interp(rel, tf, x), np.interp(rel, tf, y), np.interp(rel, tf, yaw), np.interp(rel, tf, s)
 
 
 # ------------------------------------------------------------------ curves

@@ -1,4 +1,5 @@
-"""``visslam doctor DATA.npz``: check from the data alone whether the extrinsic is mirrored."""
+"""``visslam doctor DATA.npz``: check from the data alone whether the extrinsic is mirrored, and
+which frame the linear velocities are in (the latter with the extrinsic fixed when mirrored)."""
 
 from __future__ import annotations
 
@@ -12,10 +13,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
+    from visslam.diagnostics import velocity_frame
     from visslam.diagnostics.extrinsic import diagnose
+    from visslam.filter.run import flip_extrinsic
     from visslam.io.npz import load_dataset
 
-    report = diagnose(load_dataset(args.file))
+    dataset = load_dataset(args.file)
+    report = diagnose(dataset)
     print(f"{args.file}")
     print(report.describe())
+    print(velocity_frame.diagnose(flip_extrinsic(dataset) if report.verdict == "mirrored" else dataset).describe())
     return 0

@@ -27,7 +27,8 @@ def add_noise_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=argtypes.path, default=None, metavar="TOML",
                    help="config file: [noise] sigma_linear_velocity, sigma_angular_velocity, sigma_pixel "
                         "(1 or 3/4 values); [filter] variant, landmark_chart, covariance_update, "
-                        "gate_probability, min_disparity_px, min_depth_m, fix_extrinsic, initial_pose_sigma. "
+                        "gate_probability, min_disparity_px, min_depth_m, fix_extrinsic, velocity_frame, "
+                        "initial_pose_sigma. "
                         f"Files without noise parameters (the real ones) default to {_defaults()}")
     p.add_argument("--sigma-v", type=argtypes.floats, default=None, metavar="S[,S,S]",
                    help="linear velocity noise std per sample (m/s), 1 or 3 values")
@@ -37,6 +38,28 @@ def add_noise_options(p: argparse.ArgumentParser) -> None:
                    help="pixel noise std (px) of uL,vL,uR,vR, 1 or 4 values")
     p.add_argument("--fix-extrinsic", choices=("auto", "none", "flip"), default=None,
                    help="mirrored-extrinsic fix: auto (doctor decides; default), none, or flip")
+    add_velocity_frame_option(p)
+
+
+def add_velocity_frame_option(p: argparse.ArgumentParser) -> None:
+    """``--velocity-frame``: shared by run, bench, smooth and montecarlo."""
+    p.add_argument("--velocity-frame", choices=("auto", "body", "level"), default=None,
+                   help="frame of the file's linear velocities: body (the course's convention), level "
+                        "(heading-only, KITTI's OXTS vf/vl/vu) or auto (the velocity-frame doctor decides, "
+                        "body when it cannot tell; default), or the config file's [filter] velocity_frame")
+
+
+def velocity_frame_choice(args: argparse.Namespace, config_path) -> str:
+    """``--velocity-frame``, else the config file's ``[filter] velocity_frame``, else "auto"."""
+    from visslam.filter.noise import read_toml
+
+    if getattr(args, "velocity_frame", None) is not None:
+        return args.velocity_frame
+    if config_path is not None:
+        value = read_toml(config_path).get("filter", {}).get("velocity_frame")
+        if value is not None:
+            return value
+    return "auto"
 
 
 def add_filter_options(p: argparse.ArgumentParser) -> None:
@@ -90,6 +113,7 @@ def build_config(args: argparse.Namespace, dataset: Dataset):
             raise ConfigError(str(exc).replace(f"noise field '{field_name}'", "value")) from None
     config = replace(config, noise=noise)
     for field_name, flag, value in (("fix_extrinsic", "--fix-extrinsic", args.fix_extrinsic or toml_fix or "auto"),
+                                    ("velocity_frame", "--velocity-frame", velocity_frame_choice(args, args.config)),
                                     ("gate_probability", "--gate-probability", getattr(args, "gate_probability", None)),
                                     ("min_disparity_px", "--min-disparity", getattr(args, "min_disparity", None)),
                                     ("poses", "--poses", getattr(args, "poses", None))):
@@ -136,11 +160,11 @@ def summary_lines(result: FilterResult, dataset: Dataset, dead_reckoning: np.nda
     ]
     if result.nis.size:
         lines.append(f"mean NIS {float(np.mean(result.nis)):.2f} (4 expected when consistent)")
-    for key in ("noise", "fix_extrinsic"):
+    for key in ("noise", "fix_extrinsic", "velocity_frame"):
         if key in result.info:
             lines.append(f"{key}: {result.info[key]}")
-    if result.info.get("fix_extrinsic", "").startswith("auto") and "fix_extrinsic_s" in result.info:
-        lines[-1] += f"; check took {result.info['fix_extrinsic_s']} s (not in the time above)"
+            if result.info[key].startswith("auto") and f"{key}_s" in result.info:
+                lines[-1] += f"; check took {result.info[f'{key}_s']} s (not in the time above)"
     p = result.world_T_imu[-1, :3, 3]
     lines.append(f"final position [{p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}] m")
     gt = dataset.ground_truth
@@ -199,6 +223,14 @@ def write_outputs(out: Path, result: FilterResult, dataset: Dataset, dead_reckon
         raise ConfigError(f"--out {out}: writing the results failed ({exc.strerror or exc})") from None
 
 
+def report_checks(prog: str, config, info: dict[str, str]) -> None:
+    """Say on stderr what the automatic checks decided (extrinsic fix, velocity frame)."""
+    if config.fix_extrinsic == "auto":
+        print(f"{prog}: extrinsic {info['fix_extrinsic']}", file=sys.stderr)
+    if config.velocity_frame == "auto":
+        print(f"{prog}: velocity frame {info['velocity_frame']}", file=sys.stderr)
+
+
 def handle(args: argparse.Namespace) -> int:
     from visslam.filter.predict import dead_reckoning
     from visslam.filter.run import initial_pose, run_filter
@@ -215,12 +247,11 @@ def handle(args: argparse.Namespace) -> int:
         prepare_out_dir(args.out)
     with Progress(dataset.n_frames, args.mode, enabled=not args.quiet) as bar:
         result = run_filter(dataset, args.mode, config, progress=lambda done, total: bar.update(done))
-    if config.fix_extrinsic == "auto":
-        print(f"visslam run: extrinsic {result.info['fix_extrinsic']}", file=sys.stderr)
+    report_checks("visslam run", config, result.info)
     if args.mode != "slam" and args.variant is not None:
         print(f"visslam run: note: --filter {config.variant} has no effect in {args.mode} mode "
               "(every variant predicts and maps alike)", file=sys.stderr)
-    dr = dead_reckoning(initial_pose(dataset), dataset.twists_imu, dataset.tau_s)
+    dr = dead_reckoning(initial_pose(dataset), dataset.twists_imu, dataset.tau_s, result.info["velocity_frame_used"])
     if args.out is not None:
         write_outputs(args.out, result, dataset, dr, title=f"{Path(args.file).name}: {args.mode}")
     lines = summary_lines(result, dataset, dr if args.mode != "predict" else None)

@@ -41,6 +41,10 @@ class FilterConfig:
         "cartesian" (:mod:`visslam.filter.charts`); every variant takes either
     covariance_update : form of the joint update's covariance, "symmetric" (Cholesky,
         ``P - (L^-1 C')'(L^-1 C')``) or "joseph"; equal in exact arithmetic
+    velocity_frame : frame of the file's linear velocities, "body" (the course's convention),
+        "level" (heading-only, KITTI's OXTS ``vf, vl, vu``) or "auto" (the velocity-frame doctor
+        decides, "body" when it cannot tell); see :mod:`visslam.filter.velocity_frame`, resolved
+        by :func:`visslam.filter.run.run_filter`
     """
 
     noise: NoiseConfig = field(default_factory=NoiseConfig)
@@ -53,6 +57,7 @@ class FilterConfig:
     variant: str = "iekf"
     covariance_update: str = "symmetric"
     landmark_chart: str = "inverse_depth"
+    velocity_frame: str = "body"
 
     def __post_init__(self) -> None:
         for name in ("gate_probability", "min_disparity_px", "min_depth_m", "initial_pose_sigma"):
@@ -82,6 +87,10 @@ class FilterConfig:
             raise ConfigError(f"landmark_chart must be one of {', '.join(CHARTS)}, got {self.landmark_chart!r}")
         if not isinstance(self.covariance_update, str) or self.covariance_update not in ("symmetric", "joseph"):
             raise ConfigError(f"covariance_update must be symmetric or joseph, got {self.covariance_update!r}")
+        from visslam.filter.velocity_frame import CHOICES
+
+        if not isinstance(self.velocity_frame, str) or self.velocity_frame not in CHOICES:
+            raise ConfigError(f"velocity_frame must be one of {', '.join(CHOICES)}, got {self.velocity_frame!r}")
         if not 0.0 <= self.initial_pose_sigma <= 1e3:  # m and rad; beyond, its square overflows nothing useful
             raise ConfigError(f"initial_pose_sigma must be in [0, 1000], got {self.initial_pose_sigma}")
 
@@ -122,6 +131,7 @@ def load_config(path: str | Path, base: FilterConfig) -> FilterConfig:
         gate_probability = 0.999
         min_disparity_px = 1.0
         variant = "iekf"                   # ekf, fej or iekf
+        velocity_frame = "auto"            # body, level or auto
     """
     doc = read_toml(path)
     unknown = set(doc) - {"noise", "filter"}

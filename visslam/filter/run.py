@@ -50,6 +50,24 @@ def resolve_extrinsic(dataset: Dataset, fix: str) -> tuple[Dataset, str]:
     raise ConfigError(f"fix_extrinsic must be none, flip or auto, got {fix!r}")
 
 
+def resolve_velocity_frame(dataset: Dataset, choice: str) -> tuple[str, str]:
+    """The velocity frame to run with ("body" or "level") for ``choice`` ("body", "level",
+    "auto"), and a description for the results' info.
+
+    "auto" runs the velocity-frame doctor (:mod:`visslam.diagnostics.velocity_frame`) and takes
+    its verdict; an inconclusive one falls back to "body", the files' documented convention.
+    """
+    if choice in ("body", "level"):
+        return choice, choice
+    if choice == "auto":
+        from visslam.diagnostics.velocity_frame import diagnose
+
+        report = diagnose(dataset)
+        frame = "level" if report.verdict == "level" else "body"
+        return frame, f"auto: {frame} (doctor: {report.summary()})"
+    raise ConfigError(f"velocity_frame must be one of auto, body, level, got {choice!r}")
+
+
 def initial_pose(dataset: Dataset) -> NDArray[np.float64]:
     """The first pose defines the world frame: ground truth's first pose when present, else identity."""
     if dataset.ground_truth is not None:
@@ -71,7 +89,9 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
     -------
     FilterResult
         ``wall_time_s`` and ``frame_time_s`` time the filter alone; the extrinsic check of
-        ``fix_extrinsic="auto"`` is timed in ``info["fix_extrinsic_s"]``.
+        ``fix_extrinsic="auto"`` is timed in ``info["fix_extrinsic_s"]``, the velocity-frame check
+        of ``velocity_frame="auto"`` in ``info["velocity_frame_s"]``; ``info["velocity_frame"]``
+        says which frame was used and why.
     """
     if mode not in MODES:
         raise ConfigError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
@@ -79,7 +99,10 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
         raise DatasetError(dataset.path or "<dataset>", "gt_world_T_imu", "mapping with --poses truth needs ground truth")
     t_fix = time.perf_counter()
     dataset, fix_info = resolve_extrinsic(dataset, config.fix_extrinsic)
-    t_start = time.perf_counter()  # the filter's own time: the extrinsic check is reported apart
+    t_frame = time.perf_counter()
+    frame, frame_info = resolve_velocity_frame(dataset, config.velocity_frame)
+    config = replace(config, velocity_frame=frame)
+    t_start = time.perf_counter()  # the filter's own time: the checks are reported apart
     N, M = dataset.n_frames, dataset.n_landmarks
     twists, tau = dataset.twists_imu, dataset.tau_s
     mu0 = initial_pose(dataset)
@@ -89,13 +112,15 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
             "initial_pose": "ground truth frame 0" if dataset.ground_truth is not None else "identity",
             "filter": config.variant, "covariance_update": config.covariance_update,
             "landmark_chart": config.landmark_chart,
-            "fix_extrinsic_s": f"{t_start - t_fix:.3f}"}
+            "fix_extrinsic_s": f"{t_frame - t_fix:.3f}",
+            "velocity_frame": frame_info, "velocity_frame_used": frame,
+            "velocity_frame_s": f"{t_start - t_frame:.3f}"}
 
     if mode == "predict" or (mode == "mapping" and config.poses == "deadreckoning"):
-        poses = dead_reckoning(mu0, twists, tau)
+        poses = dead_reckoning(mu0, twists, tau, frame)
     if mode == "predict":
         W = np.stack([config.noise.process_noise(t) for t in tau])
-        cov = predict_covariances(config.initial_pose_sigma**2 * np.eye(6), twists, tau, W)
+        cov = predict_covariances(config.initial_pose_sigma**2 * np.eye(6), twists, tau, W, frame, poses)
         frame_time[:] = (time.perf_counter() - t_start) / N
         check_finite(poses, cov, dataset)
         if progress:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from visslam.filter import velocity_frame
 from visslam.filter.config import FilterConfig
 from visslam.filter.state import JointState
 from visslam.filter.update import usable
@@ -71,6 +72,7 @@ class SlamFilter:
     def __init__(self, dataset: Dataset, config: FilterConfig, world_T_imu0: NDArray[np.float64],
                  variant: SlamVariant | None = None) -> None:
         self.ds, self.cfg = dataset, config
+        velocity_frame.check(config.velocity_frame)  # "auto" is resolved by run_filter, not here
         self.variant = get_variant(config.variant, config.landmark_chart) if variant is None else variant
         M = dataset.n_landmarks
         self.state = self.variant.start(JointState.initial(world_T_imu0, config.initial_pose_sigma**2 * np.eye(6)))
@@ -112,8 +114,11 @@ class SlamFilter:
         """Process frame k (prediction from frame k-1 first when k > 0)."""
         cfg, s, var = self.cfg, self.state, self.variant
         if k > 0:
-            u, tau = self._twists[k - 1], float(self._tau[k - 1])
-            s = var.predict(s, u, tau, cfg.noise.process_noise(tau))
+            u, tau, mu = self._twists[k - 1], float(self._tau[k - 1]), s.world_T_imu
+            frame = cfg.velocity_frame  # the body twist at the current mean (the measured one in "body")
+            s = var.predict(s, velocity_frame.body_twist(frame, mu, u), tau,
+                            velocity_frame.body_noise(frame, mu, cfg.noise.process_noise(tau)),
+                            velocity_frame.jacobian_function(frame, u))
             self.state = s
         ended = self._last[s.ids] < k
         if np.any(ended):

@@ -121,10 +121,13 @@ class GroundTruth:
     ----------
     world_T_imu : (N, 4, 4) true IMU poses
     m_world : (M, 3) true landmark positions
-    linear_velocity_imu, angular_velocity_imu : (N, 3) true body twists, with
-        ``T[k+1] = T[k] exp(tau_k [v_k; w_k]^)``
+    linear_velocity_imu, angular_velocity_imu : (N, 3) true values of the measured twists: the
+        body twists, with ``T[k+1] = T[k] exp(tau_k [v_k; w_k]^)``, the linear part in the frame
+        ``velocity_frame`` (so measured = true + bias + noise key by key)
     outlier : (P,) bool, aligned with the dataset's observations
     bias_linear_velocity, bias_angular_velocity : (N, 3) or None, the IMU biases applied
+    velocity_frame : "body" or "level" (heading-only, :mod:`visslam.core.level`): the frame the
+        generator wrote the linear velocities in (ground truth: a filter's default must not read it)
     """
 
     world_T_imu: NDArray[np.float64]
@@ -134,6 +137,7 @@ class GroundTruth:
     outlier: NDArray[np.bool_]
     bias_linear_velocity: NDArray[np.float64] | None = None
     bias_angular_velocity: NDArray[np.float64] | None = None
+    velocity_frame: str = "body"
 
 
 @dataclass(frozen=True)
@@ -143,7 +147,8 @@ class Dataset:
     Attributes
     ----------
     timestamps_s : (N,) seconds, strictly increasing
-    linear_velocity_imu : (N, 3) measured body-frame linear velocity (m/s)
+    linear_velocity_imu : (N, 3) measured linear velocity (m/s), body frame by the course's
+        convention (a file may use the level frame: :mod:`visslam.filter.velocity_frame`)
     angular_velocity_imu : (N, 3) measured body-frame angular velocity (rad/s)
     camera : StereoCamera (``K``, baseline, ``imu_T_cam``)
     observations : Observations

@@ -29,7 +29,10 @@ key                             shape      meaning
 ==============================  =========  ===========================================
 ``gt_world_T_imu``              (4, 4, N)  true IMU poses
 ``gt_landmarks``                (3, M)     true landmark positions (world)
-``gt_linear_velocity``          (3, N)     true body linear velocity (m/s)
+``gt_linear_velocity``          (3, N)     true linear velocity (m/s), in ``gt_velocity_frame``
+``gt_velocity_frame``           ()         str, optional: "level" when ``linear_velocity`` and
+                                           ``gt_linear_velocity`` are in the heading-only frame
+                                           (``[imu] velocity_frame``); absent = "body"
 ``gt_angular_velocity``         (3, N)     true body angular velocity (rad/s)
 ``gt_outlier``                  (M, N)     bool, observation replaced by a mismatch (dense)
 ``gt_bias_linear_velocity``     (3, N)     optional, bias added to linear_velocity
@@ -390,7 +393,17 @@ def _load_ground_truth(r: _Reader, obs: Observations) -> GroundTruth | None:
         outlier=frozen_array(outlier, np.bool_),
         bias_linear_velocity=optional("gt_bias_linear_velocity"),
         bias_angular_velocity=optional("gt_bias_angular_velocity"),
+        velocity_frame=_velocity_frame(r),
     )
+
+
+def _velocity_frame(r: _Reader) -> str:
+    if "gt_velocity_frame" not in r.keys:
+        return "body"
+    frame = str(r.array("gt_velocity_frame", (), "U"))
+    if frame not in ("body", "level"):
+        raise r.error("gt_velocity_frame", f"must be 'body' or 'level', got {frame!r}")
+    return frame
 
 
 def _load_noise(r: _Reader) -> NoiseParams | None:
@@ -457,6 +470,8 @@ def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: Dataset
             members["gt_bias_linear_velocity"] = gt.bias_linear_velocity.T
         if gt.bias_angular_velocity is not None:
             members["gt_bias_angular_velocity"] = gt.bias_angular_velocity.T
+        if gt.velocity_frame != "body":  # absent means body: body-frame files keep their bytes
+            members["gt_velocity_frame"] = np.array(gt.velocity_frame, dtype=np.str_)
     if dataset.noise is not None:
         n = dataset.noise
         members.update({

@@ -19,6 +19,7 @@ from visslam.core.stereo import StereoCamera
 from visslam.filter import update as _update
 from visslam.filter.initialize import augment
 from visslam.filter.state import JointState
+from visslam.filter.velocity_frame import TwistJacobian
 
 
 class SlamVariant(ABC):
@@ -31,14 +32,22 @@ class SlamVariant(ABC):
 
     # --- per variant -------------------------------------------------------------------
     @abstractmethod
-    def predict(self, state: JointState, u: NDArray[np.float64], tau: float, W: NDArray[np.float64]) -> JointState:
+    def predict(self, state: JointState, u: NDArray[np.float64], tau: float, W: NDArray[np.float64],
+                twist_jacobian: TwistJacobian | None = None) -> JointState:
         """Propagate with twist ``u`` (6,) over ``tau`` s; mean ``mu exp(tau u^)``; W (6, 6) the
-        covariance of the body-frame twist noise ``T_{k+1} = T_k exp(tau u^) exp(w^)``."""
+        covariance of the body-frame twist noise ``T_{k+1} = T_k exp(tau u^) exp(w^)``.
+
+        ``twist_jacobian`` (a velocity frame other than the body's,
+        :mod:`visslam.filter.velocity_frame`): pose (4, 4) -> ``U`` (6, 6), the body twist's error
+        per unit of the right-perturbation pose error at that pose; the variant evaluates it where
+        it linearizes and lets ``tau U xi`` enter like the twist noise. None: u does not depend on
+        the pose (the body frame; the covariance is then computed exactly as before)."""
 
     @abstractmethod
     def pose_transition(self, state: JointState, u: NDArray[np.float64], tau: float) -> NDArray[np.float64]:
         """(6, 6) error transition of the pose block that :meth:`predict` applies (landmark
-        blocks are the identity for every variant here); for the observability analysis."""
+        blocks are the identity for every variant here); for the observability analysis.
+        Body-frame twists: with a ``twist_jacobian``, predict adds ``G tau U S`` (its docstring)."""
 
     @abstractmethod
     def observation_model(
@@ -141,3 +150,9 @@ def right_perturbation_covariance(world_T_imu: NDArray, P_pose: NDArray) -> NDAr
     ``T = mu exp((Ad(mu^-1) xi)^)``, so ``Ad(mu^-1) P Ad(mu^-1)'`` (exact)."""
     A = se3.adjoint(se3.inverse(world_T_imu))
     return A @ P_pose @ A.T
+
+
+def invariant_twist_jacobian(world_T_imu: NDArray, twist_jacobian: TwistJacobian) -> NDArray:
+    """The body twist's error (6, 6) per unit of a right-invariant pose error ``T = exp(xi^) mu``:
+    ``U Ad(mu^-1)``, since the right perturbation is ``Ad(mu^-1) xi`` (at the pre-step mean)."""
+    return twist_jacobian(world_T_imu) @ se3.adjoint(se3.inverse(world_T_imu))

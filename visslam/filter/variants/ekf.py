@@ -14,8 +14,9 @@ from numpy.typing import NDArray
 from visslam.core import se3
 from visslam.core.stereo import StereoCamera
 from visslam.filter.charts import LandmarkChart, get_chart
-from visslam.filter.predict import predict_joint_covariance, predict_mean
+from visslam.filter.predict import predict_joint_covariance, predict_mean, propagate_twist_error
 from visslam.filter.state import JointState
+from visslam.filter.velocity_frame import TwistJacobian
 from visslam.filter.variants.base import SlamVariant
 
 
@@ -28,10 +29,15 @@ class StandardEKF(SlamVariant):
     def __init__(self, chart: LandmarkChart | str = "cartesian") -> None:
         self.chart = get_chart(chart) if isinstance(chart, str) else chart
 
-    def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray) -> JointState:
-        # P_pp = F P_pp F' + W, P_pl = F P_pl with F = Ad(exp(-tau u))
-        return state.with_mean(predict_mean(state.world_T_imu, u, tau), state.m_world,
-                               predict_joint_covariance(state.P, u, tau, W))
+    def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray,
+                twist_jacobian: TwistJacobian | None = None) -> JointState:
+        mu = predict_mean(state.world_T_imu, u, tau)
+        if twist_jacobian is None:  # P_pp = F P_pp F' + W, P_pl = F P_pl with F = Ad(exp(-tau u))
+            return state.with_mean(mu, state.m_world, predict_joint_covariance(state.P, u, tau, W))
+        # xi' = (F + tau U) xi + w: the twist error enters like the noise, G = [I; 0]
+        P = propagate_twist_error(state.P, se3.transition(u, tau), pose_rows(state.P.shape[0]),
+                                  tau * twist_jacobian(state.world_T_imu), W)
+        return state.with_mean(mu, state.m_world, P)
 
     def pose_transition(self, state: JointState, u: NDArray, tau: float) -> NDArray:
         return se3.transition(u, tau)
@@ -61,6 +67,13 @@ class StandardEKF(SlamVariant):
     def landmark_covariances(self, state: JointState) -> NDArray:
         J = self.chart.point_jacobian(state.m_world, state.anchors)  # e_m = dm/dtheta e_theta
         return J @ state.landmark_blocks() @ np.swapaxes(J, 1, 2)
+
+
+def pose_rows(n: int) -> NDArray:
+    """(n, 6) ``[I; 0]``: a body twist error moves the right-perturbation pose error alone."""
+    G = np.zeros((n, 6))
+    G[:6] = np.eye(6)
+    return G
 
 
 def _take(a: NDArray | None, idx: NDArray) -> NDArray | None:

@@ -17,9 +17,10 @@ from numpy.typing import NDArray
 
 from visslam.core import se3
 from visslam.core.stereo import StereoCamera
-from visslam.filter.predict import predict_mean, propagate_pose_rows
+from visslam.filter.predict import predict_mean, propagate_pose_rows, propagate_twist_error
 from visslam.filter.state import JointState
-from visslam.filter.variants.ekf import StandardEKF, _take
+from visslam.filter.variants.ekf import StandardEKF, _take, pose_rows
+from visslam.filter.velocity_frame import TwistJacobian
 
 
 class FirstEstimateEKF(StandardEKF):
@@ -38,9 +39,14 @@ class FirstEstimateEKF(StandardEKF):
     def pose_transition(self, state: JointState, u: NDArray, tau: float) -> NDArray:
         return _transition(predict_mean(state.world_T_imu, u, tau), state)
 
-    def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray) -> JointState:
+    def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray,
+                twist_jacobian: TwistJacobian | None = None) -> JointState:
         mu_next = predict_mean(state.world_T_imu, u, tau)
-        P = propagate_pose_rows(state.P, _transition(mu_next, state), W)
+        if twist_jacobian is None:
+            P = propagate_pose_rows(state.P, _transition(mu_next, state), W)
+        else:  # the twist's Jacobian at the linearization point too (it annihilates heading there)
+            P = propagate_twist_error(state.P, _transition(mu_next, state), pose_rows(state.P.shape[0]),
+                                      tau * twist_jacobian(state.world_T_imu_lin), W)
         return JointState(mu_next, state.ids, state.m_world, P, mu_next.copy(), state.m_lin, state.anchors)
 
     def observation_model(self, camera: StereoCamera, state: JointState, slots: NDArray) -> tuple[NDArray, NDArray, NDArray]:

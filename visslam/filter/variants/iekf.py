@@ -32,10 +32,12 @@ from visslam.core import sek3, so3
 from visslam.core.stereo import StereoCamera
 from visslam.errors import ConfigError
 from visslam.filter import update as _update
-from visslam.filter.predict import predict_mean
+from visslam.filter.predict import predict_mean, propagate_twist_error
 from visslam.filter.initialize import triangulate_new
 from visslam.filter.state import JointState
-from visslam.filter.variants.base import SlamVariant, right_perturbation_covariance, sqrt_psd
+from visslam.filter.variants.base import (SlamVariant, invariant_twist_jacobian, right_perturbation_covariance,
+                                          sqrt_psd)
+from visslam.filter.velocity_frame import TwistJacobian
 
 
 class RightInvariantEKF(SlamVariant):
@@ -47,10 +49,16 @@ class RightInvariantEKF(SlamVariant):
         if getattr(chart, "name", chart) != "cartesian":  # landmarks are elements of the group: world points
             raise ConfigError(f"filter iekf supports the cartesian landmark chart only, got {getattr(chart, 'name', chart)!r}")
 
-    def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray) -> JointState:
+    def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray,
+                twist_jacobian: TwistJacobian | None = None) -> JointState:
         mu = predict_mean(state.world_T_imu, u, tau)
-        B = sek3.adjoint_pose_columns(mu, state.m_world) @ sqrt_psd(W)  # G W^(1/2), (n, 6)
-        P = state.P + B @ B.T  # P = F P F' + G W G' with F = I; B B' is a symmetric (syrk) product
+        G = sek3.adjoint_pose_columns(mu, state.m_world)  # (n, 6)
+        if twist_jacobian is None:
+            B = G @ sqrt_psd(W)  # G W^(1/2)
+            P = state.P + B @ B.T  # P = F P F' + G W G' with F = I; B B' is a symmetric (syrk) product
+        else:  # xi' = xi + G (tau U Ad(mu^-1) xi_pose + w): the twist error enters like the noise
+            P = propagate_twist_error(state.P, np.eye(6), G, tau * invariant_twist_jacobian(state.world_T_imu,
+                                                                                            twist_jacobian), W)
         return state.with_mean(mu, state.m_world, P)
 
     def pose_transition(self, state: JointState, u: NDArray, tau: float) -> NDArray:

@@ -31,9 +31,11 @@ from numpy.typing import NDArray
 from visslam.core import se3, so3
 from visslam.core.stereo import StereoCamera
 from visslam.filter.charts import LandmarkChart, get_chart
-from visslam.filter.predict import predict_mean
+from visslam.filter.predict import predict_mean, propagate_twist_error
 from visslam.filter.state import JointState
-from visslam.filter.variants.base import SlamVariant, right_perturbation_covariance, sqrt_psd
+from visslam.filter.variants.base import (SlamVariant, invariant_twist_jacobian, right_perturbation_covariance,
+                                          sqrt_psd)
+from visslam.filter.velocity_frame import TwistJacobian
 
 
 class InvariantPoseEKF(SlamVariant):
@@ -54,10 +56,16 @@ class InvariantPoseEKF(SlamVariant):
             G[6:] = -(M @ A).reshape(-1, 6)
         return G
 
-    def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray) -> JointState:
+    def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray,
+                twist_jacobian: TwistJacobian | None = None) -> JointState:
         mu = predict_mean(state.world_T_imu, u, tau)
-        B = self.noise_jacobian(mu, state) @ sqrt_psd(W)
-        P = state.P + B @ B.T  # P = F P F' + G W G' with F = I; B B' is a symmetric (syrk) product
+        G = self.noise_jacobian(mu, state)
+        if twist_jacobian is None:
+            B = G @ sqrt_psd(W)
+            P = state.P + B @ B.T  # P = F P F' + G W G' with F = I; B B' is a symmetric (syrk) product
+        else:  # the twist error moves the pose error and, against it, every landmark's (G's rows)
+            P = propagate_twist_error(state.P, np.eye(6), G, tau * invariant_twist_jacobian(state.world_T_imu,
+                                                                                            twist_jacobian), W)
         return state.with_mean(mu, state.m_world, P)
 
     def pose_transition(self, state: JointState, u: NDArray, tau: float) -> NDArray:
