@@ -6,7 +6,8 @@ Conventions (checked against :mod:`visslam.core`): GTSAM's tangent order is ``[w
 :func:`visslam.core.stereo.observe` (rows ``uL, uR`` and the mean ``v``). The relative motion
 ``exp(tau u^)`` of a step has covariance ``J tau^2 diag(sigma_w^2, sigma_v^2) J'`` with
 ``J = Pose3.ExpmapDerivative(tau u)`` (the measured twist's noise pushed onto the between
-factor's error).
+factor's error). With level-frame velocities the between factors are custom factors that form
+the body motion at the current estimate (:mod:`visslam.batch.level_between`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
+from visslam.batch.level_between import level_between_factor
 from visslam.batch.problem import BatchProblem
 
 # GTSAM tangent [w; v] <-> the project's twist [v; w]
@@ -37,11 +39,16 @@ def landmark_key(j: int) -> int:
 
 
 def between_covariances(problem: BatchProblem) -> NDArray[np.float64]:
-    """(N - 1, 6, 6) covariances of the between factors in GTSAM's ``[w; v]`` order."""
+    """(N - 1, 6, 6) covariances of the between factors in GTSAM's ``[w; v]`` order (level-frame
+    velocity noise rotated into the body frame at the dead-reckoned tilt)."""
     out = np.empty((problem.n_frames - 1, 6, 6))
     for k, (xi, s) in enumerate(zip(problem.twist_step[:, TO_GTSAM], problem.step_sigma[:, TO_GTSAM])):
         J = gtsam.Pose3.ExpmapDerivative(xi)
-        out[k] = J @ np.diag(s**2) @ J.T
+        S = np.diag(s**2)
+        if problem.step_noise_rotation is not None:  # [w; v]: the velocity block is the second
+            C = problem.step_noise_rotation[k]
+            S[3:, 3:] = C @ S[3:, 3:] @ C.T
+        out[k] = J @ S @ J.T
     return out
 
 
@@ -102,8 +109,13 @@ def build_factors(problem: BatchProblem, m_world_prior: NDArray | None = None, k
     fixed: list[Any] = [gtsam.PriorFactorPose3(pose_key(0), gtsam.Pose3(problem.world_T_imu0),
                                                gtsam.noiseModel.Isotropic.Sigma(6, problem.prior_sigma))]
     for k, cov in enumerate(between_covariances(problem)):
-        fixed.append(gtsam.BetweenFactorPose3(pose_key(k), pose_key(k + 1), gtsam.Pose3(problem.imu_T_imu_next[k]),
-                                              gtsam.noiseModel.Gaussian.Covariance(cov)))
+        noise = gtsam.noiseModel.Gaussian.Covariance(cov)
+        if problem.velocity_frame == "body":
+            fixed.append(gtsam.BetweenFactorPose3(pose_key(k), pose_key(k + 1), gtsam.Pose3(problem.imu_T_imu_next[k]),
+                                                  noise))
+        else:  # the relative motion depends on pose k's tilt: formed at the estimate
+            fixed.append(level_between_factor(pose_key(k), pose_key(k + 1), problem.twists[k],
+                                              float(problem.tau_s[k]), problem.velocity_frame, noise))
     if m_world_prior is not None:
         fixed += landmark_priors(problem, m_world_prior)
     K = problem.camera.K

@@ -6,6 +6,8 @@ in at least two frames. Measurements:
 - a prior on pose 0 at the filter's initial pose with std ``initial_pose_sigma``;
 - a relative motion per step, ``exp(tau_k u_k^)``, whose error is ``tau_k`` times the twist
   noise pushed through the right Jacobian of the exponential (:mod:`visslam.batch.graph`);
+  with level-frame velocities the body twist ``u_k`` depends on pose k's tilt, so the factor
+  forms it at the current estimate (:mod:`visslam.batch.level_between`);
 - a stereo measurement ``[uL, uR, v]`` per observation of a kept landmark (:mod:`stereo3`).
 """
 
@@ -18,9 +20,11 @@ from numpy.typing import NDArray
 
 from visslam.batch import stereo3
 from visslam.batch.landmarks import frame_counts
-from visslam.core import se3
+from visslam.core import level, se3
 from visslam.core.stereo import StereoCamera
 from visslam.filter.noise import NoiseConfig
+from visslam.filter.predict import dead_reckoning
+from visslam.filter.velocity_frame import body_twist
 from visslam.io.dataset import Dataset
 
 # Twist noise stds below this (m/s, rad/s per sample) are raised to it, so a noiseless file
@@ -48,6 +52,12 @@ class BatchProblem:
     sigma3 : (3,) stds of ``[uL, uR, v]``
     kept : (M,) bool, landmarks seen in at least two frames (the others are not unknowns)
     landmark_prior_sigma : std (m) of the weak prior on each landmark
+    velocity_frame : "body" or "level" (:mod:`visslam.filter.velocity_frame`); with "level",
+        ``imu_T_imu_next`` and ``twist_step`` are the body motions at the dead-reckoned poses (the
+        noise models' linearization points) and the factors re-form them at the estimate
+    twists : (N - 1, 6) measured twists of the steps, tau_s : (N - 1,) their steps (level only)
+    step_noise_rotation : (N - 1, 3, 3) ``R_tilt'`` at the dead-reckoned poses: the level-frame
+        velocity noise in the body frame (level only)
     """
 
     camera: StereoCamera
@@ -63,6 +73,10 @@ class BatchProblem:
     sigma3: NDArray[np.float64]
     kept: NDArray[np.bool_]
     landmark_prior_sigma: float = LANDMARK_PRIOR_SIGMA_M
+    velocity_frame: str = "body"
+    twists: NDArray[np.float64] | None = None
+    tau_s: NDArray[np.float64] | None = None
+    step_noise_rotation: NDArray[np.float64] | None = None
 
     @property
     def n_frames(self) -> int:
@@ -73,8 +87,8 @@ class BatchProblem:
         return int(self.kept.shape[0])
 
 
-def make_problem(dataset: Dataset, noise: NoiseConfig, world_T_imu0: NDArray, initial_pose_sigma: float
-                 ) -> BatchProblem:
+def make_problem(dataset: Dataset, noise: NoiseConfig, world_T_imu0: NDArray, initial_pose_sigma: float,
+                 velocity_frame: str = "body") -> BatchProblem:
     """The batch problem of a dataset with the filter's noise and initial pose.
 
     Parameters
@@ -83,10 +97,18 @@ def make_problem(dataset: Dataset, noise: NoiseConfig, world_T_imu0: NDArray, in
     noise : NoiseConfig, as the filter uses it (twist and pixel stds)
     world_T_imu0 : (4, 4) pose-0 prior mean (:func:`visslam.filter.run.initial_pose`)
     initial_pose_sigma : pose-0 prior std (m and rad)
+    velocity_frame : frame of the file's linear velocities, "body" or "level"
     """
     obs = dataset.observations
     tau = dataset.tau_s[:-1]
-    step = tau[:, None] * dataset.twists_imu[:-1]
+    level_steps: dict = {}
+    if velocity_frame == "body":
+        step = tau[:, None] * dataset.twists_imu[:-1]
+    else:  # the body motions at dead reckoning; the factors re-form them at the estimate
+        dr = dead_reckoning(world_T_imu0, dataset.twists_imu, dataset.tau_s, velocity_frame)[:-1]
+        step = tau[:, None] * body_twist(velocity_frame, dr, dataset.twists_imu[:-1])
+        level_steps = dict(twists=np.array(dataset.twists_imu[:-1]), tau_s=np.array(tau),
+                           step_noise_rotation=level.level_to_body(dr[:, :3, :3]))
     sigma = np.maximum(np.concatenate([noise.sigma_linear_velocity, noise.sigma_angular_velocity]), MIN_TWIST_SIGMA)
     kept = frame_counts(obs.frame, obs.landmark, dataset.n_landmarks) >= 2
     use = np.flatnonzero(kept[obs.landmark])
@@ -96,7 +118,7 @@ def make_problem(dataset: Dataset, noise: NoiseConfig, world_T_imu0: NDArray, in
         imu_T_imu_next=se3.exp(step), twist_step=step, step_sigma=np.abs(tau)[:, None] * sigma[None, :],
         frame=np.asarray(obs.frame[use], dtype=np.int64), landmark=np.asarray(obs.landmark[use], dtype=np.int64),
         obs_index=use.astype(np.int64), z3=stereo3.measurement3(obs.z_px[use]),
-        sigma3=stereo3.sigma3(noise.sigma_pixel), kept=kept)
+        sigma3=stereo3.sigma3(noise.sigma_pixel), kept=kept, velocity_frame=velocity_frame, **level_steps)
 
 
 def restrict_landmarks(problem: BatchProblem, keep: NDArray[np.bool_]) -> BatchProblem:

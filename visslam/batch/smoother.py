@@ -1,6 +1,8 @@
 """The batch reference end to end: dataset (+ optional filter estimate) -> FilterResult "batch".
 
-1. the extrinsic fix, as ``visslam run`` applies it (:func:`visslam.filter.run.resolve_extrinsic`);
+1. the extrinsic fix and the velocity frame, as ``visslam run`` applies them
+   (:func:`visslam.filter.run.resolve_extrinsic`, :func:`~visslam.filter.run.resolve_velocity_frame`;
+   level-frame velocities give between factors formed at the estimate, :mod:`visslam.batch.level_between`);
 2. the problem with the filter's noise, initial pose and initial pose sigma;
 3. initial poses from dead reckoning, or a filter's estimate; landmarks by
    :func:`visslam.batch.landmarks.initialize_landmarks` with those poses held fixed (a filter's
@@ -34,7 +36,7 @@ from visslam.errors import ConfigError
 from visslam.filter.config import FilterConfig
 from visslam.filter.predict import dead_reckoning
 from visslam.filter.result import BATCH_MODE, FilterResult
-from visslam.filter.run import initial_pose, resolve_extrinsic
+from visslam.filter.run import initial_pose, resolve_extrinsic, resolve_velocity_frame
 from visslam.io.dataset import Dataset
 
 GATE_DOF = 3  # one stereo observation [uL, uR, v]
@@ -122,10 +124,12 @@ def smooth(dataset: Dataset, config: FilterConfig, options: SmoothOptions = Smoo
         check_initial_estimate(init, dataset, init_name or "initial estimate")
     t_fix = time.perf_counter()
     dataset, fix_info = resolve_extrinsic(dataset, config.fix_extrinsic)
+    t_frame = time.perf_counter()
+    frame, frame_info = resolve_velocity_frame(dataset, config.velocity_frame)
     t_start = time.perf_counter()
     N, M = dataset.n_frames, dataset.n_landmarks
-    problem = make_problem(dataset, config.noise, initial_pose(dataset), config.initial_pose_sigma)
-    dr = dead_reckoning(initial_pose(dataset), dataset.twists_imu, dataset.tau_s)
+    problem = make_problem(dataset, config.noise, initial_pose(dataset), config.initial_pose_sigma, frame)
+    dr = dead_reckoning(initial_pose(dataset), dataset.twists_imu, dataset.tau_s, frame)
     prior = initialize_landmarks(problem.camera, dr, problem.frame, problem.landmark, problem.z3, problem.sigma3, M)
     if init is None:
         poses0, lms = dr, prior
@@ -176,7 +180,10 @@ def smooth(dataset: Dataset, config: FilterConfig, options: SmoothOptions = Smoo
         "time_marginals_s": f"{t_end - t_solve:.3f}",
         "noise": config.noise.describe(),
         "fix_extrinsic": fix_info,
-        "fix_extrinsic_s": f"{t_start - t_fix:.3f}",
+        "fix_extrinsic_s": f"{t_frame - t_fix:.3f}",
+        "velocity_frame": frame_info,
+        "velocity_frame_used": frame,
+        "velocity_frame_s": f"{t_start - t_frame:.3f}",
         "initial_pose": "ground truth frame 0" if dataset.ground_truth is not None else "identity",
         "initial_pose_sigma": f"{config.initial_pose_sigma:g}",
         "gate_probability": f"{config.gate_probability:g}",

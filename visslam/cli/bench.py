@@ -32,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def handle(args: argparse.Namespace) -> int:
     from visslam.cli.run import build_config
-    from visslam.filter.run import resolve_extrinsic, run_filter
+    from visslam.filter.run import resolve_extrinsic, resolve_velocity_frame, run_filter
     from visslam.io.npz import load_dataset
 
     header = (f"{'file':<22} {'frames':>6} {'obs/fr':>6} {'load s':>6} {'wall s':>7} {'ms/frame':>8} "
@@ -46,8 +46,9 @@ def handle(args: argparse.Namespace) -> int:
         config = build_config(args, ds)
         t0 = time.perf_counter()
         ds, fix = resolve_extrinsic(ds, config.fix_extrinsic)  # once, outside the timed runs
+        frame, frame_info = resolve_velocity_frame(ds, config.velocity_frame)
         t_fix = time.perf_counter() - t0
-        config = replace(config, fix_extrinsic="none")
+        config = replace(config, fix_extrinsic="none", velocity_frame=frame)
         walls, cpus = [], []
         for _ in range(args.repeats):
             c0 = time.process_time()
@@ -59,6 +60,6 @@ def handle(args: argparse.Namespace) -> int:
         duration = float(ds.timestamps_s[-1] - ds.timestamps_s[0])
         print(f"{path.name:<22} {N:>6} {len(ds.observations) / N:>6.1f} {t_load:>6.2f} {wall:>7.2f} "
               f"{1e3 * wall / N:>8.2f} {N / wall:>8.0f} {duration / wall:>6.1f} {statistics.median(cpus):>6.2f} {rss_mb:>11.0f}")
-        print(f"{'':<22} runs {', '.join(f'{w:.2f}' for w in walls)} s; extrinsic {fix} ({t_fix:.2f} s)",
-              file=sys.stderr)
+        print(f"{'':<22} runs {', '.join(f'{w:.2f}' for w in walls)} s; extrinsic {fix}, velocity frame "
+              f"{frame_info} ({t_fix:.2f} s)", file=sys.stderr)
     return 0

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from visslam.cli import argtypes
 from visslam.cli.argtypes import check_can_create
-from visslam.cli.run import add_variant_options
+from visslam.cli.run import add_variant_options, add_velocity_frame_option
 from visslam.errors import ConfigError
 from visslam.filter.result import MODES
 
@@ -28,6 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--poses", choices=("deadreckoning", "truth"), default=None,
                    help="pose source in mapping mode")
     add_variant_options(p)
+    add_velocity_frame_option(p)
     p.add_argument("--scale-w", type=argtypes.noise_scale, default=1.0, metavar="S",
                    help="multiply the dataset's matched process noise W, in [1e-6, 100] "
                         "(to see the harness catch a mistuned filter)")
@@ -53,7 +54,7 @@ def _check_writable(folder: Path, what: str) -> None:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from visslam.cli.run import variant_options
+    from visslam.cli.run import variant_options, velocity_frame_choice
     from visslam.eval.consistency import default_checkpoints
     from visslam.eval.montecarlo import consistency_checks, format_summary, run_montecarlo, save_montecarlo
     from visslam.filter.config import FilterConfig, load_config
@@ -67,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
     if args.poses is not None:
         config = replace(config, poses=args.poses)
     config = config.with_options(variant_options(args), source="command line")
+    config = config.with_options({"velocity_frame": velocity_frame_choice(args, args.config)}, source="--velocity-frame")
     stem = f"montecarlo_{args.scenario.stem}_{args.mode}" + (f"_{config.variant}_{config.landmark_chart}"
                                                                if args.mode == "slam" else "")
     out = args.out if args.out is not None else Path(f"{stem}.npz")

@@ -59,7 +59,7 @@ def handle(args: argparse.Namespace) -> int:
 
     require_gtsam()  # before any work: without the extra this is one line
     from visslam.batch.smoother import SmoothOptions, smooth
-    from visslam.cli.run import build_config, prepare_out_dir, summary_lines, write_outputs
+    from visslam.cli.run import build_config, prepare_out_dir, report_checks, summary_lines, write_outputs
     from visslam.filter.predict import dead_reckoning
     from visslam.filter.run import initial_pose
     from visslam.io.npz import load_dataset
@@ -82,9 +82,8 @@ def handle(args: argparse.Namespace) -> int:
                   f" {r.time_s:.1f} s", file=sys.stderr, flush=True)
 
     result = smooth(dataset, config, options, init=init, init_name=init_name or "", report=report)
-    if config.fix_extrinsic == "auto":
-        print(f"visslam smooth: extrinsic {result.info['fix_extrinsic']}", file=sys.stderr)
-    dr = dead_reckoning(initial_pose(dataset), dataset.twists_imu, dataset.tau_s)
+    report_checks("visslam smooth", config, result.info)
+    dr = dead_reckoning(initial_pose(dataset), dataset.twists_imu, dataset.tau_s, result.info["velocity_frame_used"])
     if args.out is not None:
         write_outputs(args.out, result, dataset, dr, title=f"{Path(args.file).name}: batch")
     lines = summary_lines(result, dataset, dr) + batch_lines(result.info)

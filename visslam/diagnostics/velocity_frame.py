@@ -126,7 +126,7 @@ def _integrate(steps: NDArray) -> NDArray[np.float64]:
     return R
 
 
-def diagnose(dataset: Dataset, window_s: float = 10.0, min_windows: int = 3, min_agreement: float = 0.5,
+def diagnose(dataset: Dataset, window_s: float = 5.0, min_windows: int = 3, min_agreement: float = 0.5,
              min_vision_share: float = 0.9) -> VelocityFrameReport:
     """Check whether the dataset's linear velocities are in the body or the level frame.
 

@@ -149,6 +149,7 @@ class RunOutcome:
     n_skipped: int
     filter_time_s: float
     total_time_s: float
+    velocity_frame: str = "body"  # the frame the run used ("auto" resolved by the run's doctor)
 
 
 def resolve_noise(dataset: Any, overrides: tuple[tuple[str, Any], ...] = (), w_scale: float = 1.0,
@@ -212,6 +213,7 @@ def _simulate_and_filter(task: RunTask) -> RunOutcome:
         rpe_rotation_deg=np.array([r.rotation_rmse_deg for r in rpe]),
         n_rejected=int(np.sum(result.n_rejected)), n_skipped=int(np.sum(result.n_skipped)),
         filter_time_s=t2 - t1, total_time_s=time.perf_counter() - t0,
+        velocity_frame=result.info.get("velocity_frame_used", "body"),
     )
 
 
@@ -266,6 +268,9 @@ class MonteCarloResult:
 def _stack(outcomes: list[RunOutcome], task0: RunTask, scenario_seed_: int, wall: float,
            gate: float | None, info: dict[str, str]) -> MonteCarloResult:
     outcomes = sorted(outcomes, key=lambda o: o.index)
+    used = [o.velocity_frame for o in outcomes]
+    if info.get("velocity_frame") == "auto":  # each run's doctor decided: say how
+        info = {**info, "velocity_frame": "auto: " + ", ".join(f"{f} in {used.count(f)} runs" for f in sorted(set(used)))}
     n = {o.pose_nees.shape[1] for o in outcomes}
     if len(n) != 1:
         raise ConfigError(f"runs differ in length (frames {sorted(n)}); a Monte Carlo study needs one scenario size")
@@ -357,7 +362,7 @@ def run_montecarlo(scenario_path: str | os.PathLike[str], runs: int, mode: str,
             "redraw_map": str(redraw_map), "w_scale": f"{w_scale:g}", "v_scale": f"{v_scale:g}",
             "noise_overrides": repr(dict(overrides)), "poses": config.poses,
             "filter": config.variant, "covariance_update": config.covariance_update,
-            "landmark_chart": config.landmark_chart}
+            "landmark_chart": config.landmark_chart, "velocity_frame": config.velocity_frame}
     return _stack(outcomes, tasks[0], seed0, wall, gate, info)
 
 
@@ -393,6 +398,8 @@ def format_summary(mc: MonteCarloResult, checks: list[C.ConsistencyCheck]) -> st
     n_frames = mc.timestamps_s.shape[0]
     variant = (f", filter {mc.info['filter']}, landmarks {mc.info.get('landmark_chart', 'cartesian')}"
                if "filter" in mc.info else "")
+    if "velocity_frame" in mc.info:
+        variant += f", velocity frame {mc.info['velocity_frame']}"
     lines = [(f"{mc.scenario}: {mc.n_runs} runs, mode {mc.mode}{variant}, {n_frames} frames, scenario seed "
               f"{mc.scenario_seed}, map {'redrawn per run' if mc.map_seed is None else f'seed {mc.map_seed}'}"),
              (f"wall {mc.wall_time_s:.2f} s ({mc.info.get('executor', '')}, {mc.info.get('workers', '')} workers); "
