@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, settings
 
 REPO = Path(__file__).resolve().parents[1]
-REAL_DATA = REPO.parent / "shared" / "data" / "real"
+# beside the repository; VISSLAM_REAL_DATA names another folder (e.g. from a git worktree)
+REAL_DATA = Path(os.environ.get("VISSLAM_REAL_DATA", REPO.parent / "shared" / "data" / "real"))
 
 settings.register_profile(
     "project", max_examples=60, deadline=None, derandomize=True,

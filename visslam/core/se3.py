@@ -147,3 +147,40 @@ def is_rigid(T: ArrayLike, atol: float = 1e-6) -> bool:
         and abs(np.linalg.det(R) - 1.0) < atol
         and np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=0.0)
     )
+
+
+def left_jacobian(u: ArrayLike) -> NDArray[np.float64]:
+    """SE(3) left Jacobian ``J_l(u)`` (..., 6, 6): ``exp(u + d) ~ exp(J_l(u) d) exp(u)``.
+
+    ``[[J, Q], [0, J]]`` with J the SO(3) left Jacobian of ``w`` and Barfoot's ``Q(v, w)``
+    (State Estimation for Robotics, eq. 7.86), in the course's order ``u = [v; w]``.
+    """
+    u = np.asarray(u, dtype=np.float64)
+    v, w = u[..., :3], u[..., 3:]
+    t = np.linalg.norm(w, axis=-1)
+    small = t < so3.SMALL_ANGLE
+    ts = np.where(small, 1.0, t)
+    t2 = t * t
+    # series of the three coefficients to t^4 near zero (cancellation in the closed forms)
+    a = np.where(small, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0, (ts - np.sin(ts)) / ts**3)
+    b = np.where(small, 1.0 / 24.0 - t2 / 720.0 + t2 * t2 / 40320.0,
+                 (ts**2 + 2.0 * np.cos(ts) - 2.0) / (2.0 * ts**4))
+    c = np.where(small, 1.0 / 120.0 - t2 / 2520.0 + t2 * t2 / 120960.0,
+                 (2.0 * ts - 3.0 * np.sin(ts) + ts * np.cos(ts)) / (2.0 * ts**5))
+    V, W = so3.hat(v), so3.hat(w)
+    WV, VW, WW = W @ V, V @ W, W @ W
+    WVW = WV @ W
+    Q = (0.5 * V + a[..., None, None] * (WV + VW + WVW)
+         + b[..., None, None] * (WW @ V + VW @ W - 3.0 * WVW)
+         + c[..., None, None] * (WVW @ W + WW @ V @ W))
+    J = so3.left_jacobian(w)
+    out = np.zeros(u.shape[:-1] + (6, 6))
+    out[..., :3, :3] = J
+    out[..., :3, 3:] = Q
+    out[..., 3:, 3:] = J
+    return out
+
+
+def right_jacobian(u: ArrayLike) -> NDArray[np.float64]:
+    """SE(3) right Jacobian ``J_r(u) = J_l(-u)`` (..., 6, 6): ``exp(u + d) ~ exp(u) exp(J_r(u) d)``."""
+    return left_jacobian(-np.asarray(u, dtype=np.float64))

@@ -118,7 +118,7 @@ class SlamFilter:
             frame = cfg.velocity_frame  # the body twist at the current mean (the measured one in "body")
             s = var.predict(s, velocity_frame.body_twist(frame, mu, u), tau,
                             velocity_frame.body_noise(frame, mu, cfg.noise.process_noise(tau)),
-                            velocity_frame.jacobian_function(frame, u))
+                            velocity_frame.jacobian_function(frame, u, tau))
             self.state = s
         ended = self._last[s.ids] < k
         if np.any(ended):

@@ -15,10 +15,15 @@ that tilt as an error of the model (documented in docs/consistency.md, "Level-fr
 The prediction keeps the seed formulation, ``mu <- mu exp(tau u^)`` with the body twist at the
 current mean. The body twist now depends on the pose's roll and pitch: its error is
 ``du = U xi`` with ``xi`` the right-perturbation pose error (``T_true = mu exp(xi^)``) and
-``U = [[0, dv_body/dphi], [0, 0]]`` (6, 6). Every variant treats that error like the twist
-noise, ``T_{k+1} = T_k exp(tau u^) exp(tau du^)``: it enters through the variant's own noise
-columns (the identity for ``ekf``/``fej``, ``Ad(X_{k+1})`` for the invariant filters, with
-``xi = Ad(mu^-1) xi_inv`` there), so no variant copies the loop. The velocity noise is white in
+``U = [[0, dv_body/dphi], [0, 0]]`` (6, 6), so the step is
+``exp(tau (u + U xi)^) = exp(tau u^) exp((D xi)^)`` to first order with ``D = J_r(tau u) tau U``
+(SE(3)'s right Jacobian, :func:`visslam.core.se3.right_jacobian`; it matters: the level world
+velocity does not depend on the tilt, so ``Ad(exp(-tau u))``'s tilt-to-position term and
+``tau U`` nearly cancel and what is left is of the order of ``J_r - I``). Every variant lets
+``D xi`` enter where a body twist perturbation of the step enters: the identity for
+``ekf``/``fej``, ``Ad(X_{k+1})`` (the noise columns) for the invariant filters, with
+``xi = Ad(mu^-1) xi_inv`` there; so no variant copies the loop. (The twist noise keeps the seed
+convention, ``exp(tau u^) exp(w^)`` with ``W = tau^2 S``.) The velocity noise is white in
 the level frame, so its body-frame covariance is ``C S_v C'`` with ``C = R_tilt'`` (the same
 matrix when ``S_v`` is isotropic, and then left untouched).
 """
@@ -66,14 +71,21 @@ def twist_jacobian(frame: str, world_T_imu: NDArray, u: NDArray) -> NDArray[np.f
     return U
 
 
-def jacobian_function(frame: str, u: NDArray) -> TwistJacobian | None:
-    """``pose -> U`` for the measured twist u (6,), or None (body): what a variant's predict
-    takes, so each evaluates it where it linearizes (``fej`` at its first estimates)."""
-    return None if check(frame) == "body" else partial(_jacobian_at, frame, np.array(u, dtype=np.float64))
+def step_error(frame: str, world_T_imu: NDArray, u: NDArray, tau: float) -> NDArray[np.float64] | None:
+    """``D = J_r(tau u_body) tau U`` (6, 6): the step ``exp(tau u_body(T exp(xi^))^)`` is
+    ``exp(tau u_body(T)^) exp((D xi)^)`` to first order; None for the body frame."""
+    U = twist_jacobian(frame, world_T_imu, u)
+    if U is None:
+        return None
+    return se3.right_jacobian(tau * body_twist(frame, world_T_imu, u)) @ (tau * U)
 
 
-def _jacobian_at(frame: str, u: NDArray, world_T_imu: NDArray) -> NDArray:
-    return twist_jacobian(frame, world_T_imu, u)
+def jacobian_function(frame: str, u: NDArray, tau: float) -> TwistJacobian | None:
+    """``pose -> D`` (:func:`step_error`) for the measured twist u (6,) over ``tau`` s, or None
+    (body): what a variant's predict takes, so each evaluates it where it linearizes (``fej`` at
+    its first estimates)."""
+    return None if check(frame) == "body" else partial(step_error, frame, u=np.array(u, dtype=np.float64),
+                                                      tau=float(tau))
 
 
 def body_noise(frame: str, world_T_imu: NDArray, W: NDArray) -> NDArray[np.float64]:
@@ -106,13 +118,13 @@ def dead_reckoning(frame: str, world_T_imu0: NDArray, twists: NDArray, tau_s: ND
 def predict_covariances(frame: str, P0: NDArray, poses: NDArray, twists: NDArray, tau_s: NDArray,
                         W: NDArray) -> NDArray[np.float64]:
     """Dead-reckoning pose covariances (N, 6, 6) along ``poses`` (N, 4, 4):
-    ``P <- F P F' + W_body`` with ``F = Ad(exp(-tau u_body)) + tau U`` (module docstring)."""
+    ``P <- F P F' + W_body`` with ``F = Ad(exp(-tau u_body)) + D`` (module docstring)."""
     n = twists.shape[0]
     P = np.empty((n, 6, 6))
     P[0] = P0
     for k in range(1, n):
         T, u, tau = poses[k - 1], twists[k - 1], float(tau_s[k - 1])
-        F = se3.transition(body_twist(frame, T, u), tau) + tau * twist_jacobian(frame, T, u)
+        F = se3.transition(body_twist(frame, T, u), tau) + step_error(frame, T, u, tau)
         Pk = F @ P[k - 1] @ F.T + body_noise(frame, T, W[k - 1])  # P = F P F' + W
         P[k] = 0.5 * (Pk + Pk.T)
     return P

@@ -38,16 +38,18 @@ class SlamVariant(ABC):
         covariance of the body-frame twist noise ``T_{k+1} = T_k exp(tau u^) exp(w^)``.
 
         ``twist_jacobian`` (a velocity frame other than the body's,
-        :mod:`visslam.filter.velocity_frame`): pose (4, 4) -> ``U`` (6, 6), the body twist's error
-        per unit of the right-perturbation pose error at that pose; the variant evaluates it where
-        it linearizes and lets ``tau U xi`` enter like the twist noise. None: u does not depend on
-        the pose (the body frame; the covariance is then computed exactly as before)."""
+        :mod:`visslam.filter.velocity_frame`): pose (4, 4) -> ``D`` (6, 6), the step's motion
+        error ``T_{k+1} = T_k exp(tau u^) exp((D xi)^)`` per unit of the right-perturbation pose
+        error at that pose (:func:`~visslam.filter.velocity_frame.step_error`); the variant
+        evaluates it where it linearizes and lets ``D xi`` enter where a body perturbation of the
+        step enters. None: u does not depend on the pose (the body frame; the covariance is then
+        computed exactly as before)."""
 
     @abstractmethod
     def pose_transition(self, state: JointState, u: NDArray[np.float64], tau: float) -> NDArray[np.float64]:
         """(6, 6) error transition of the pose block that :meth:`predict` applies (landmark
         blocks are the identity for every variant here); for the observability analysis.
-        Body-frame twists: with a ``twist_jacobian``, predict adds ``G tau U S`` (its docstring)."""
+        Body-frame twists: with a ``twist_jacobian``, predict adds ``G D S`` (its docstring)."""
 
     @abstractmethod
     def observation_model(
@@ -153,6 +155,6 @@ def right_perturbation_covariance(world_T_imu: NDArray, P_pose: NDArray) -> NDAr
 
 
 def invariant_twist_jacobian(world_T_imu: NDArray, twist_jacobian: TwistJacobian) -> NDArray:
-    """The body twist's error (6, 6) per unit of a right-invariant pose error ``T = exp(xi^) mu``:
-    ``U Ad(mu^-1)``, since the right perturbation is ``Ad(mu^-1) xi`` (at the pre-step mean)."""
+    """The step's motion error (6, 6) per unit of a right-invariant pose error ``T = exp(xi^) mu``:
+    ``D Ad(mu^-1)``, since the right perturbation is ``Ad(mu^-1) xi`` (at the pre-step mean)."""
     return twist_jacobian(world_T_imu) @ se3.adjoint(se3.inverse(world_T_imu))

@@ -34,9 +34,9 @@ class StandardEKF(SlamVariant):
         mu = predict_mean(state.world_T_imu, u, tau)
         if twist_jacobian is None:  # P_pp = F P_pp F' + W, P_pl = F P_pl with F = Ad(exp(-tau u))
             return state.with_mean(mu, state.m_world, predict_joint_covariance(state.P, u, tau, W))
-        # xi' = (F + tau U) xi + w: the twist error enters like the noise, G = [I; 0]
+        # xi' = (F + D) xi + w: the motion error enters like the noise, G = [I; 0]
         P = propagate_twist_error(state.P, se3.transition(u, tau), pose_rows(state.P.shape[0]),
-                                  tau * twist_jacobian(state.world_T_imu), W)
+                                  twist_jacobian(state.world_T_imu), W)
         return state.with_mean(mu, state.m_world, P)
 
     def pose_transition(self, state: JointState, u: NDArray, tau: float) -> NDArray:

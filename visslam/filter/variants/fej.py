@@ -46,7 +46,7 @@ class FirstEstimateEKF(StandardEKF):
             P = propagate_pose_rows(state.P, _transition(mu_next, state), W)
         else:  # the twist's Jacobian at the linearization point too (it annihilates heading there)
             P = propagate_twist_error(state.P, _transition(mu_next, state), pose_rows(state.P.shape[0]),
-                                      tau * twist_jacobian(state.world_T_imu_lin), W)
+                                      twist_jacobian(state.world_T_imu_lin), W)
         return JointState(mu_next, state.ids, state.m_world, P, mu_next.copy(), state.m_lin, state.anchors)
 
     def observation_model(self, camera: StereoCamera, state: JointState, slots: NDArray) -> tuple[NDArray, NDArray, NDArray]:

@@ -56,8 +56,8 @@ class RightInvariantEKF(SlamVariant):
         if twist_jacobian is None:
             B = G @ sqrt_psd(W)  # G W^(1/2)
             P = state.P + B @ B.T  # P = F P F' + G W G' with F = I; B B' is a symmetric (syrk) product
-        else:  # xi' = xi + G (tau U Ad(mu^-1) xi_pose + w): the twist error enters like the noise
-            P = propagate_twist_error(state.P, np.eye(6), G, tau * invariant_twist_jacobian(state.world_T_imu,
+        else:  # xi' = xi + G (D Ad(mu^-1) xi_pose + w): the motion error enters like the noise
+            P = propagate_twist_error(state.P, np.eye(6), G, invariant_twist_jacobian(state.world_T_imu,
                                                                                             twist_jacobian), W)
         return state.with_mean(mu, state.m_world, P)
 

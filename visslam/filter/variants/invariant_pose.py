@@ -64,7 +64,7 @@ class InvariantPoseEKF(SlamVariant):
             B = G @ sqrt_psd(W)
             P = state.P + B @ B.T  # P = F P F' + G W G' with F = I; B B' is a symmetric (syrk) product
         else:  # the twist error moves the pose error and, against it, every landmark's (G's rows)
-            P = propagate_twist_error(state.P, np.eye(6), G, tau * invariant_twist_jacobian(state.world_T_imu,
+            P = propagate_twist_error(state.P, np.eye(6), G, invariant_twist_jacobian(state.world_T_imu,
                                                                                             twist_jacobian), W)
         return state.with_mean(mu, state.m_world, P)
 
