@@ -9,10 +9,10 @@ import warnings
 
 import numpy as np
 
-from tests.sizing import FLAG_MARGIN, datasets, evaluate, markdown, montecarlo, numerics, synthetic
+from tests.sizing import FLAG_MARGIN, datasets, doctor, evaluate, markdown, montecarlo, numerics, synthetic
 
-GROUPS = (montecarlo.cases, montecarlo.replaced_cases, synthetic.cases, synthetic.single_run_cases,
-          datasets.loop_cases, datasets.accuracy_cases, datasets.simgen_cases, datasets.preset_cases, numerics.cases)
+GROUPS = (montecarlo.cases, montecarlo.replaced_cases, montecarlo.velocity_frame_cases, synthetic.cases, synthetic.single_run_cases,
+          datasets.loop_cases, datasets.accuracy_cases, datasets.simgen_cases, datasets.preset_cases, doctor.cases, numerics.cases)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,14 +5,16 @@ from __future__ import annotations
 import functools
 from unittest import mock
 
-from tests.sizing import Case, Measure, from_check
+import numpy as np
+
+from tests.sizing import Case, Measure, from_check, threshold
 
 WORKERS = 1  # for the studies that need no monkeypatch (a patch lives in this process only)
 
 
 @functools.cache
 def study(path: str, mode: str, runs: int, poses: str, w_scale: float, v_scale: float, bug: str | None,
-          variant: str = "ekf"):
+          variant: str = "ekf", velocity_frame: str = "body"):
     """The verdicts ``{quantity: ConsistencyCheck}`` of one study, ``bug`` naming a broken Jacobian."""
     import visslam.filter.update as filter_update
     from tests import test_consistency_montecarlo as T
@@ -32,17 +34,19 @@ def study(path: str, mode: str, runs: int, poses: str, w_scale: float, v_scale: 
         else mock.patch.object(RightInvariantEKF, "observation_model", RightInvariantEKF.observation_model)
     with mock.patch.object(filter_update, "observation_jacobians", broken.get(bug, broken[None])(original)), patch_iekf:
         v, _, chart = variant.partition(":")
-        mc = run_montecarlo(path, runs, mode, FilterConfig(poses=poses, variant=v, landmark_chart=chart or "cartesian"),
+        mc = run_montecarlo(path, runs, mode, FilterConfig(poses=poses, variant=v, landmark_chart=chart or "cartesian",
+                                                           velocity_frame=velocity_frame),
                             workers=WORKERS if bug is None else 1,
                             progress=False, w_scale=w_scale, v_scale=v_scale)
-    return {c.quantity: c for c in consistency_checks(mc)}
+    return {c.quantity: c for c in consistency_checks(mc)} | {"_ate": float(np.mean(mc.ate_position_m))}
 
 
 def mc_case(test: str, path, mode: str, runs: int, quantity: str, asserted: str, *,
             poses: str = "deadreckoning", w_scale: float = 1.0, v_scale: float = 1.0, bug: str | None = None,
-            note: str = "", variant: str = "ekf:cartesian") -> Case:
+            note: str = "", variant: str = "ekf:cartesian", velocity_frame: str = "body") -> Case:
     def measure(k: int) -> Measure:
-        return from_check(study(str(path), mode, k * runs, poses, w_scale, v_scale, bug, variant)[quantity])
+        return from_check(study(str(path), mode, k * runs, poses, w_scale, v_scale, bug, variant,
+                                velocity_frame)[quantity])
     return Case(test, (f"{quantity} ANEES" if quantity != "nis" else "NIS mean") + note, asserted, measure)
 
 
@@ -90,3 +94,27 @@ def replaced_cases() -> list[Case]:
     test = "(replaced) test_slam_with_matched_noise_pose_consistent_on_short_near_field_run"
     return [mc_case(test, T.NEAR_FIELD, "slam", 30, q, "consistent",
                     note="" if q == "pose" else " (not asserted)") for q in ("pose", "position", "rotation")]
+
+
+def velocity_frame_cases() -> list[Case]:
+    """tests/test_consistency_velocity_frame.py: level-frame velocities on a hilly near-field run."""
+    from tests import test_consistency_velocity_frame as T
+
+    path, runs = T.MC_HILLS, T.RUNS
+    out = [mc_case("test_level_model_slam_is_consistent_on_hilly_level_data", path, "slam", runs, q, "consistent",
+                   variant="iekf:inverse_depth", velocity_frame="level") for q in ("pose", "position", "rotation")]
+    out += [mc_case("test_companion_the_body_model_on_the_same_data_is_caught", path, "slam", runs, q, "optimistic",
+                    variant="iekf:inverse_depth", velocity_frame="body") for q in ("pose", "position")]
+
+    def ate_ratio(k: int) -> Measure:
+        body, lvl = (study(str(path), "slam", k * runs, "deadreckoning", 1.0, 1.0, None, "iekf:inverse_depth", f)["_ate"]
+                     for f in ("body", "level"))
+        return threshold(k * runs, body / lvl, lo=T.ATE_RATIO)
+
+    out.append(Case("test_companion_the_body_model_on_the_same_data_is_caught", "mean ATE body / level", "inside",
+                    ate_ratio))
+    out += [mc_case("test_level_dead_reckoning_is_consistent_and_the_body_one_is_not", path, "predict", runs, q,
+                    "consistent", velocity_frame="level") for q in ("pose", "position", "rotation")]
+    out.append(mc_case("test_level_dead_reckoning_is_consistent_and_the_body_one_is_not", path, "predict", runs,
+                       "position", "optimistic", velocity_frame="body", note=", body model"))
+    return out
