@@ -343,3 +343,39 @@ def test_doctor_cli_prints_the_velocity_frame_line(hills_file, capsys):
     assert main(["doctor", str(hills_file)]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert any(ln.startswith("velocity frame: level (") and "--velocity-frame level" in ln for ln in lines)
+
+
+@given(angles, tilts, angles, st.floats(-20.0, 20.0, allow_nan=False), st.floats(-1.0, 1.0, allow_nan=False))
+def test_step_error_is_the_first_order_motion_of_a_tilted_pose(yaw, pitch, roll, speed, yaw_rate):
+    """One level step from ``mu exp(d^)`` lands at ``mu' exp(((Ad(exp(-tau u)) + D) d)^)`` to
+    first order, D = J_r(tau u) tau U, for each axis of d (central differences)."""
+    mu = np.eye(4)
+    mu[:3, :3], mu[:3, 3] = rotation(yaw, pitch, roll), [3.0, -2.0, 1.0]
+    u, tau, h = np.array([speed, 0.3, -0.5, 0.05, -0.04, yaw_rate]), 0.1, 1e-6
+    F = se3.transition(vf.body_twist("level", mu, u), tau) + vf.step_error("level", mu, u, tau)
+
+    def step(T):
+        return T @ se3.exp(tau * vf.body_twist("level", T, u))
+
+    for i, e in enumerate(np.eye(6)):
+        fd = (se3.log(se3.inverse(step(mu)) @ step(mu @ se3.exp(h * e)))
+              - se3.log(se3.inverse(step(mu)) @ step(mu @ se3.exp(-h * e)))) / (2 * h)
+        assert np.allclose(F[:, i], fd, atol=1e-6 * (1 + abs(speed)) / np.cos(pitch) ** 2), i
+
+
+def test_companion_the_step_check_needs_the_right_jacobian():
+    """With D = tau U (no J_r) the same check fails: the level world velocity does not depend on
+    the tilt, so the first-order tilt terms cancel and J_r - I is what is left."""
+    mu = np.eye(4)
+    mu[:3, :3] = rotation(0.3, 0.2, 0.1)
+    u, tau, h = np.array([10.0, 0.3, -0.5, 0.05, -0.04, 0.6]), 0.1, 1e-6
+    F = se3.transition(vf.body_twist("level", mu, u), tau) + tau * vf.twist_jacobian("level", mu, u)
+
+    def step(T):
+        return T @ se3.exp(tau * vf.body_twist("level", T, u))
+
+    e = np.eye(6)[4]  # a pitch error
+    fd = (se3.log(se3.inverse(step(mu)) @ step(mu @ se3.exp(h * e)))
+          - se3.log(se3.inverse(step(mu)) @ step(mu @ se3.exp(-h * e)))) / (2 * h)
+    tol = 1e-6 * (1 + 10.0) / np.cos(0.2) ** 2  # the tolerance the exact D passes with
+    assert np.abs(F[:, 4] - fd).max() > 100 * tol
