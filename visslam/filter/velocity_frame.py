@@ -62,22 +62,24 @@ def body_twist(frame: str, world_T_imu: NDArray, u: NDArray) -> NDArray[np.float
 
 
 def twist_jacobian(frame: str, world_T_imu: NDArray, u: NDArray) -> NDArray[np.float64] | None:
-    """``U = d u_body / d xi`` (6, 6) at pose (4, 4) for measured twist u (6,), right
-    perturbation ``T exp(xi^)``; None when the body twist does not depend on the pose."""
+    """``U = d u_body / d xi`` (..., 6, 6) at poses (..., 4, 4) for measured twists u (..., 6),
+    right perturbation ``T exp(xi^)``; None when the body twist does not depend on the pose."""
     if check(frame) == "body":
         return None
-    U = np.zeros((6, 6))
-    U[:3, 3:] = level.body_velocity_jacobian(np.asarray(world_T_imu)[:3, :3], np.asarray(u)[:3])
+    J = level.body_velocity_jacobian(np.asarray(world_T_imu)[..., :3, :3], np.asarray(u)[..., :3])
+    U = np.zeros(J.shape[:-2] + (6, 6))
+    U[..., :3, 3:] = J
     return U
 
 
-def step_error(frame: str, world_T_imu: NDArray, u: NDArray, tau: float) -> NDArray[np.float64] | None:
-    """``D = J_r(tau u_body) tau U`` (6, 6): the step ``exp(tau u_body(T exp(xi^))^)`` is
+def step_error(frame: str, world_T_imu: NDArray, u: NDArray, tau: float | NDArray) -> NDArray[np.float64] | None:
+    """``D = J_r(tau u_body) tau U`` (..., 6, 6): the step ``exp(tau u_body(T exp(xi^))^)`` is
     ``exp(tau u_body(T)^) exp((D xi)^)`` to first order; None for the body frame."""
     U = twist_jacobian(frame, world_T_imu, u)
     if U is None:
         return None
-    return se3.right_jacobian(tau * body_twist(frame, world_T_imu, u)) @ (tau * U)
+    tau = np.asarray(tau, dtype=np.float64)
+    return se3.right_jacobian(tau[..., None] * body_twist(frame, world_T_imu, u)) @ (tau[..., None, None] * U)
 
 
 def jacobian_function(frame: str, u: NDArray, tau: float) -> TwistJacobian | None:
@@ -89,16 +91,19 @@ def jacobian_function(frame: str, u: NDArray, tau: float) -> TwistJacobian | Non
 
 
 def body_noise(frame: str, world_T_imu: NDArray, W: NDArray) -> NDArray[np.float64]:
-    """Process noise W (6, 6) of a twist measured in ``frame``, as the body twist sees it:
-    ``G W G'`` with ``G = blockdiag(R_tilt', I)`` (W itself when its velocity block is isotropic)."""
+    """Process noise W (..., 6, 6) of twists measured in ``frame``, as the body twist sees it at
+    poses (..., 4, 4): ``G W G'`` with ``G = blockdiag(R_tilt', I)`` (W itself when every velocity
+    block is isotropic)."""
     if check(frame) == "body":
         return W
-    Wv = W[:3, :3]
-    if np.count_nonzero(Wv - Wv[0, 0] * np.eye(3)) == 0 and not np.any(W[:3, 3:]):
+    Wv = W[..., :3, :3]
+    if np.count_nonzero(Wv - Wv[..., :1, :1] * np.eye(3)) == 0 and not np.any(W[..., :3, 3:]):
         return W  # C (s I) C' = s I exactly: no round-off, stays diagonal
-    G = np.eye(6)
-    G[:3, :3] = level.level_to_body(np.asarray(world_T_imu)[:3, :3])
-    return G @ W @ G.T
+    C = level.level_to_body(np.asarray(world_T_imu)[..., :3, :3])
+    G = np.zeros(C.shape[:-2] + (6, 6))
+    G[..., :3, :3] = C
+    G[..., 3:, 3:] = np.eye(3)
+    return G @ W @ np.swapaxes(G, -1, -2)
 
 
 def dead_reckoning(frame: str, world_T_imu0: NDArray, twists: NDArray, tau_s: NDArray) -> NDArray[np.float64]:
@@ -120,11 +125,12 @@ def predict_covariances(frame: str, P0: NDArray, poses: NDArray, twists: NDArray
     """Dead-reckoning pose covariances (N, 6, 6) along ``poses`` (N, 4, 4):
     ``P <- F P F' + W_body`` with ``F = Ad(exp(-tau u_body)) + D`` (module docstring)."""
     n = twists.shape[0]
+    T, u, tau = poses[:-1], twists[:-1], tau_s[:-1]  # every step's transition at once
+    F = se3.transition(body_twist(frame, T, u), tau) + step_error(frame, T, u, tau)
+    W_body = body_noise(frame, T, W[:-1])
     P = np.empty((n, 6, 6))
     P[0] = P0
     for k in range(1, n):
-        T, u, tau = poses[k - 1], twists[k - 1], float(tau_s[k - 1])
-        F = se3.transition(body_twist(frame, T, u), tau) + step_error(frame, T, u, tau)
-        Pk = F @ P[k - 1] @ F.T + body_noise(frame, T, W[k - 1])  # P = F P F' + W
+        Pk = F[k - 1] @ P[k - 1] @ F[k - 1].T + W_body[k - 1]  # P = F P F' + W
         P[k] = 0.5 * (Pk + Pk.T)
     return P
