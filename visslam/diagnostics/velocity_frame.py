@@ -133,7 +133,8 @@ def diagnose(dataset: Dataset, window_s: float = 5.0, min_windows: int = 3, min_
     Parameters
     ----------
     dataset : Dataset (a mirrored extrinsic fixed: vision's pitch goes through it)
-    window_s : length of the windows whose means are removed (drift and initial tilt), seconds
+    window_s : length of the windows whose means are removed (drift and initial tilt), seconds (5 s:
+        the most verdicts, none wrong, on simgen's hilly drives; docs/consistency.md)
     min_windows : fewest usable windows for a verdict
     min_agreement : least within-window correlation of the gyro's and vision's pitch
     min_vision_share : a window is used when vision gives a rotation for at least this share
