@@ -53,6 +53,9 @@ def test_body_velocity_jacobian_matches_finite_differences(yaw, pitch, roll, vx,
     fd = np.stack([(level.body_velocity(R @ so3.exp(h * e), v) - level.body_velocity(R @ so3.exp(-h * e), v)) / (2 * h)
                    for e in np.eye(3)], axis=1)
     assert np.allclose(J, fd, atol=1e-6 * (1 + np.abs(v).max()) / np.cos(pitch) ** 2)
+    v1, J1 = level.body_velocity_and_jacobian(R, v)  # the single-pose path of the batch's factors
+    assert np.allclose(v1, level.body_velocity(R, v), atol=1e-12 * (1 + np.abs(v).max()))
+    assert np.allclose(J1, J, atol=1e-12 * (1 + np.abs(J).max()))
 
 
 @given(angles, tilts, angles, speeds, speeds, speeds, angles)

@@ -29,7 +29,8 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from visslam.filter.velocity_frame import body_twist, twist_jacobian
+from visslam.core import level
+from visslam.filter.velocity_frame import check
 
 TO_GTSAM = np.r_[3:6, 0:3]  # GTSAM tangent [w; v] <-> the project's twist [v; w] (graph.py's)
 
@@ -38,18 +39,27 @@ def between_error(T1: NDArray, T2: NDArray, u: NDArray, tau: float, frame: str,
                   jacobians: bool = False) -> tuple[NDArray, NDArray | None, NDArray | None]:
     """Error (6,) of the step ``T1 -> T2`` (4, 4) against ``exp(tau u_body(T1)^)``, GTSAM order,
     and its Jacobians (6, 6) with respect to right perturbations of T1 and T2 when asked."""
-    u_body = body_twist(frame, T1, u)[TO_GTSAM]
-    M = gtsam.Pose3.Expmap(tau * u_body)
+    u_g = np.empty(6)  # [w; v]
+    u_g[:3] = u[3:]
+    U_g = None
+    if frame == "body":
+        u_g[3:] = u[:3]
+    else:  # level: the body velocity at T1's tilt, and its Jacobian (the only non-zero block)
+        check(frame)
+        u_g[3:], J = level.body_velocity_and_jacobian(T1[:3, :3], u[:3])
+        U_g = np.zeros((6, 6))
+        U_g[3:, :3] = J  # d v / d phi in GTSAM's order
+    M = gtsam.Pose3.Expmap(tau * u_g)
     B = gtsam.Pose3(T1).between(gtsam.Pose3(T2))
     E = M.between(B)  # M^-1 B
     e = gtsam.Pose3.Logmap(E)
     if not jacobians:
         return e, None, None
     Jinv = gtsam.Pose3.LogmapDerivative(e)
-    U = twist_jacobian(frame, T1, u)
-    U_g = np.zeros((6, 6)) if U is None else U[np.ix_(TO_GTSAM, TO_GTSAM)]
-    moves = E.inverse().AdjointMap() @ gtsam.Pose3.ExpmapDerivative(tau * u_body) @ (tau * U_g)
-    return e, -Jinv @ (B.inverse().AdjointMap() + moves), Jinv
+    H1 = B.inverse().AdjointMap()
+    if U_g is not None:
+        H1 = H1 + E.inverse().AdjointMap() @ gtsam.Pose3.ExpmapDerivative(tau * u_g) @ (tau * U_g)
+    return e, -Jinv @ H1, Jinv
 
 
 def _error(u: NDArray, tau: float, frame: str, this: Any, values: Any, H: Any) -> NDArray:

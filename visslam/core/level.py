@@ -21,6 +21,8 @@ Every function batches over leading axes.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -88,3 +90,24 @@ def body_velocity_jacobian(world_R_imu: ArrayLike, v_level: ArrayLike) -> NDArra
     e3_x_v = np.stack([-v[..., 1], v[..., 0], np.zeros_like(v[..., 0])], axis=-1)  # e3 x v_level
     turn = np.einsum("...ij,...j->...i", C, e3_x_v)  # d v_body / d yaw
     return so3.hat(v_body) + turn[..., :, None] * g[..., None, :]
+
+
+def body_velocity_and_jacobian(world_R_imu: NDArray, v_level: NDArray) -> tuple[NDArray, NDArray]:
+    """One pose's ``v_body`` (3,) and ``d v_body / d phi`` (3, 3): :func:`body_velocity` and
+    :func:`body_velocity_jacobian` for a single (3, 3) rotation, without the batching overhead
+    (the batch's between factors call it once per step and linearization)."""
+    R = world_R_imu
+    c, s = R[0, 0], R[1, 0]
+    h = math.hypot(c, s)
+    c, s = (c / h, s / h) if h > 0 else (1.0, 0.0)
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    C = R.T @ Rz
+    v_body = C @ v_level
+    r20 = R[2, 0]
+    g = R[2].copy()  # R' e3
+    g[0] -= r20
+    g /= max(1.0 - r20 * r20, MIN_COS2_PITCH)
+    turn = C @ np.array([-v_level[1], v_level[0], 0.0])
+    x, y, z = v_body
+    J = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]) + np.outer(turn, g)
+    return v_body, J
