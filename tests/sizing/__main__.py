@@ -11,8 +11,9 @@ import numpy as np
 
 from tests.sizing import FLAG_MARGIN, datasets, doctor, evaluate, markdown, montecarlo, numerics, synthetic
 
-GROUPS = (montecarlo.cases, montecarlo.replaced_cases, montecarlo.velocity_frame_cases, synthetic.cases, synthetic.single_run_cases,
-          datasets.loop_cases, datasets.accuracy_cases, datasets.simgen_cases, datasets.preset_cases, doctor.cases, numerics.cases)
+GROUPS = (montecarlo.cases, montecarlo.replaced_cases, montecarlo.velocity_frame_cases, synthetic.cases,
+          synthetic.single_run_cases, datasets.loop_cases, datasets.accuracy_cases, datasets.simgen_cases,
+          datasets.preset_cases, doctor.cases, numerics.cases)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -39,7 +39,9 @@ def cases() -> list[Case]:
     def agreement(k: int, frame: str) -> list[Measure]:
         return [threshold(1, report(s, frame).agreement, lo=0.5, hi=1.0, hi_is_a_limit=True) for s in seeds(k)]
 
-    return [Case(test, f"slope 99% interval, level file, {n} seeds", "inside", lambda k: interval(k, "level", 0.5, 1.5)),
+    return [Case(test, f"slope 99% interval, level file, {n} seeds", "inside",
+                 lambda k: interval(k, "level", 0.5, 1.5)),
             Case(test, f"gyro/vision agreement, level file, {n} seeds", "inside", lambda k: agreement(k, "level")),
-            Case(test, f"slope 99% interval, body file, {n} seeds", "inside", lambda k: interval(k, "body", -0.5, 0.5)),
+            Case(test, f"slope 99% interval, body file, {n} seeds", "inside",
+                 lambda k: interval(k, "body", -0.5, 0.5)),
             Case(test, f"gyro/vision agreement, body file, {n} seeds", "inside", lambda k: agreement(k, "body"))]

@@ -14,10 +14,10 @@ where ``U = du/dd_k`` and the second term is the motion's own dependence on the 
 (``M(T exp d) = M exp(Jr(tau u) tau U d)``). So LM sees that the velocities carry the world
 vertical (the tilt is observable through them), which a factor re-formed only between LM
 rounds would not: that fixed point is not the MAP estimate. Why a custom factor is affordable:
-one Python call per step and linearization (about 0.1 ms), beside tens of thousands of C++
-stereo factors. The noise model stays the one formed at dead reckoning (its dependence on the
-tilt is second order: the exponential's right Jacobian and, for an anisotropic velocity noise,
-its rotation into the body frame).
+one Python call per step and linearization (0.13 ms for an error, 0.25 ms with Jacobians),
+beside tens of thousands of C++ stereo factors. The noise model stays the one formed at dead
+reckoning (its dependence on the tilt is second order: the exponential's right Jacobian and,
+for an anisotropic velocity noise, its rotation into the body frame).
 """
 
 from __future__ import annotations
