@@ -9,11 +9,12 @@ import warnings
 
 import numpy as np
 
-from tests.sizing import FLAG_MARGIN, datasets, doctor, evaluate, markdown, montecarlo, numerics, synthetic
+from tests.sizing import (FLAG_MARGIN, datasets, doctor, evaluate, markdown, montecarlo, numerics, synthetic,
+                          velocity_frame_doctor)
 
-GROUPS = (montecarlo.cases, montecarlo.replaced_cases, synthetic.cases, synthetic.single_run_cases,
-          datasets.loop_cases, datasets.accuracy_cases, datasets.simgen_cases, datasets.preset_cases, numerics.cases,
-          doctor.cases)
+GROUPS = (montecarlo.cases, montecarlo.replaced_cases, montecarlo.velocity_frame_cases, synthetic.cases,
+          synthetic.single_run_cases, datasets.loop_cases, datasets.accuracy_cases, datasets.simgen_cases,
+          datasets.preset_cases, velocity_frame_doctor.cases, numerics.cases, doctor.cases)
 
 
 def main(argv: list[str] | None = None) -> int:

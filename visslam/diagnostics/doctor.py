@@ -5,7 +5,8 @@
 3. extrinsic translation (:mod:`.translation`) and 4. velocity scale (:mod:`.scale`), which come
    from one motion fit (:mod:`.motion_fit`), and by 5. noise (:mod:`.noise`, which adds a
    two-view fit over a longer gap for the pixels' drift);
-6. repeated frames (:mod:`.repeats`).
+6. repeated frames (:mod:`.repeats`);
+7. velocity frame (:mod:`.velocity_frame`: body or level), on the extrinsic with both fixes applied.
 """
 
 from __future__ import annotations
@@ -13,8 +14,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from visslam.diagnostics import extrinsic, noise, repeats, scale, translation, twoframe
-from visslam.diagnostics.fixes import flip_extrinsic
+from visslam.diagnostics import extrinsic, noise, repeats, scale, translation, twoframe, velocity_frame
+from visslam.diagnostics.fixes import flip_extrinsic, invert_translation
 from visslam.io.dataset import Dataset
 
 
@@ -27,11 +28,13 @@ class DoctorReport:
     scale: scale.ScaleReport
     noise: noise.NoiseReport
     repeats: repeats.RepeatsReport
+    velocity_frame: velocity_frame.VelocityFrameReport
     seconds: dict[str, float]
 
     def lines(self) -> list[str]:
         """One line per check, then the times."""
-        out = [r.describe() for r in (self.rotation, self.translation, self.scale, self.noise, self.repeats)]
+        out = [r.describe() for r in (self.rotation, self.translation, self.scale, self.noise, self.repeats,
+                                      self.velocity_frame)]
         if self.rotation.verdict == "mirrored":
             out[1] += " [checked with the rotation flipped]"
             out[2] += " [checked with the rotation flipped]"
@@ -83,4 +86,8 @@ def examine(dataset: Dataset, max_pairs: int | None = 1200) -> DoctorReport:
     t = time.perf_counter()
     rp = repeats.diagnose(dataset)
     seconds[repeats.NAME] = time.perf_counter() - t
-    return DoctorReport(rot, tr, sc, nz, rp, seconds)
+
+    t = time.perf_counter()
+    vf = velocity_frame.diagnose(invert_translation(fixed) if tr.verdict == "inverted" else fixed)
+    seconds["velocity frame"] = time.perf_counter() - t
+    return DoctorReport(rot, tr, sc, nz, rp, vf, seconds)

@@ -48,6 +48,10 @@ class FilterConfig:
     track_policy : what consecutive gate rejections of a landmark mean, "split" (its column
         changed feature: end it, start a new one) or "keep" (:mod:`visslam.filter.track_policy`)
     split_after : consecutive rejections that split a column (``split`` only), >= 1
+    velocity_frame : frame of the file's linear velocities, "body" (the course's convention),
+        "level" (heading-only, KITTI's OXTS ``vf, vl, vu``) or "auto" (the velocity-frame doctor
+        decides, "body" when it cannot tell); see :mod:`visslam.filter.velocity_frame`, resolved
+        by :func:`visslam.filter.run.run_filter`
     """
 
     noise: NoiseConfig = field(default_factory=NoiseConfig)
@@ -62,6 +66,7 @@ class FilterConfig:
     landmark_chart: str = "inverse_depth"
     track_policy: str = DEFAULT_TRACK_POLICY
     split_after: int = DEFAULT_SPLIT_AFTER
+    velocity_frame: str = "body"
 
     def __post_init__(self) -> None:
         for name in ("gate_probability", "min_disparity_px", "min_depth_m", "initial_pose_sigma"):
@@ -92,6 +97,10 @@ class FilterConfig:
         if not isinstance(self.covariance_update, str) or self.covariance_update not in ("symmetric", "joseph"):
             raise ConfigError(f"covariance_update must be symmetric or joseph, got {self.covariance_update!r}")
         track_policy.check(self.track_policy, self.split_after)
+        from visslam.filter.velocity_frame import CHOICES
+
+        if not isinstance(self.velocity_frame, str) or self.velocity_frame not in CHOICES:
+            raise ConfigError(f"velocity_frame must be one of {', '.join(CHOICES)}, got {self.velocity_frame!r}")
         if not 0.0 <= self.initial_pose_sigma <= 1e3:  # m and rad; beyond, its square overflows nothing useful
             raise ConfigError(f"initial_pose_sigma must be in [0, 1000], got {self.initial_pose_sigma}")
 
@@ -132,6 +141,7 @@ def load_config(path: str | Path, base: FilterConfig) -> FilterConfig:
         gate_probability = 0.999
         min_disparity_px = 1.0
         variant = "iekf"                   # ekf, fej or iekf
+        velocity_frame = "auto"            # body, level or auto
     """
     doc = read_toml(path)
     unknown = set(doc) - {"noise", "filter"}
