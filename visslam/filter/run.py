@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,6 +20,7 @@ from visslam.filter.threads import single_threaded_blas
 from visslam.io.dataset import Dataset
 
 Progress = Callable[[int, int], None]  # called with (frames done, total)
+
 
 def resolve_extrinsic(dataset: Dataset, fix: str) -> tuple[Dataset, str]:
     """Apply ``fix`` (one of :data:`EXTRINSIC_FIXES`) and return the dataset and a description.
