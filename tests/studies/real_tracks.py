@@ -28,7 +28,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from visslam.core import se3
-from visslam.core.stereo import StereoCamera, triangulate
+from visslam.core.stereo import observe, triangulate
 from visslam.eval.metrics import ate
 from visslam.filter.config import FilterConfig
 from visslam.filter.run import resolve_extrinsic, run_filter
@@ -57,16 +57,6 @@ def truncate(dataset: Dataset, n: int, observations: Observations | None = None)
                    angular_velocity_imu=dataset.angular_velocity_imu[:n], observations=observations, ground_truth=None)
 
 
-def project(camera: StereoCamera, world_T_cam: np.ndarray, m_world: np.ndarray) -> np.ndarray:
-    """(P, 4) stereo projections of points (P, 3) from camera poses (P, 4, 4)."""
-    c_T_w = se3.inverse(world_T_cam)
-    q = np.einsum("pij,pj->pi", c_T_w[:, :3, :3], m_world) + c_T_w[:, :3, 3]
-    K, b = camera.K, camera.baseline_m
-    u = K[0, 0] * q[:, 0] / q[:, 2] + K[0, 2]
-    v = K[1, 1] * q[:, 1] / q[:, 2] + K[1, 2]
-    return np.stack([u, v, u - K[0, 0] * b / q[:, 2], v], axis=1)
-
-
 def fit_points(dataset: Dataset, world_T_imu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """One world point per column (>= 4 observations) with the truth poses: (M, 3) points (NaN
     where not fitted) and (P, 4) residuals ``projection - observation`` of the observations."""
@@ -82,12 +72,12 @@ def fit_points(dataset: Dataset, world_T_imu: np.ndarray) -> tuple[np.ndarray, n
         ok = tri.valid[rows]
         if rows.size < 4 or ok.sum() < 2:
             continue
-        Tc = world_T_cam[o.frame[rows]]
+        Tc, Ti = world_T_cam[o.frame[rows]], world_T_imu[o.frame[rows]]
         guess = np.median(np.einsum("pij,pj->pi", Tc[ok, :3, :3], tri.m_cam[rows][ok]) + Tc[ok, :3, 3], axis=0)
-        sol = least_squares(lambda x: (project(cam, Tc, np.broadcast_to(x, (rows.size, 3))) - o.z_px[rows]).ravel(),
+        sol = least_squares(lambda x: (observe(cam, Ti, np.broadcast_to(x, (rows.size, 3))) - o.z_px[rows]).ravel(),
                             guess, loss="soft_l1", f_scale=1.0, max_nfev=50)
         m[j] = sol.x
-        res[rows] = project(cam, Tc, np.broadcast_to(sol.x, (rows.size, 3))) - o.z_px[rows]
+        res[rows] = observe(cam, Ti, np.broadcast_to(sol.x, (rows.size, 3))) - o.z_px[rows]
     return m, res
 
 
@@ -147,7 +137,7 @@ def main(argv: list[str] | None = None) -> None:
     # 3. swaps
     keep = fitted
     F, L = o.frame[keep], o.landmark[keep]
-    exact = project(ds.camera, (truth @ ds.camera.imu_T_cam)[F], m[L])
+    exact = observe(ds.camera, truth[F], m[L])
 
     def with_obs(z: np.ndarray, rows: np.ndarray | None = None) -> Observations:
         rows = np.ones(len(F), bool) if rows is None else rows
