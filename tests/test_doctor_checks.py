@@ -247,8 +247,8 @@ def test_doctor_cli_prints_one_line_per_check(lever, tmp_path, capsys):
     assert main(["doctor", str(path)]) == 0
     lines = capsys.readouterr().out.splitlines()
     names = ["extrinsic rotation: fine", "extrinsic translation: inverted", "velocity scale: fine", "noise: measured",
-             "repeated frames: none", "time: "]
-    assert [next(i for i, line in enumerate(lines) if line.startswith(n)) for n in names] == list(range(1, 7))
+             "repeated frames: none", "velocity frame: ", "time: "]
+    assert [next(i for i, line in enumerate(lines) if line.startswith(n)) for n in names] == list(range(1, 8))
     assert main(["run", str(path), "-q", "--mode", "predict", "--fix-extrinsic", "invert-translation"]) == 0
     assert "fix_extrinsic: invert-translation" in capsys.readouterr().out
 
