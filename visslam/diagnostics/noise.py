@@ -24,7 +24,6 @@ from visslam.diagnostics import twoframe
 from visslam.filter.noise import (DEFAULT_SIGMA_ANGULAR_VELOCITY, DEFAULT_SIGMA_LINEAR_VELOCITY,
                                   DEFAULT_SIGMA_PIXEL)
 from visslam.io.dataset import Dataset
-
 MAD_TO_SIGMA = 1.482602218505602
 # std of white_sigma / sigma times sqrt(N) for white Gaussian noise: 1.40 by simulation (3000 draws
 # each of N = 100, 400, 1000; 1.45 at N = 4000), about 1.2x the MAD's 1.17 for iid samples
@@ -178,3 +177,17 @@ def spread_pairs(n: int, max_pairs: int | None) -> NDArray[np.int64] | None:
     if max_pairs is None or n <= max_pairs:
         return None
     return np.unique(np.linspace(0, n - 1, max_pairs).round().astype(np.int64))
+
+
+def fit_inputs(dataset: Dataset, motions: twoframe.PairMotions | None, sigma_v: NDArray | None,
+               sigma_w: NDArray | None, max_pairs: int | None) -> tuple[twoframe.PairMotions, NDArray, NDArray]:
+    """What the IMU-vs-vision fit needs, computed where not given: the vision motion of up to
+    ``max_pairs`` consecutive frame pairs (evenly spread) and the white noise (3,) of the
+    velocities and the gyro."""
+    if motions is None:
+        motions = twoframe.estimate(dataset, pairs=spread_pairs(dataset.n_frames - 1, max_pairs))
+    if sigma_v is None:
+        sigma_v = white_sigma(dataset.linear_velocity_imu)[0]
+    if sigma_w is None:
+        sigma_w = white_sigma(dataset.angular_velocity_imu)[0]
+    return motions, sigma_v, sigma_w

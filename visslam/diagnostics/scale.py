@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visslam.diagnostics import motion_fit, twoframe
-from visslam.diagnostics.noise import spread_pairs, white_sigma
+from visslam.diagnostics.noise import fit_inputs
 from visslam.io.dataset import Dataset
 
 NAME = "velocity scale"
@@ -104,12 +104,7 @@ def diagnose(dataset: Dataset, motions: twoframe.PairMotions | None = None, sigm
     -------
     ScaleReport
     """
-    if motions is None:
-        motions = twoframe.estimate(dataset, pairs=spread_pairs(dataset.n_frames - 1, max_pairs))
-    if sigma_v is None:
-        sigma_v = white_sigma(dataset.linear_velocity_imu)[0]
-    if sigma_w is None:
-        sigma_w = white_sigma(dataset.angular_velocity_imu)[0]
+    motions, sigma_v, sigma_w = fit_inputs(dataset, motions, sigma_v, sigma_w, max_pairs)
     X = dataset.camera.imu_T_cam
     fit = motion_fit.fit(dataset, motions, X[:3, :3], sigma_v, sigma_w, imu_p_ref=X[:3, 3])
     return from_fit(fit, len(motions), float(dataset.camera.baseline_m))

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from scipy.special import chdtri
 
 from visslam.diagnostics import motion_fit, twoframe
-from visslam.diagnostics.noise import white_sigma
+from visslam.diagnostics.noise import fit_inputs
 from visslam.io.dataset import Dataset
 
 NAME = "extrinsic translation"
@@ -142,14 +142,7 @@ def diagnose(dataset: Dataset, motions: twoframe.PairMotions | None = None,
     -------
     TranslationReport
     """
-    from visslam.diagnostics.noise import spread_pairs
-
-    if motions is None:
-        motions = twoframe.estimate(dataset, pairs=spread_pairs(dataset.n_frames - 1, max_pairs))
-    if sigma_v is None:
-        sigma_v = white_sigma(dataset.linear_velocity_imu)[0]
-    if sigma_w is None:
-        sigma_w = white_sigma(dataset.angular_velocity_imu)[0]
+    motions, sigma_v, sigma_w = fit_inputs(dataset, motions, sigma_v, sigma_w, max_pairs)
     return from_fits(*candidate_fits(dataset, motions, sigma_v, sigma_w), dataset, motions)
 
 
