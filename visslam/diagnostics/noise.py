@@ -24,6 +24,7 @@ from visslam.diagnostics import twoframe
 from visslam.filter.noise import (DEFAULT_SIGMA_ANGULAR_VELOCITY, DEFAULT_SIGMA_LINEAR_VELOCITY,
                                   DEFAULT_SIGMA_PIXEL)
 from visslam.io.dataset import Dataset
+
 MAD_TO_SIGMA = 1.482602218505602
 # std of white_sigma / sigma times sqrt(N) for white Gaussian noise: 1.40 by simulation (3000 draws
 # each of N = 100, 400, 1000; 1.45 at N = 4000), about 1.2x the MAD's 1.17 for iid samples
