@@ -2,7 +2,7 @@
 
 The course files' landmark columns are not always one physical point. Against the KITTI truth
 of ``0027.npz``, 56 % of the columns with four or more observations stray more than 5 px from
-the best single point fitted to them, and 91 % of those do so by a jump (a step over 3 px
+the best single point fitted to them, and 95 % of those do so by a jump (a step over 3 px
 between consecutive frames): the tracker moved to another feature and kept the column
 (``docs/real-data.md``, "Where the real-data error comes from"). A filter that keeps such a
 column as one landmark either rejects the rest of the track at its gate or, for a small jump,
