@@ -95,17 +95,16 @@ class SlamFilter:
         self.initialized = np.zeros(M, bool)
         self.counts = FrameCounts(dataset.n_frames)
         # Internal landmark ids: column j's first landmark is j; the track policy's new ones get
-        # M, M + 1, ... (at most one per observation, so M + P ids cover every case).
-        n_ids = M + len(dataset.observations)
-        self.track_policy = TrackPolicy(config.track_policy, config.split_after, n_ids)
+        # M, M + 1, ... (the per-id arrays grow when they do, see _grow).
+        self.track_policy = TrackPolicy(config.track_policy, config.split_after, M)
         self._lid = np.arange(M, dtype=np.int64)  # column -> id of its current landmark
-        self._column = np.concatenate([np.arange(M, dtype=np.int64), np.full(n_ids - M, -1, np.int64)])
+        self._column = np.arange(M, dtype=np.int64)  # landmark id -> its column
         self._next_id = M
-        self._last = np.concatenate([last_observed_frame(dataset), np.full(n_ids - M, -1, np.int64)])
-        self._slot = np.full(n_ids, -1, np.int64)  # landmark id -> position in the state
-        self._started = np.zeros(n_ids, bool)  # landmark ids initialized
-        self._start_frame = np.full(n_ids, -1, np.int64)
-        self._n_accepted = np.zeros(n_ids, np.int64)  # accepted updates per landmark id
+        self._last = last_observed_frame(dataset)  # landmark id -> last frame it may be observed in
+        self._slot = np.full(M, -1, np.int64)  # landmark id -> position in the state
+        self._started = np.zeros(M, bool)  # landmark ids initialized
+        self._start_frame = np.full(M, -1, np.int64)
+        self._n_accepted = np.zeros(M, np.int64)  # accepted updates per landmark id
         self._mapped_updates = np.full(M, -1, np.int64)  # accepted updates of each column's mapped landmark
         self._twists, self._tau = dataset.twists_imu, dataset.tau_s
         self._v = config.noise.pixel_variance
@@ -133,13 +132,26 @@ class SlamFilter:
         if s.anchors is not None:
             self.landmark_anchors[cols] = s.anchors[rows]
 
-    def _split(self, columns: NDArray[np.int64], k: int) -> None:
+    def _grow(self, n_ids: int) -> None:
+        """Make room for landmark ids below ``n_ids`` (amortized: at least half again)."""
+        size = self._column.shape[0]
+        if n_ids <= size:
+            return
+        extra = max(n_ids - size, size // 2)
+        for name, fill in (("_column", -1), ("_last", -1), ("_slot", -1), ("_started", False),
+                           ("_start_frame", -1), ("_n_accepted", 0)):
+            a = getattr(self, name)
+            setattr(self, name, np.concatenate([a, np.full(extra, fill, a.dtype)]))
+        self.track_policy.grow(size + extra)
+
+    def _split(self, columns: NDArray[np.int64]) -> None:
         """End the current landmarks of ``columns`` (marginalize, map) and give each column a new
         landmark id that lives until the column's last frame; it is initialized this frame."""
         s = self.state
         ending = np.isin(s.ids, self._lid[columns])
         self._store(ending)
         self._set_state(self.variant.marginalize(s, ~ending))
+        self._grow(self._next_id + columns.size)
         new = self._next_id + np.arange(columns.size)
         self._next_id += columns.size
         self._column[new] = columns
@@ -183,7 +195,7 @@ class SlamFilter:
             self._n_accepted[self._lid[lm[upd][out.accepted]]] += 1
             split = self.track_policy.after_update(self._lid[lm[upd]], out.accepted)
             if np.any(split):  # their last observation initializes the new landmark: counted there
-                self._split(lm[upd][split], k)
+                self._split(lm[upd][split])
                 self.counts.n_rejected[k] -= int(np.count_nonzero(split))
                 self.counts.n_split[k] = int(np.count_nonzero(split))
             slot = self._slot[self._lid[lm]]

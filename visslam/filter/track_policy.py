@@ -47,7 +47,8 @@ class TrackPolicy:
     ----------
     name : "keep" or "split"
     split_after : consecutive rejections of one landmark that split its column (split only)
-    n_ids : size of the landmark id space (ids are the filter's internal landmark ids)
+    n_ids : size of the landmark id space (ids are the filter's internal landmark ids); see
+        :meth:`grow`
     """
 
     def __init__(self, name: str, split_after: int, n_ids: int) -> None:
@@ -55,6 +56,11 @@ class TrackPolicy:
         self.name, self.split_after = name, split_after
         self._streak = np.zeros(n_ids, np.int64)  # consecutive rejections so far, per landmark id
         self.n_split = 0
+
+    def grow(self, n_ids: int) -> None:
+        """Extend the id space to ``n_ids`` (new ids have no rejections)."""
+        if n_ids > self._streak.shape[0]:
+            self._streak = np.concatenate([self._streak, np.zeros(n_ids - self._streak.shape[0], np.int64)])
 
     def after_update(self, ids: NDArray[np.int64], accepted: NDArray[np.bool_]) -> NDArray[np.bool_]:
         """Record one gated update of the landmarks ``ids`` (L,); returns (L,) True where the
