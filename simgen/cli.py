@@ -46,7 +46,7 @@ def _generate(args: argparse.Namespace) -> int:
     _check_output(args.output)
     fmt = (args.format or scenario.output.format).upper()
     with Progress(100, "generate", enabled=not args.quiet, counts=False) as bar:
-        dataset = generate(scenario, args.seed, map_seed=args.map_seed, progress=bar)
+        dataset = generate(scenario, args.seed, map_seed=args.map_seed, progress=bar, format=fmt)
         bar.note(f"writing {args.output}")
         path = save_dataset(dataset, args.output, format=fmt, layout=scenario.output.layout)
     o = dataset.observations

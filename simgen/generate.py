@@ -19,7 +19,7 @@ from simgen.tracks import TrackFormer
 from simgen.twists import true_twists
 from simgen.visibility import MAX_CANDIDATES_PER_BLOCK, visible_blocks
 from simgen.world import World, build_world
-from visslam.core import level
+from visslam.core import level, se3
 from visslam.core.stereo import StereoCamera
 from visslam.io.dataset import Dataset, GroundTruth, NoiseParams, Observations, frozen_array
 
@@ -55,14 +55,26 @@ def stereo_camera(cfg: CameraConfig) -> StereoCamera:
     )
 
 
-def mirrored(camera: StereoCamera) -> StereoCamera:
-    """The rig with ``imu_T_cam`` pre-multiplied by ``diag(1, -1, -1, 1)`` (a rotation by pi
-    about IMU x): the extrinsic expressed in an x-forward, y-right, z-down body frame, as
-    stored in the real 03.npz."""
-    flip = np.diag([1.0, -1.0, -1.0, 1.0])
-    return StereoCamera(
-        K=camera.K, baseline_m=camera.baseline_m, imu_T_cam=frozen_array(flip @ camera.imu_T_cam)
-    )
+def stored_extrinsic(imu_T_cam: NDArray, camera_cfg, fmt: str) -> NDArray[np.float64]:
+    """The extrinsic (4, 4) a file of format ``fmt`` stores, with the scenario's quirks: the mirrored
+    rotation, the translation of the inverse transform (on the stored matrix: ``cam_T_imu`` in
+    format A, ``imu_T_cam`` in B), an offset of the stored translation; returned as ``imu_T_cam``."""
+    X = np.diag([1.0, -1.0, -1.0, 1.0]) @ imu_T_cam if camera_cfg.mirror_stored_extrinsic else np.array(imu_T_cam)
+    if not (camera_cfg.invert_stored_translation or any(camera_cfg.stored_translation_offset_m)):
+        return X
+    S = se3.inverse(X) if fmt == "A" else X  # the matrix as the file stores it
+    if camera_cfg.invert_stored_translation:
+        S = S.copy()
+        S[:3, 3] = -S[:3, :3].T @ S[:3, 3]  # [R, t] -> [R, -R' t], the inverse's translation
+    S = S.copy()
+    S[:3, 3] += np.asarray(camera_cfg.stored_translation_offset_m, float)
+    return se3.inverse(S) if fmt == "A" else S
+
+
+def stores_true_extrinsic(camera_cfg) -> bool:
+    """Whether the file stores the true extrinsic (no quirk asked for)."""
+    return not (camera_cfg.mirror_stored_extrinsic or camera_cfg.invert_stored_translation
+                or any(camera_cfg.stored_translation_offset_m))
 
 
 def measured_frame(u_body: NDArray, world_T_imu: NDArray, frame: str) -> NDArray[np.float64]:
@@ -139,6 +151,7 @@ def generate(
     map_seed: int | None = None,
     progress: Callable[[float], None] | None = None,
     world_out: list[World] | None = None,
+    format: str | None = None,
 ) -> Dataset:
     """Generate the dataset of ``scenario``.
 
@@ -149,6 +162,8 @@ def generate(
     map_seed : if given, map and trajectory streams come from it (the world stays fixed)
     progress : called with the fraction done in [0, 1]
     world_out : if given, the generated :class:`World` is appended (for previews)
+    format : "A" or "B", the course format the file will be written in (default the scenario's
+        ``[output] format``); the stored-extrinsic quirks act on the matrix that format stores
 
     Returns
     -------
@@ -185,7 +200,11 @@ def generate(
     u_true = measured_frame(true_twists(world_T_imu, t_s), world_T_imu, scenario.imu.velocity_frame)
     tau = np.append(np.diff(t_s), 0.0)
     bias = noise.imu_bias(scenario.imu, tau, rng["bias"])
-    u_meas = noise.imu_measurements(u_true, bias, scenario.imu, rng["motion"])
+    s = float(scenario.imu.velocity_scale)
+    u_written = u_true if s == 1.0 else np.concatenate([s * u_true[:, :3], u_true[:, 3:]], axis=1)
+    u_meas = noise.imu_measurements(u_written, bias, scenario.imu, rng["motion"])
+    fmt = (format or scenario.output.format).upper()
+    true_extrinsic = stores_true_extrinsic(cam_cfg)
 
     observations = Observations.from_arrays(frame, column, z, N, n_cols)
     gt = GroundTruth(
@@ -197,6 +216,8 @@ def generate(
         bias_linear_velocity=None if bias is None else frozen_array(bias[:, :3]),
         bias_angular_velocity=None if bias is None else frozen_array(bias[:, 3:]),
         velocity_frame=scenario.imu.velocity_frame,
+        imu_T_cam=None if true_extrinsic else frozen_array(camera.imu_T_cam),
+        velocity_scale=s,
     )
     params = NoiseParams(
         sigma_linear_velocity=frozen_array(scenario.imu.noise_sigma_v),
@@ -209,9 +230,11 @@ def generate(
         timestamps_s=frozen_array(t_s),
         linear_velocity_imu=frozen_array(u_meas[:, :3]),
         angular_velocity_imu=frozen_array(u_meas[:, 3:]),
-        camera=mirrored(camera) if cam_cfg.mirror_stored_extrinsic else camera,
+        camera=camera if true_extrinsic else StereoCamera(
+            K=camera.K, baseline_m=camera.baseline_m,
+            imu_T_cam=frozen_array(stored_extrinsic(camera.imu_T_cam, cam_cfg, fmt))),
         observations=observations,
-        format=scenario.output.format,  # type: ignore[arg-type]
+        format=fmt,  # type: ignore[arg-type]
         ground_truth=gt,
         noise=params,
         scenario_toml=scenario.text,

@@ -331,6 +331,24 @@ class CameraConfig:
         "instead of the true extrinsic, reproducing the mirrored extrinsic of the "
         "real 03.npz (observations still come from the true rig)",
     )
+    invert_stored_translation: bool = spec(
+        False,
+        "bool",
+        "store the extrinsic with the translation of its inverse transform (the stored matrix "
+        "`[R, t]` becomes `[R, -R' t]`: `cam_T_imu` in format A, `imu_T_cam` in B), the quirk of the "
+        "course's format A files (0027.npz); applied after `mirror_stored_extrinsic`, the true "
+        "extrinsic in `gt_imu_T_cam`",
+    )
+    stored_translation_offset_m: tuple = spec(
+        (0.0, 0.0, 0.0),
+        "vec",
+        "added to the translation of the stored extrinsic matrix (after the other quirks): a "
+        "miscalibrated lever arm; the true extrinsic in `gt_imu_T_cam`",
+        unit="m",
+        n=3,
+        lo=-1e3,
+        hi=1e3,
+    )
     min_depth_m: float = spec(
         1.0,
         "float",
@@ -431,6 +449,14 @@ class ImuConfig:
         "roll and pitch removed, `R_tilt v_body` at the pose where the step starts); noise and bias "
         "are added in that frame",
         choices=("body", "level"),
+    )
+    velocity_scale: float = spec(
+        1.0,
+        "float",
+        "scale factor of the written linear velocity: `linear_velocity = s v + bias + noise` with "
+        "`v` the true velocity (`gt_linear_velocity`) and `s` in `gt_velocity_scale`",
+        lo=0.5,
+        hi=2.0,
     )
 
 

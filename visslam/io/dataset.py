@@ -128,6 +128,9 @@ class GroundTruth:
     bias_linear_velocity, bias_angular_velocity : (N, 3) or None, the IMU biases applied
     velocity_frame : "body" or "level" (heading-only, :mod:`visslam.core.level`): the frame the
         generator wrote the linear velocities in (ground truth: a filter's default must not read it)
+    imu_T_cam : (4, 4) or None, the true extrinsic when the file stores another (a quirk of the
+        stored calibration); None when the stored one is true
+    velocity_scale : the factor ``s`` of the written linear velocities, ``s v + bias + noise``
     """
 
     world_T_imu: NDArray[np.float64]
@@ -138,6 +141,8 @@ class GroundTruth:
     bias_linear_velocity: NDArray[np.float64] | None = None
     bias_angular_velocity: NDArray[np.float64] | None = None
     velocity_frame: str = "body"
+    imu_T_cam: NDArray[np.float64] | None = None
+    velocity_scale: float = 1.0
 
 
 @dataclass(frozen=True)

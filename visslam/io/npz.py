@@ -37,6 +37,10 @@ key                             shape      meaning
 ``gt_outlier``                  (M, N)     bool, observation replaced by a mismatch (dense)
 ``gt_bias_linear_velocity``     (3, N)     optional, bias added to linear_velocity
 ``gt_bias_angular_velocity``    (3, N)     optional, bias added to angular_velocity
+``gt_imu_T_cam``                (4, 4)     optional, the true extrinsic when the file stores another
+                                           (``[camera]`` stored-extrinsic quirks)
+``gt_velocity_scale``           ()         optional, ``s`` of ``linear_velocity = s v + bias + noise``
+                                           (``[imu] velocity_scale``); absent = 1
 ``noise_sigma_linear_velocity`` (3,)       white noise sigma per sample (m/s)
 ``noise_sigma_angular_velocity`` (3,)      white noise sigma per sample (rad/s)
 ``noise_sigma_pixel``           (4,)       pixel noise sigma of uL, vL, uR, vR (px)
@@ -394,7 +398,27 @@ def _load_ground_truth(r: _Reader, obs: Observations) -> GroundTruth | None:
         bias_linear_velocity=optional("gt_bias_linear_velocity"),
         bias_angular_velocity=optional("gt_bias_angular_velocity"),
         velocity_frame=_velocity_frame(r),
+        imu_T_cam=_true_extrinsic(r),
+        velocity_scale=_velocity_scale(r),
     )
+
+
+def _true_extrinsic(r: _Reader) -> NDArray | None:
+    if "gt_imu_T_cam" not in r.keys:
+        return None
+    X = r.array("gt_imu_T_cam", (4, 4))
+    if not se3.is_rigid(X):
+        raise r.error("gt_imu_T_cam", "is not a rigid transform")
+    return frozen_array(X)
+
+
+def _velocity_scale(r: _Reader) -> float:
+    if "gt_velocity_scale" not in r.keys:
+        return 1.0
+    s = float(r.array("gt_velocity_scale", ()))
+    if not (np.isfinite(s) and s > 0):
+        raise r.error("gt_velocity_scale", f"must be a finite number > 0, got {s}")
+    return s
 
 
 def _velocity_frame(r: _Reader) -> str:
@@ -472,6 +496,10 @@ def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: Dataset
             members["gt_bias_angular_velocity"] = gt.bias_angular_velocity.T
         if gt.velocity_frame != "body":  # absent means body: body-frame files keep their bytes
             members["gt_velocity_frame"] = np.array(gt.velocity_frame, dtype=np.str_)
+        if gt.imu_T_cam is not None:  # absent: the stored extrinsic is the true one
+            members["gt_imu_T_cam"] = gt.imu_T_cam
+        if gt.velocity_scale != 1.0:  # absent: 1
+            members["gt_velocity_scale"] = np.array(gt.velocity_scale)
     if dataset.noise is not None:
         n = dataset.noise
         members.update({
