@@ -121,6 +121,19 @@ def test_map_holds_the_landmark_with_most_updates(noisy):
     first = np.full(o.n_landmarks, 10**9)
     np.minimum.at(first, o.landmark, o.frame)
     assert np.all(r.landmark_init_frame[seen] >= first[seen])
+    # each column's map entry is its landmark with the most accepted updates
+    from visslam.filter.run import initial_pose
+    from visslam.filter.slam import SlamFilter
+
+    flt = SlamFilter(joined, FilterConfig(noise=from_dataset(noisy), split_after=1), initial_pose(noisy))
+    for k in range(joined.n_frames):
+        flt.step(k)
+    flt.finish()
+    ids = np.arange(flt._next_id)
+    most = np.full(o.n_landmarks, -1)
+    np.maximum.at(most, flt._column[ids][flt._started[ids]], flt._n_accepted[ids][flt._started[ids]])
+    assert np.array_equal(flt._mapped_updates[seen], most[seen])
+    assert np.any(np.bincount(flt._column[ids][flt._started[ids]], minlength=o.n_landmarks) > 1)  # splits happened
 
 
 def test_track_policy_options_and_bad_values(tmp_path):

@@ -24,7 +24,7 @@ BENCHMARK_SET = ("benchmark.md", "benchmark.csv", "topview.png", "rows")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from visslam.cli.eval import TRUTH_FRAMES, _truth_sigma
+    from visslam.cli.eval import TRUTH_FRAMES, truth_sigma
     from visslam.cli.run import add_filter_options
 
     p = sub.add_parser("benchmark", help="every estimator on one file against its truth poses: one table, "
@@ -39,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="time stamps of KITTI poses (times.txt); without it truth line k = run frame k")
     p.add_argument("--max-dt", type=argtypes.nonnegative_float, default=DEFAULT_MAX_DT_S, metavar="S",
                    help=f"largest time difference when pairing by time stamp (default {DEFAULT_MAX_DT_S:g} s)")
-    p.add_argument("--truth-sigma", type=_truth_sigma, default=(0.0, 0.0), metavar="POS_M[,ROT_RAD]",
+    p.add_argument("--truth-sigma", type=truth_sigma, default=(0.0, 0.0), metavar="POS_M[,ROT_RAD]",
                    help="the truth's own error (std per axis), added to the pose covariance before the NEES (default 0)")
     p.add_argument("-o", "--out", type=argtypes.path, required=True, metavar="DIR",
                    help="write benchmark.md, benchmark.csv, rows/NAME.tum and topview.png here")
@@ -61,7 +61,7 @@ def _dests(add: Callable[[argparse.ArgumentParser], None]) -> set[str]:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from visslam.cli.eval import _is_npz
+    from visslam.cli.eval import is_dataset_file
     from visslam.cli.run import add_filter_options, add_noise_options, build_config, prepare_out_dir
     from visslam.eval import benchmark as B
     from visslam.eval.consistency import truth_pose_covariance
@@ -75,7 +75,7 @@ def handle(args: argparse.Namespace) -> int:
         from visslam.batch.gtsam_module import require_gtsam
 
         require_gtsam()
-    if _is_npz(args.truth):
+    if is_dataset_file(args.truth):
         raise ConfigError(f"--truth {args.truth}: a generated dataset; the benchmark scores against truth poses "
                           "(TUM or KITTI), e.g. its gt_world_T_imu written as TUM (visslam.io.results.save_tum)")
     dataset = load_dataset(args.file)

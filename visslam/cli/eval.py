@@ -32,7 +32,7 @@ def _frame_deltas(text: str) -> tuple[int, ...]:
 TRUTH_SIGMA_MAX = (1e4, np.pi)  # m, rad: beyond these the truth says nothing
 
 
-def _truth_sigma(text: str) -> tuple[float, float]:
+def truth_sigma(text: str) -> tuple[float, float]:
     """``POS_M[,ROT_RAD]``: the truth's own position and rotation std (rotation default 0)."""
     parts = text.split(",")
     if len(parts) > 2:
@@ -60,7 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-dt", type=argtypes.nonnegative_float, default=DEFAULT_MAX_DT_S, metavar="S",
                    help=f"largest time difference when pairing truth and run by time stamp (default "
                         f"{DEFAULT_MAX_DT_S:g} s, evo's t_max_diff)")
-    p.add_argument("--truth-sigma", type=_truth_sigma, default=(0.0, 0.0), metavar="POS_M[,ROT_RAD]",
+    p.add_argument("--truth-sigma", type=truth_sigma, default=(0.0, 0.0), metavar="POS_M[,ROT_RAD]",
                    help="the truth's own error (std per axis), added to the pose covariance before the NEES "
                         "(default 0)")
     p.add_argument("--plots", type=argtypes.path, default=None, metavar="DIR", help="where to write PNGs (default RESULTS_DIR)")
@@ -78,7 +78,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run)
 
 
-def _is_npz(path: Path) -> bool:
+def is_dataset_file(path: Path) -> bool:
     """A generated dataset (zip archive or ``.npz`` name) rather than a text trajectory."""
     return path.suffix.lower() == ".npz" or (path.is_file() and zipfile.is_zipfile(path))
 
@@ -97,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_plots and args.plots is not None:  # before the work, not after the table
         argtypes.check_can_create(args.plots, "--plots")
     result = load_result(results_path)
-    if _is_npz(args.truth):
+    if is_dataset_file(args.truth):
         return _run_generated(args, result, results_path)
     return _run_external(args, result, results_path)
 

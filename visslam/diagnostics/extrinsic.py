@@ -83,6 +83,38 @@ def kabsch_trimmed(a: NDArray[np.float64], b: NDArray[np.float64], keep: float =
     return rot.as_matrix()
 
 
+def vision_rotation_steps(dataset: Dataset, pairs: NDArray[np.int64], max_depth_m: float = 60.0,
+                          min_disparity_px: float = 1.0) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """IMU rotations ``imu_k R imu_k+1`` between frames k and k+1 from stereo points (trimmed
+    Kabsch of the points both frames triangulate, through the given extrinsic).
+
+    Parameters
+    ----------
+    pairs : (F,) frames k to try
+
+    Returns
+    -------
+    frames : (E,) the k with at least MIN_POINTS shared points, in the order of ``pairs``
+    R : (E, 3, 3) their rotations
+    """
+    cam, obs = dataset.camera, dataset.observations
+    R_ic = cam.imu_T_cam[:3, :3]
+    frames, steps = [], []
+    for k in pairs:
+        prev_lm, prev_z = obs.at_frame(k)
+        lm, z = obs.at_frame(k + 1)
+        common, ia, ib = np.intersect1d(prev_lm, lm, assume_unique=True, return_indices=True)
+        if common.size < MIN_POINTS:
+            continue
+        ta, tb = triangulate(cam, prev_z[ia], min_disparity_px), triangulate(cam, z[ib], min_disparity_px)
+        ok = ta.valid & tb.valid & (ta.m_cam[:, 2] < max_depth_m) & (tb.m_cam[:, 2] < max_depth_m)
+        if np.count_nonzero(ok) >= MIN_POINTS:
+            R_cam = kabsch_trimmed(ta.m_cam[ok], tb.m_cam[ok])  # cam_k R cam_k+1
+            steps.append(R_ic @ R_cam @ R_ic.T)  # imu_k R imu_k+1 through the given extrinsic
+            frames.append(k)
+    return np.asarray(frames, np.int64), np.asarray(steps, float).reshape(-1, 3, 3)
+
+
 def vision_yaw_rates(dataset: Dataset, max_depth_m: float = 60.0, min_disparity_px: float = 1.0,
                      max_pairs: int | None = None) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """Yaw rate (rad/s, about IMU z) of the camera between frames k and k+1, from stereo points.
@@ -94,29 +126,16 @@ def vision_yaw_rates(dataset: Dataset, max_depth_m: float = 60.0, min_disparity_
     frames : (F,) k of each estimated pair
     yaw_rate : (F,) z component of ``log(imu_k R imu_k+1) / tau_k`` using the given extrinsic
     """
-    cam, obs = dataset.camera, dataset.observations
-    R_ic = cam.imu_T_cam[:3, :3]
     tau = dataset.tau_s
-    frames, rates = [], []
     pairs = np.arange(dataset.n_frames - 1)
     if max_pairs is not None and pairs.size > max_pairs:
         # the pairs that turn most: selecting on the regressor (gyro) leaves the slope unbiased
         # and gives it the most leverage
         turn = np.abs(dataset.angular_velocity_imu[pairs, 2])
         pairs = np.sort(pairs[np.argsort(-turn, kind="stable")[:max_pairs]])
-    for k in pairs:
-        prev_lm, prev_z = obs.at_frame(k)
-        lm, z = obs.at_frame(k + 1)
-        common, ia, ib = np.intersect1d(prev_lm, lm, assume_unique=True, return_indices=True)
-        if common.size >= MIN_POINTS and tau[k] > 0:
-            ta, tb = triangulate(cam, prev_z[ia], min_disparity_px), triangulate(cam, z[ib], min_disparity_px)
-            ok = ta.valid & tb.valid & (ta.m_cam[:, 2] < max_depth_m) & (tb.m_cam[:, 2] < max_depth_m)
-            if np.count_nonzero(ok) >= MIN_POINTS:
-                R_cam = kabsch_trimmed(ta.m_cam[ok], tb.m_cam[ok])  # cam_k R cam_k+1
-                R_imu = R_ic @ R_cam @ R_ic.T  # imu_k R imu_k+1 through the given extrinsic
-                rates.append(Rotation.from_matrix(R_imu).as_rotvec()[2] / tau[k])
-                frames.append(k)
-    return np.asarray(frames, np.int64), np.asarray(rates, float)
+    frames, R_imu = vision_rotation_steps(dataset, pairs[tau[pairs] > 0], max_depth_m, min_disparity_px)
+    rates = Rotation.from_matrix(R_imu).as_rotvec()[:, 2] / tau[frames] if frames.size else np.zeros(0)
+    return frames, rates
 
 
 def diagnose(dataset: Dataset, min_pairs: int = 20, min_gyro_std: float = 0.01,

@@ -36,8 +36,7 @@ from numpy.typing import NDArray
 from scipy.special import stdtrit  # Student t quantiles without importing scipy.stats
 
 from visslam.core import so3
-from visslam.core.stereo import triangulate
-from visslam.diagnostics.extrinsic import MIN_POINTS, kabsch_trimmed
+from visslam.diagnostics.extrinsic import vision_rotation_steps
 from visslam.io.dataset import Dataset
 
 CONFIDENCE = 0.99  # of the slope's interval and of the shared pitch signal's test
@@ -102,19 +101,9 @@ def vision_steps(dataset: Dataset, max_depth_m: float = 60.0,
                  min_disparity_px: float = 1.0) -> NDArray[np.float64]:
     """(N - 1, 3, 3) IMU rotations ``imu_k R imu_k+1`` from stereo points of consecutive frames
     (trimmed Kabsch through the given extrinsic); NaN where too few points are shared."""
-    cam, obs = dataset.camera, dataset.observations
-    R_ic = cam.imu_T_cam[:3, :3]
     steps = np.full((max(dataset.n_frames - 1, 0), 3, 3), np.nan)
-    for k in range(dataset.n_frames - 1):
-        prev_lm, prev_z = obs.at_frame(k)
-        lm, z = obs.at_frame(k + 1)
-        common, ia, ib = np.intersect1d(prev_lm, lm, assume_unique=True, return_indices=True)
-        if common.size < MIN_POINTS:
-            continue
-        ta, tb = triangulate(cam, prev_z[ia], min_disparity_px), triangulate(cam, z[ib], min_disparity_px)
-        ok = ta.valid & tb.valid & (ta.m_cam[:, 2] < max_depth_m) & (tb.m_cam[:, 2] < max_depth_m)
-        if np.count_nonzero(ok) >= MIN_POINTS:
-            steps[k] = R_ic @ kabsch_trimmed(ta.m_cam[ok], tb.m_cam[ok]) @ R_ic.T  # cam_k R cam_k+1 in the IMU
+    frames, R = vision_rotation_steps(dataset, np.arange(dataset.n_frames - 1), max_depth_m, min_disparity_px)
+    steps[frames] = R
     return steps
 
 

@@ -198,7 +198,7 @@ class SlamFilter:
                 self._split(lm[upd][split])
                 self.counts.n_rejected[k] -= int(np.count_nonzero(split))
                 self.counts.n_split[k] = int(np.count_nonzero(split))
-            slot = self._slot[self._lid[lm]]
+                slot = self._slot[self._lid[lm]]  # the split columns are out of the state now
 
         ids = self._lid[lm]
         known = self._started[ids]
