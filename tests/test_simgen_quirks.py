@@ -86,3 +86,17 @@ def test_companion_without_quirks_no_truth_keys_and_no_alarm(plain, tmp_path):
     assert loaded.ground_truth.imu_T_cam is None and loaded.ground_truth.velocity_scale == 1.0
     assert translation.diagnose(loaded).verdict == "fine"
     assert scale.diagnose(loaded).verdict == "fine"
+
+
+@pytest.mark.parametrize("key, value, says", [("gt_imu_T_cam", 2 * np.eye(4), "rigid"),
+                                              ("gt_velocity_scale", np.array(-1.0), "> 0")])
+def test_bad_quirk_truth_is_refused_naming_the_key(plain, tmp_path, key, value, says):
+    from visslam.errors import DatasetError
+
+    path = save_dataset(plain, tmp_path / "p.npz")
+    with np.load(path, allow_pickle=False) as z:
+        members = {k: z[k] for k in z.files}
+    members[key] = value
+    np.savez(path, **members)
+    with pytest.raises(DatasetError, match=f"{key}.*{says}"):
+        load_dataset(path)
