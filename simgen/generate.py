@@ -1,7 +1,8 @@
 """Scenario + seed -> :class:`visslam.io.dataset.Dataset` with ground truth.
 
-Randomness comes from ``np.random.SeedSequence(seed).spawn(7)``: one independent
-Generator per concern (see :data:`STREAMS`). With ``map_seed`` the map and trajectory
+Randomness comes from ``np.random.SeedSequence(seed).spawn(len(STREAMS))``: one independent
+Generator per concern (see :data:`STREAMS`; a new concern is appended at the end, so the
+children of the older ones, and the files made without the new one, stay the same). With ``map_seed`` the map and trajectory
 streams come from ``map_seed`` instead, so the world stays fixed while every noise and
 track stream follows ``seed`` (Monte Carlo over noise only).
 """
@@ -14,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from simgen import limits, noise, trajectory
+from simgen.track_errors import track_errors
 from simgen.scenario import CameraConfig, Scenario
 from simgen.tracks import TrackFormer
 from simgen.twists import true_twists
@@ -23,8 +25,11 @@ from visslam.core import level, se3
 from visslam.core.stereo import StereoCamera
 from visslam.io.dataset import Dataset, GroundTruth, NoiseParams, Observations, frozen_array
 
-# Order matters: it fixes which child of the SeedSequence feeds which concern.
-STREAMS = ("map", "trajectory", "motion", "pixel", "tracks", "outliers", "bias")
+# Order matters: it fixes which child of the SeedSequence feeds which concern. Children 7 and 8
+# belong to ``simgen render`` (per-frame image noise ``spawn_key=(7, k)``, texture seed ``(8,)``;
+# see simgen.render.sequence): generate draws nothing from them, and new concerns go after them.
+STREAMS = ("map", "trajectory", "motion", "pixel", "tracks", "outliers", "bias", "render_noise", "render_texture",
+           "track_errors")
 WORLD_STREAMS = ("map", "trajectory")
 
 
@@ -194,6 +199,10 @@ def generate(
     frame, column, z_true = frame[order], column[order], z_true[order]
     sigma_px = np.array(cam_cfg.noise_sigma_px)
     z = noise.pixel_noise(z_true, sigma_px, rng["pixel"])
+    jumped = None
+    if scenario.track_errors.active:  # off: nothing drawn, the file is what it was
+        e_track, jumped = track_errors(scenario.track_errors, frame, column, rng["track_errors"])
+        z = z + e_track
     z, is_outlier = noise.outliers(z, cam_cfg, rng["outliers"])
     report(0.85)
 
@@ -218,6 +227,8 @@ def generate(
         velocity_frame=scenario.imu.velocity_frame,
         imu_T_cam=None if true_extrinsic else frozen_array(camera.imu_T_cam),
         velocity_scale=s,
+        z_px=None if jumped is None else frozen_array(z_true),
+        jumped=None if jumped is None else frozen_array(jumped, np.bool_),
     )
     params = NoiseParams(
         sigma_linear_velocity=frozen_array(scenario.imu.noise_sigma_v),

@@ -495,6 +495,102 @@ class TracksConfig:
 
 
 @dataclass(frozen=True)
+class TrackErrorsConfig:
+    """Tracker-like errors along each track (column), on top of ``[camera] noise_sigma_px``
+    (see :mod:`simgen.track_errors`). All off by default; on when any of ``white_sigma_px``,
+    ``drift_step_px`` or ``jump_rate_per_frame`` is non-zero. Age ``a`` = frames since the
+    track's first observation (0 at it). Error of channel c at age a: ``white + drift + jumps``."""
+
+    white_sigma_px: tuple = spec(
+        (0.0, 0.0, 0.0, 0.0),
+        "vec",
+        "scale of the white part on uL, vL, uR, vR, drawn per observation (Gaussian sigma, or the "
+        "Student-t scale when `white_dof` > 0); a fitted set replaces `[camera] noise_sigma_px` (set that to 0)",
+        unit="px",
+        n=4,
+        lo=0.0,
+        hi=1e3,
+    )
+    white_dof: float = spec(
+        0.0,
+        "float",
+        "degrees of freedom of the white part's Student-t (heavy tails; one chi-square draw per "
+        "observation shared by its four channels); 0 = Gaussian, else at least 1",
+        lo=0.0,
+        hi=1e4,
+    )
+    drift_step_px: tuple = spec(
+        (0.0, 0.0, 0.0, 0.0),
+        "vec",
+        "std of the drift's Gaussian step per frame on uL, vL, uR, vR: `d(0) = 0`, "
+        "`d(a) = drift_ar d(a-1) + step`, so the error grows with the age of the track as LK drift does",
+        unit="px/frame",
+        n=4,
+        lo=0.0,
+        hi=1e2,
+    )
+    drift_ar: float = spec(
+        1.0,
+        "float",
+        "AR(1) coefficient of the drift (1 = random walk; below 1 it levels off at "
+        "`drift_step_px / sqrt(1 - drift_ar^2)`)",
+        lo=0.0,
+        hi=1.0,
+    )
+    lr_correlation: tuple = spec(
+        (0.0, 0.0),
+        "vec",
+        "correlation of the right image's error with the left's, `[u, v]`, for the white part and the "
+        "drift steps (`uR`'s draw = rho_u `uL`'s + sqrt(1 - rho_u^2) own); 1 = vR a copy of vL",
+        n=2,
+        lo=0.0,
+        hi=1.0,
+    )
+    jump_rate_per_frame: float = spec(
+        0.0,
+        "float",
+        "hazard of a jump at age 1: the probability that the feature slides onto another point between "
+        "two frames; a jump is a step offset kept for the rest of the track",
+        unit="1/frame",
+        lo=0.0,
+        hi=1.0,
+    )
+    jump_rate_growth: float = spec(
+        0.0,
+        "float",
+        "growth of the jump hazard with age: `h(a) = jump_rate_per_frame * a^jump_rate_growth` "
+        "(capped at 1; 0 = the same at every age)",
+        lo=0.0,
+        hi=4.0,
+    )
+    jump_min_px: float = spec(
+        3.0, "float", "smallest jump in the left image (length of the `uL, vL` step)", unit="px", lo=0.0, hi=1e4
+    )
+    jump_scale_px: float = spec(
+        5.0,
+        "float",
+        "mean of the jump length beyond `jump_min_px` (exponential); the direction is uniform",
+        unit="px",
+        lo=0.0,
+        hi=1e4,
+    )
+    jump_disparity_sigma_px: float = spec(
+        0.0,
+        "float",
+        "std of the disparity change at a jump (the other point's depth differs): uR steps by "
+        "uL's step minus it, vR by vL's",
+        unit="px",
+        lo=0.0,
+        hi=1e3,
+    )
+
+    @property
+    def active(self) -> bool:
+        """Whether the model adds anything (off: no stream drawn, no truth key written)."""
+        return bool(any(self.white_sigma_px) or any(self.drift_step_px) or self.jump_rate_per_frame > 0)
+
+
+@dataclass(frozen=True)
 class OutputConfig:
     """File layout of ``simgen generate`` (overridden by ``--format``)."""
 
@@ -525,6 +621,7 @@ SECTIONS: dict[str, type] = {
     "camera": CameraConfig,
     "imu": ImuConfig,
     "tracks": TracksConfig,
+    "track_errors": TrackErrorsConfig,
     "output": OutputConfig,
 }
 
@@ -536,7 +633,7 @@ class Scenario:
     Attributes
     ----------
     seed : default seed (``generate(seed=None)`` uses it)
-    trajectory, landmarks, camera, imu, tracks, output : the sections
+    trajectory, landmarks, camera, imu, tracks, track_errors, output : the sections
     source : file name (or label) it came from, used in error messages
     text : the TOML text, stored in generated files
     base_dir : folder that relative ``mesh_file`` paths are resolved against
@@ -548,6 +645,7 @@ class Scenario:
     camera: CameraConfig = field(default_factory=CameraConfig)
     imu: ImuConfig = field(default_factory=ImuConfig)
     tracks: TracksConfig = field(default_factory=TracksConfig)
+    track_errors: TrackErrorsConfig = field(default_factory=TrackErrorsConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
     source: str = "<scenario>"
     text: str = ""
@@ -653,6 +751,8 @@ def _check_cross_fields(s: Scenario, for_file: bool = True) -> None:
             "landmarks.far_max_range_m",
             f"must be > camera.min_depth_m = {c.min_depth_m}, got {lm.far_max_range_m}",
         )
+    if 0.0 < s.track_errors.white_dof < 1.0:
+        raise ScenarioError(src, "track_errors.white_dof", f"must be 0 (Gaussian) or at least 1, got {s.track_errors.white_dof}")
     if c.max_range_m <= c.min_depth_m:
         raise ScenarioError(
             src, "camera.max_range_m", f"must be > min_depth_m = {c.min_depth_m}, got {c.max_range_m}"

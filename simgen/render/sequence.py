@@ -30,8 +30,8 @@ from simgen.scenario import Scenario
 from simgen.world import build_world
 from visslam.core.stereo import StereoCamera
 
-NOISE_STREAM = len(STREAMS)  # child 7: per-frame image noise
-TEXTURE_STREAM = len(STREAMS) + 1  # child 8: default texture seed
+NOISE_STREAM = STREAMS.index("render_noise")  # child 7: per-frame image noise
+TEXTURE_STREAM = STREAMS.index("render_texture")  # child 8: default texture seed
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,9 @@ For every observation ``z = [uL, vL, uR, vR]`` of column ``j`` at frame ``k`` th
 ``z - M pi(cam_T_imu inv(world_T_imu[k]) m_j)`` with the true pose and the true landmark. For a
 generated file that is the simulated pixel noise (and its outliers); for a file made by
 ``visslam track`` on rendered images, whose true landmarks come from the depth maps at each
-track's first detection, it is what the front end gets wrong.
+track's first detection, it is what the front end gets wrong. A file that stores its noise-free
+pixels (``gt_features`` / ``gt_obs_features``, written with simgen's ``[track_errors]``) is
+judged against those directly: ``z - z_true``.
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ class PixelErrors:
     error_px : (P, 4) observed minus true pixel, rows of the dataset's observations
     age : (P,) frames since the column's first observation (0 at the first)
     in_front : (P,) the true landmark is in front of the camera (elsewhere the error is NaN)
-    extrinsic : "as stored" or "flipped" (the mirrored course extrinsic, see FORMAT.md)
+    extrinsic : "as stored" or "flipped" (the mirrored course extrinsic, see FORMAT.md), or
+        "stored pixels" when the file's noise-free pixels were used
     """
 
     error_px: NDArray[np.float64]
@@ -97,6 +100,10 @@ def pixel_errors(dataset: Dataset) -> PixelErrors | None:
     if gt is None:
         return None
     obs = dataset.observations
+    age = observation_ages(obs.frame, obs.landmark, obs.n_landmarks)
+    if gt.z_px is not None:  # every error known exactly, whatever the stored extrinsic
+        return PixelErrors(error_px=obs.z_px - gt.z_px, age=age, in_front=np.ones(len(obs), dtype=bool),
+                           extrinsic="stored pixels")
     flip = np.diag([1.0, -1.0, -1.0, 1.0])
     best: PixelErrors | None = None
     for name, imu_T_cam in (("as stored", dataset.camera.imu_T_cam), ("flipped", flip @ dataset.camera.imu_T_cam)):
@@ -106,8 +113,7 @@ def pixel_errors(dataset: Dataset) -> PixelErrors | None:
         z_true = np.full((len(obs), 4), np.nan)
         z_true[in_front] = stereo.observe(camera, gt.world_T_imu[obs.frame[in_front]],
                                           gt.m_world[obs.landmark[in_front]])
-        e = PixelErrors(error_px=obs.z_px - z_true, age=observation_ages(obs.frame, obs.landmark, obs.n_landmarks),
-                        in_front=in_front, extrinsic=name)
+        e = PixelErrors(error_px=obs.z_px - z_true, age=age, in_front=in_front, extrinsic=name)
         if best is None or _median_abs(e) < _median_abs(best):
             best = e
     return best

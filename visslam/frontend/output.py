@@ -48,7 +48,8 @@ def slice_frames(dataset: Dataset, frames: range) -> Dataset:
         gt = replace(gt, world_T_imu=cut(gt.world_T_imu), linear_velocity_imu=cut(gt.linear_velocity_imu),
                      angular_velocity_imu=cut(gt.angular_velocity_imu), bias_linear_velocity=cut(gt.bias_linear_velocity),
                      bias_angular_velocity=cut(gt.bias_angular_velocity),
-                     m_world=frozen_array(np.zeros((0, 3))), outlier=frozen_array(np.zeros(0, bool), np.bool_))
+                     m_world=frozen_array(np.zeros((0, 3))), outlier=frozen_array(np.zeros(0, bool), np.bool_),
+                     z_px=None, jumped=None)  # per-observation truth belongs to the old columns
     n = len(frames)
     empty = Observations.from_arrays(np.zeros(0), np.zeros(0), np.zeros((0, 4)), n, 0)
     return replace(dataset, timestamps_s=frozen_array(dataset.timestamps_s[s]),

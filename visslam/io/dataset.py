@@ -131,6 +131,10 @@ class GroundTruth:
     imu_T_cam : (4, 4) or None, the true extrinsic when the file stores another (a quirk of the
         stored calibration); None when the stored one is true
     velocity_scale : the factor ``s`` of the written linear velocities, ``s v + bias + noise``
+    z_px : (P, 4) or None, the noise-free pixels ``[uL, vL, uR, vR]`` of the observations (written
+        with ``simgen``'s ``[track_errors]``), so each observation's error is ``z - z_px``
+    jumped : (P,) bool or None, the observation carries a track jump (its feature slid onto another
+        point at or before it, ``[track_errors]``); independent of ``outlier``
     """
 
     world_T_imu: NDArray[np.float64]
@@ -143,6 +147,8 @@ class GroundTruth:
     velocity_frame: str = "body"
     imu_T_cam: NDArray[np.float64] | None = None
     velocity_scale: float = 1.0
+    z_px: NDArray[np.float64] | None = None
+    jumped: NDArray[np.bool_] | None = None
 
 
 @dataclass(frozen=True)

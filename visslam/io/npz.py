@@ -20,6 +20,9 @@ key                             shape      meaning
 ``obs_z``                       (4, P)     float64 ``uL, vL, uR, vR`` pixels
 ``n_columns``                   ()         int64, M (columns may be unobserved)
 ``gt_obs_outlier``              (P,)       bool, ground truth: a mismatch (not ``gt_outlier``)
+``gt_obs_features``             (4, P)     optional, the noise-free ``uL, vL, uR, vR`` (not
+                                           ``gt_features``), like ``obs_z``
+``gt_obs_jumped``               (P,)       optional, bool: a track jump (not ``gt_jumped``)
 ==============================  =========  ===========================================
 
 Extra keys of generated files (all loadable with ``allow_pickle=False``):
@@ -35,6 +38,13 @@ key                             shape      meaning
                                            (``[imu] velocity_frame``); absent = "body"
 ``gt_angular_velocity``         (3, N)     true body angular velocity (rad/s)
 ``gt_outlier``                  (M, N)     bool, observation replaced by a mismatch (dense)
+``gt_features``                 (4, M, N)  optional (dense), the noise-free pixels of the observed
+                                           entries, -1 elsewhere (``[track_errors]``: the error of an
+                                           observation is ``features - gt_features``)
+``gt_jumped``                   (M, N)     optional (dense), bool: the observation carries a track
+                                           jump (its feature slid onto another point at or before
+                                           this frame, ``[track_errors]``); a jumped observation is
+                                           not an outlier in ``gt_outlier``'s sense (a random tuple)
 ``gt_bias_linear_velocity``     (3, N)     optional, bias added to linear_velocity
 ``gt_bias_angular_velocity``    (3, N)     optional, bias added to angular_velocity
 ``gt_imu_T_cam``                (4, 4)     optional, the true extrinsic when the file stores another
@@ -194,33 +204,51 @@ class _Reader:
         the observed entries of ``gt_outlier`` (M, N), streamed in row blocks."""
         if "gt_obs_outlier" in self.keys:
             return self.array("gt_obs_outlier", (len(obs),), "b")
-        key, (M, N) = "gt_outlier", (obs.n_landmarks, obs.n_frames)
+        return self.at_observations("gt_outlier", obs, 1, np.dtype(np.bool_))[:, 0]
+
+    def at_observations(self, key: str, obs: Observations, channels: int, dtype: np.dtype) -> NDArray:
+        """(P, C) entries of the dense ``key`` ((M, N) when C = 1, else (C, M, N)) at the observed
+        ``(landmark, frame)`` pairs of ``obs``, streamed in row blocks (never held whole)."""
+        M, N = obs.n_landmarks, obs.n_frames
+        want = (M, N) if channels == 1 else (channels, M, N)
         with self._open(key) as fh:
-            shape, fortran, dtype = self.header(fh, key)
-            self.check_shape(key, shape, (M, N))
-            if dtype != np.bool_:
-                raise self.error(key, f"dtype {dtype}, expected bool")
+            shape, fortran, got = self.header(fh, key)
+            self.check_shape(key, shape, want)
+            if got != dtype:
+                raise self.error(key, f"dtype {got}, expected {dtype}")
             self.check_size(key, shape, dtype)
             if fortran:  # rare: read it whole
-                return self.array(key, (M, N), "b")[obs.landmark, obs.frame]
-            order = np.argsort(obs.landmark, kind="stable")
-            lm, fr = obs.landmark[order], obs.frame[order]
-            out = np.zeros(len(obs), dtype=np.bool_)
-            rows = max(1, _BLOCK_BYTES // max(1, N))
-            try:
+                a = self.array(key, want, dtype.kind).reshape(channels, M, N)
+                out = a[:, obs.landmark, obs.frame].T
+            else:
+                out = self._stream_at(fh, key, obs, channels, dtype)
+        if dtype.kind == "f" and not np.all(np.isfinite(out)):
+            raise self.error(key, "has non-finite values (NaN or Inf) at observed entries")
+        return out
+
+    def _stream_at(self, fh: IO[bytes], key: str, obs: Observations, channels: int, dtype: np.dtype) -> NDArray:
+        M, N = obs.n_landmarks, obs.n_frames
+        order = np.argsort(obs.landmark, kind="stable")
+        lm, fr = obs.landmark[order], obs.frame[order]
+        out = np.zeros((len(obs), channels), dtype=dtype)
+        item = dtype.itemsize
+        rows = max(1, _BLOCK_BYTES // max(1, N * item))
+        try:
+            for c in range(channels):
                 for j0 in range(0, M, rows):
                     n = min(rows, M - j0)
-                    buf = fh.read(n * N)
-                    if len(buf) != n * N:
+                    buf = fh.read(n * N * item)
+                    if len(buf) != n * N * item:
                         raise self.error(key, "truncated data")
-                    block = np.frombuffer(buf, dtype=np.uint8).reshape(n, N)
+                    block = np.frombuffer(buf, dtype=np.uint8 if dtype == np.bool_ else dtype).reshape(n, N)
                     s, e = np.searchsorted(lm, [j0, j0 + n])
-                    out[order[s:e]] = block[lm[s:e] - j0, fr[s:e]] != 0
-            except DatasetError:
-                raise
-            except _READ_ERRORS as exc:
-                raise self.error(key, f"cannot be read ({type(exc).__name__}: {exc})") from None
-            return out
+                    v = block[lm[s:e] - j0, fr[s:e]]
+                    out[order[s:e], c] = v != 0 if dtype == np.bool_ else v
+        except DatasetError:
+            raise
+        except _READ_ERRORS as exc:
+            raise self.error(key, f"cannot be read ({type(exc).__name__}: {exc})") from None
+        return out
 
     def features(self, n_frames: int) -> Observations:
         """Stream ``features`` (4, M, N) into sparse observations."""
@@ -400,7 +428,27 @@ def _load_ground_truth(r: _Reader, obs: Observations) -> GroundTruth | None:
         velocity_frame=_velocity_frame(r),
         imu_T_cam=_true_extrinsic(r),
         velocity_scale=_velocity_scale(r),
+        z_px=_true_pixels(r, obs),
+        jumped=_jump_flags(r, obs),
     )
+
+
+def _true_pixels(r: _Reader, obs: Observations) -> NDArray | None:
+    """(P, 4) noise-free pixels of the observations: ``gt_obs_features`` (4, P) or the observed
+    entries of ``gt_features`` (4, M, N); None when the file has neither."""
+    if "gt_obs_features" in r.keys:
+        return frozen_array(r.array("gt_obs_features", (4, len(obs))).T)
+    if "gt_features" in r.keys:
+        return frozen_array(r.at_observations("gt_features", obs, 4, np.dtype(np.float64)))
+    return None
+
+
+def _jump_flags(r: _Reader, obs: Observations) -> NDArray | None:
+    if "gt_obs_jumped" in r.keys:
+        return frozen_array(r.array("gt_obs_jumped", (len(obs),), "b"), np.bool_)
+    if "gt_jumped" in r.keys:
+        return frozen_array(r.at_observations("gt_jumped", obs, 1, np.dtype(np.bool_))[:, 0], np.bool_)
+    return None
 
 
 def _true_extrinsic(r: _Reader) -> NDArray | None:
@@ -490,6 +538,16 @@ def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: Dataset
             members["gt_outlier"] = lambda fh: _write_dense(fh, obs, gt.outlier[:, None], False, np.bool_)
         else:
             members["gt_obs_outlier"] = gt.outlier
+        if gt.z_px is not None:  # absent: no [track_errors] (files without it keep their bytes)
+            if dense:
+                members["gt_features"] = lambda fh: _write_dense(fh, obs, gt.z_px, -1.0, np.float64)
+            else:
+                members["gt_obs_features"] = gt.z_px.T
+        if gt.jumped is not None:
+            if dense:
+                members["gt_jumped"] = lambda fh: _write_dense(fh, obs, gt.jumped[:, None], False, np.bool_)
+            else:
+                members["gt_obs_jumped"] = gt.jumped
         if gt.bias_linear_velocity is not None:
             members["gt_bias_linear_velocity"] = gt.bias_linear_velocity.T
         if gt.bias_angular_velocity is not None:
