@@ -529,6 +529,15 @@ class TrackErrorsConfig:
         lo=0.0,
         hi=1e2,
     )
+    drift_dof: float = spec(
+        0.0,
+        "float",
+        "degrees of freedom of the drift steps' Student-t (a tracker that now and then slips by more "
+        "than its usual step; one chi-square draw per observation shared by its four channels); "
+        "0 = Gaussian, else at least 1",
+        lo=0.0,
+        hi=1e4,
+    )
     drift_ar: float = spec(
         1.0,
         "float",
@@ -751,8 +760,10 @@ def _check_cross_fields(s: Scenario, for_file: bool = True) -> None:
             "landmarks.far_max_range_m",
             f"must be > camera.min_depth_m = {c.min_depth_m}, got {lm.far_max_range_m}",
         )
-    if 0.0 < s.track_errors.white_dof < 1.0:
-        raise ScenarioError(src, "track_errors.white_dof", f"must be 0 (Gaussian) or at least 1, got {s.track_errors.white_dof}")
+    for name in ("white_dof", "drift_dof"):
+        dof = getattr(s.track_errors, name)
+        if 0.0 < dof < 1.0:
+            raise ScenarioError(src, f"track_errors.{name}", f"must be 0 (Gaussian) or at least 1, got {dof}")
     if c.max_range_m <= c.min_depth_m:
         raise ScenarioError(
             src, "camera.max_range_m", f"must be > min_depth_m = {c.min_depth_m}, got {c.max_range_m}"

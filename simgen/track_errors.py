@@ -7,7 +7,8 @@ channel ``c`` of ``[uL, vL, uR, vR]``:
 
 - white: ``w = white_sigma_px[c] * Z_c / sqrt(V / nu)``, ``Z`` standard normal, ``V ~ chi2(nu)``
   one per observation (a multivariate Student-t; ``nu = 0``: ``V / nu = 1``, Gaussian);
-- drift: ``d(0) = 0``, ``d(a) = phi d(a - 1) + drift_step_px[c] * E_c(a)``, ``E`` standard normal;
+- drift: ``d(0) = 0``, ``d(a) = phi d(a - 1) + drift_step_px[c] * E_c(a)``, ``E`` standard normal
+  (or Student-t with ``drift_dof``, made like the white part's);
 - left/right: the right channels' standard draws are ``rho Z_left + sqrt(1 - rho^2) Z_own``
   (``rho = lr_correlation`` of u and v), for ``Z`` and ``E`` alike;
 - jumps: at age ``a >= 1`` with probability ``h(a) = min(1, rate * a^growth)`` the left pixel
@@ -108,6 +109,8 @@ def track_errors(
     length = cfg.jump_min_px + rng.exponential(1.0, P) * cfg.jump_scale_px
     angle = rng.uniform(0.0, 2.0 * np.pi, P)
     d_disp = rng.standard_normal(P) * cfg.jump_disparity_sigma_px
+    if cfg.drift_dof > 0:  # drawn last: a file without it keeps every other draw
+        e /= np.sqrt(rng.chisquare(cfg.drift_dof, P) / cfg.drift_dof)[:, None]
 
     white = z * np.asarray(cfg.white_sigma_px)
     if v is not None:

@@ -25,10 +25,10 @@ import argparse
 from dataclasses import replace
 
 import numpy as np
-from scipy.optimize import least_squares
 
+from simgen.fit_tracks import fit_points
 from visslam.core import se3
-from visslam.core.stereo import observe, triangulate
+from visslam.core.stereo import observe
 from visslam.eval.metrics import ate
 from visslam.filter.config import FilterConfig
 from visslam.filter.run import resolve_extrinsic, run_filter
@@ -55,30 +55,6 @@ def truncate(dataset: Dataset, n: int, observations: Observations | None = None)
         observations = Observations.from_arrays(o.frame[keep], o.landmark[keep], o.z_px[keep], n, o.n_landmarks)
     return replace(dataset, timestamps_s=dataset.timestamps_s[:n], linear_velocity_imu=dataset.linear_velocity_imu[:n],
                    angular_velocity_imu=dataset.angular_velocity_imu[:n], observations=observations, ground_truth=None)
-
-
-def fit_points(dataset: Dataset, world_T_imu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """One world point per column (>= 4 observations) with the truth poses: (M, 3) points (NaN
-    where not fitted) and (P, 4) residuals ``projection - observation`` of the observations."""
-    cam, o = dataset.camera, dataset.observations
-    world_T_cam = world_T_imu @ cam.imu_T_cam
-    tri = triangulate(cam, o.z_px, 2.0)
-    m = np.full((o.n_landmarks, 3), np.nan)
-    res = np.full((len(o), 4), np.nan)
-    order = np.argsort(o.landmark, kind="stable")
-    bounds = np.searchsorted(o.landmark[order], np.arange(o.n_landmarks + 1))
-    for j in range(o.n_landmarks):
-        rows = order[bounds[j]:bounds[j + 1]]
-        ok = tri.valid[rows]
-        if rows.size < 4 or ok.sum() < 2:
-            continue
-        Tc, Ti = world_T_cam[o.frame[rows]], world_T_imu[o.frame[rows]]
-        guess = np.median(np.einsum("pij,pj->pi", Tc[ok, :3, :3], tri.m_cam[rows][ok]) + Tc[ok, :3, 3], axis=0)
-        sol = least_squares(lambda x: (observe(cam, Ti, np.broadcast_to(x, (rows.size, 3))) - o.z_px[rows]).ravel(),
-                            guess, loss="soft_l1", f_scale=1.0, max_nfev=50)
-        m[j] = sol.x
-        res[rows] = observe(cam, Ti, np.broadcast_to(sol.x, (rows.size, 3))) - o.z_px[rows]
-    return m, res
 
 
 def slam_ate(dataset: Dataset, truth: np.ndarray, config: FilterConfig) -> float:
