@@ -146,6 +146,61 @@ def _bench_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def load_truth(args: argparse.Namespace, dataset):
+    """The truth of ``--truth`` paired with ``dataset``'s frames as ``visslam eval --truth`` pairs
+    it (TUM by time stamp, KITTI by ``--truth-times`` or frame index), or None without ``--truth``."""
+    from visslam.cli.eval import is_dataset_file
+    from visslam.eval.external_truth import pair_truth
+    from visslam.io.trajectory_files import read_pose_file, read_times_file
+
+    if args.truth is None:
+        for flag, value in (("--truth-times", args.truth_times), ("--truth-frame", args.truth_frame)):
+            if value is not None:
+                raise ConfigError(f"{flag} {value}: needs --truth FILE")
+        return None
+    if is_dataset_file(args.truth):
+        raise ConfigError(f"--truth {args.truth}: a dataset file; expected truth poses (TUM or KITTI poses)")
+    pose_file = read_pose_file(args.truth)
+    times = read_times_file(args.truth_times) if args.truth_times is not None else None
+    return pair_truth(pose_file, dataset.timestamps_s, body=args.truth_frame or "imu", max_dt_s=args.max_dt,
+                      times_s=times, times_name=f"--truth-times {args.truth_times}")
+
+
+def _twin(args: argparse.Namespace) -> int:
+    from simgen.twin import build_twin
+    from visslam.io.atomic import atomic_write
+    from visslam.io.npz import load_dataset
+
+    _check_output(args.output)
+    dataset = load_dataset(args.file)
+    truth = load_truth(args, dataset)
+    twin = build_twin(dataset, truth, seed=args.seed, iterations=args.iterations, source=Path(args.file).name)
+    data = twin.text.encode("utf-8")
+    path = atomic_write(args.output, lambda fh: fh.write(data))
+    for line in twin.notes:
+        print(line)
+    last = twin.fit[-1]
+    print("fit (twin at seed {}): ".format(args.seed) + ", ".join(f"{k} {v:.3g}" for k, v in last.items()))
+    print(f"wrote {path}")
+    return 0
+
+
+def add_truth_options(p: argparse.ArgumentParser) -> None:
+    """``--truth``, ``--truth-frame``, ``--truth-times``, ``--max-dt`` as ``visslam eval`` has them."""
+    from visslam.cli.eval import TRUTH_FRAMES
+    from visslam.eval.association import DEFAULT_MAX_DT_S
+
+    p.add_argument("--truth", type=argtypes.path, default=None, metavar="FILE",
+                   help="truth poses: a TUM file (t x y z qx qy qz qw) or KITTI odometry poses (12 numbers per line)")
+    p.add_argument("--truth-frame", choices=TRUTH_FRAMES, default=None,
+                   help="what the truth poses are of: imu (default) or cam, the left camera (KITTI's are cam0's), "
+                        "carried to the IMU by the file's extrinsic after the doctor's fixes")
+    p.add_argument("--truth-times", type=argtypes.path, default=None, metavar="TIMES.txt",
+                   help="time stamps of KITTI poses (times.txt); without it truth line k = frame k")
+    p.add_argument("--max-dt", type=argtypes.nonnegative_float, default=DEFAULT_MAX_DT_S, metavar="S",
+                   help=f"largest time difference when pairing by time stamp (default {DEFAULT_MAX_DT_S:g} s)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``simgen`` parser with its ``generate``, ``preview`` and ``bench`` commands."""
     from importlib.metadata import PackageNotFoundError, version
@@ -178,6 +233,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     g.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     g.set_defaults(handler=_generate)
+    tw = sub.add_parser("twin", help="write a scenario whose generated file resembles a given (real) file")
+    tw.add_argument("file", help="course npz file (format A or B)")
+    add_truth_options(tw)
+    tw.add_argument("-o", "--output", "--out", required=True, help="output scenario .toml (written atomically)")
+    tw.add_argument("--seed", type=seed_type, default=0, help="the twin's seed, which the count fit generates with "
+                                                              "(default 0)")
+    tw.add_argument("--iterations", type=positive_int, default=6,
+                    help="rounds of the count fit (one generation each; default 6)")
+    tw.set_defaults(handler=_twin)
     v = sub.add_parser("preview", help="draw a top view (trajectory, landmarks, buildings, observations)")
     v.add_argument("scenario", help="scenario TOML file")
     v.add_argument("-o", "--output", "--out", required=True, help="output image (.png)")

@@ -50,6 +50,9 @@ def path_length_bound(scenario: Scenario) -> float:
         speed = math.hypot(t.speed_mps, t.climb_rate_mps)
     duration = (t.n_frames - 1 + 0.6) / t.rate_hz  # + the largest jitter at both ends
     driven = max(speed * duration, 1.0)
+    if t.kind == "poses" and len(t.poses) >= 2:  # the table's path (a spline between rows is about as long)
+        xyz = [row[1:4] for row in t.poses]
+        driven = max(1.0, 1.1 * sum(math.dist(a, b) for a, b in zip(xyz[:-1], xyz[1:])))
     from simgen.trajectory import lap_length_m  # trajectory imports the scenario module
 
     lap = lap_length_m(t)

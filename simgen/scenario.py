@@ -32,8 +32,9 @@ class TrajectoryConfig:
         "loop",
         "str",
         "motion: `drive` (car from a speed/yaw-rate profile), `waypoints` "
-        "(smooth spline through points), `loop` (rounded city block), `figure8`, `helix` (3-D drone)",
-        choices=("drive", "waypoints", "loop", "figure8", "helix"),
+        "(smooth spline through points), `loop` (rounded city block), `figure8`, `helix` (3-D drone), "
+        "`poses` (a table of poses with time stamps, e.g. a real drive's, as `simgen twin` writes)",
+        choices=("drive", "waypoints", "loop", "figure8", "helix", "poses"),
     )
     n_frames: int = spec(
         400,
@@ -107,6 +108,19 @@ class TrajectoryConfig:
         min_rows=2,
     )
     closed: bool = spec(False, "bool", "waypoints: the spline closes back to the first point (periodic)")
+    poses: tuple = spec(
+        (),
+        "table",
+        "poses: rows `[t_s, x, y, z, roll, pitch, yaw]`, the IMU pose (`R = Rz(yaw) Ry(pitch) Rx(roll)`) at "
+        "time `start_time_s + t_s` (t_s strictly increasing); with `n_frames` equal to the number of rows "
+        "frame k is row k (its time stamp and pose exactly, no jitter), otherwise frames at `rate_hz` from "
+        "the first row, poses between rows from a cubic spline of the position and the unwrapped angles",
+        unit="s, m, rad",
+        n=7,
+        lo=-1e9,
+        hi=1e9,
+        min_rows=2,
+    )
     block_length_m: float = spec(60.0, "float", "loop: block length along x", unit="m", lo=1.0, hi=1e5)
     block_width_m: float = spec(40.0, "float", "loop: block width along y", unit="m", lo=1.0, hi=1e5)
     corner_radius_m: float = spec(
@@ -619,6 +633,8 @@ def _check_cross_fields(s: Scenario, for_file: bool = True) -> None:
         )
     if t.kind == "waypoints" and any(a == b for a, b in itertools.pairwise(t.waypoints_m)):
         raise ScenarioError(src, "trajectory.waypoints_m", "consecutive points must differ")
+    if t.kind == "poses":
+        _check_pose_table(t, src)
     if t.kind == "drive" and t.profile:
         times = [row[0] for row in t.profile]
         if any(b <= a for a, b in itertools.pairwise(times)):
@@ -637,6 +653,8 @@ def _check_cross_fields(s: Scenario, for_file: bool = True) -> None:
         raise ScenarioError(
             src, "trajectory.speed_mps", f"kind '{t.kind}' needs a speed in (0, 100] m/s, got 0"
         )
+    if t.hill_amplitude_m > 0 and t.kind == "poses":
+        raise ScenarioError(src, "trajectory.hill_amplitude_m", "kind 'poses' carries its own heights; set it to 0")
     if t.hill_amplitude_m > 0 and t.kind == "helix":
         raise ScenarioError(src, "trajectory.hill_amplitude_m", "applies to ground vehicles (drive, waypoints, "
                             "loop, figure8), not to kind 'helix'; set it to 0")
@@ -660,6 +678,23 @@ def _check_cross_fields(s: Scenario, for_file: bool = True) -> None:
     if lm.mesh_file and s.mesh_path() is not None and not s.mesh_path().is_file():
         raise ScenarioError(src, "landmarks.mesh_file", f"no such mesh file: {s.mesh_path()}")
     limits.check_scenario(s, for_file=for_file)
+
+
+def _check_pose_table(t: TrajectoryConfig, src: str) -> None:
+    """kind 'poses': at least 2 rows, increasing times, frames within the table's span."""
+    if len(t.poses) < 2:
+        raise ScenarioError(src, "trajectory.poses", f"kind 'poses' needs at least 2 rows, got {len(t.poses)}")
+    times = [row[0] for row in t.poses]
+    if any(b <= a for a, b in itertools.pairwise(times)):
+        raise ScenarioError(src, "trajectory.poses", "time stamps t_s must be strictly increasing")
+    span = times[-1] - times[0]
+    if t.n_frames != len(t.poses) and (t.n_frames - 1) / t.rate_hz > span * (1 + 1e-9):
+        raise ScenarioError(
+            src,
+            "trajectory.n_frames",
+            f"{t.n_frames} frames at {t.rate_hz:g} Hz last {(t.n_frames - 1) / t.rate_hz:g} s, longer than the "
+            f"{span:g} s of trajectory.poses (or set n_frames = {len(t.poses)}, one frame per row)",
+        )
 
 
 def fields_markdown() -> str:

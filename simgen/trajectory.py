@@ -20,6 +20,12 @@ _DENSE_STEP_M = 0.05  # spacing of the dense polyline that defines path curves
 
 def timestamps(cfg: TrajectoryConfig, rng: np.random.Generator) -> NDArray[np.float64]:
     """(N,) frame times at ``rate_hz`` with optional clipped Gaussian jitter (strictly increasing)."""
+    if cfg.kind == "poses" and cfg.n_frames == len(cfg.poses):  # the table's own stamps
+        table_t = np.array([row[0] for row in cfg.poses], dtype=np.float64)
+        return cfg.start_time_s + table_t
+    if cfg.kind == "poses":  # frames at rate_hz from the first row's time
+        start = cfg.start_time_s + cfg.poses[0][0]
+        return start + np.arange(cfg.n_frames, dtype=np.float64) / cfg.rate_hz
     dt = 1.0 / cfg.rate_hz
     k = np.arange(cfg.n_frames, dtype=np.float64)
     jitter = np.zeros(cfg.n_frames)
@@ -34,6 +40,8 @@ def poses(cfg: TrajectoryConfig, t_s: NDArray[np.float64], rng: np.random.Genera
     rel = t_s - t_s[0]
     if cfg.kind == "helix":
         return _helix(cfg, rel)
+    if cfg.kind == "poses":
+        return table_poses(cfg, t_s)
     if cfg.kind == "drive":
         x, y, yaw, s = _drive(cfg, rel, rng)
     else:
@@ -43,6 +51,22 @@ def poses(cfg: TrajectoryConfig, t_s: NDArray[np.float64], rng: np.random.Genera
     if cfg.hill_amplitude_m > 0:
         return hilly_poses(x, y, yaw, s, cfg)
     return planar_poses(x, y, yaw)
+
+
+def table_poses(cfg: TrajectoryConfig, t_s: NDArray) -> NDArray[np.float64]:
+    """(N, 4, 4) poses of kind ``poses`` at times ``t_s`` (N,): the table's rows where a time is a
+    row's, in between a cubic spline (not-a-knot) of position and unwrapped roll, pitch, yaw."""
+    table = np.array(cfg.poses, dtype=np.float64)
+    t_rows = cfg.start_time_s + table[:, 0]
+    values = table[:, 1:].copy()
+    values[:, 3:] = np.unwrap(values[:, 3:], axis=0)
+    if t_s.shape[0] == t_rows.shape[0] and np.array_equal(t_s, t_rows):
+        at = values  # one frame per row: exactly the table (no round-off of a spline)
+    elif t_rows.shape[0] == 2:
+        at = np.stack([np.interp(t_s, t_rows, values[:, i]) for i in range(6)], axis=1)
+    else:
+        at = CubicSpline(t_rows, values, axis=0)(np.clip(t_s, t_rows[0], t_rows[-1]))
+    return pose_matrices(at[:, :3], at[:, 5], at[:, 4], at[:, 3])
 
 
 def hill_wavelength_m(cfg: TrajectoryConfig) -> float:

@@ -91,7 +91,8 @@ def pixel_errors(dataset: Dataset) -> PixelErrors | None:
     """Errors of ``dataset``'s observations against its ground truth; None without ground truth.
 
     The generator stores the course's mirrored extrinsic in some presets (FORMAT.md); the
-    extrinsic, as stored or flipped, whose projections lie closer to the observations is used.
+    extrinsic, as stored or flipped, whose projections lie closer to the observations is used,
+    or the truth's own (``gt_imu_T_cam``) when the file records that the stored one differs.
     """
     gt = dataset.ground_truth
     if gt is None:
@@ -99,7 +100,10 @@ def pixel_errors(dataset: Dataset) -> PixelErrors | None:
     obs = dataset.observations
     flip = np.diag([1.0, -1.0, -1.0, 1.0])
     best: PixelErrors | None = None
-    for name, imu_T_cam in (("as stored", dataset.camera.imu_T_cam), ("flipped", flip @ dataset.camera.imu_T_cam)):
+    candidates = (("as stored", dataset.camera.imu_T_cam), ("flipped", flip @ dataset.camera.imu_T_cam))
+    if gt.imu_T_cam is not None:  # a stored-extrinsic quirk: the observations come from the true rig
+        candidates = (("true (gt_imu_T_cam)", gt.imu_T_cam),)
+    for name, imu_T_cam in candidates:
         camera = replace(dataset.camera, imu_T_cam=imu_T_cam)
         q = stereo.camera_points(camera, gt.world_T_imu[obs.frame], gt.m_world[obs.landmark])
         in_front = q[:, 2] > 1e-9
