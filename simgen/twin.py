@@ -161,14 +161,15 @@ def truth_imu_poses(dataset: Dataset, truth: PoseTruth, velocity_frame: str = "b
 
 def pose_rows(t_s: NDArray, world_T_imu: NDArray) -> tuple[float, tuple[tuple[float, ...], ...]]:
     """The start time and the ``poses`` table rows ``[t_s, x, y, z, roll, pitch, yaw]`` (times from
-    the first stamp, rounded to 1 us; positions to 10 um, angles to 0.1 urad)."""
+    the first stamp, rounded to 1 ns; positions to 10 um, angles to 0.1 urad)."""
     ypr = Rotation.from_matrix(world_T_imu[:, :3, :3]).as_euler("ZYX")  # R = Rz(yaw) Ry(pitch) Rx(roll)
     ypr[:, 0] = np.unwrap(ypr[:, 0])
-    rel = np.round(t_s - t_s[0], 6)
+    start = max(float(t_s[0]), 0.0)  # start_time_s >= 0; a negative first stamp stays in the rows
+    rel = np.round(t_s - start, 9)
     xyz = np.round(world_T_imu[:, :3, 3], 5)
     rpy = np.round(ypr[:, ::-1], 7)
     rows = tuple(tuple(float(x) for x in (rel[k], *xyz[k], *rpy[k])) for k in range(t_s.shape[0]))
-    return float(t_s[0]), rows
+    return start, rows
 
 
 def trajectory_config(t_s: NDArray, world_T_imu: NDArray) -> TrajectoryConfig:
