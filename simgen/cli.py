@@ -185,6 +185,73 @@ def _twin(args: argparse.Namespace) -> int:
     return 0
 
 
+SIMCHECK_SET = ("simcheck.md", "simcheck.csv")
+
+
+def _simcheck(args: argparse.Namespace) -> int:
+    import shlex
+
+    from simgen import simcheck as S
+    from simgen.generate import generate
+    from simgen.scenario import load_scenario
+    from visslam.cli.benchmark import row_configs, row_progress
+    from visslam.cli.run import prepare_out_dir
+    from visslam.eval import benchmark as B
+    from visslam.io.npz import load_dataset
+
+    if args.truth is None:
+        raise ConfigError("--truth FILE: required (the real file's truth poses)")
+    rows = B.select_rows(args.rows, batch=not args.no_batch)
+    if B.BATCH in rows:
+        from visslam.batch.gtsam_module import require_gtsam
+
+        require_gtsam()
+    scenario = load_scenario(args.twin)
+    real = S.as_real(load_dataset(args.file))  # a generated "real" file runs as a real one would
+    truth = load_truth(args, real)
+    configs = row_configs(args, rows, real)  # every option error before any work
+    prepare_out_dir(args.out)
+    progress = None if args.quiet else row_progress("simgen simcheck (real)")
+    _, _, real_scores = B.run_rows(rows, configs, real, truth, on_row=progress)
+    first = scenario.seed if args.seed is None else args.seed
+    seeds = [first + i for i in range(args.seeds)]
+    twin_scores = []
+    fmt = scenario.output.format
+    for seed in seeds:
+        twin = generate(scenario, seed, format=fmt)
+        run_on = S.as_real(twin)
+        progress = None if args.quiet else row_progress(f"simgen simcheck (twin seed {seed})")
+        _, _, scores = B.run_rows(rows, row_configs(args, rows, run_on), run_on, S.twin_truth(twin), on_row=progress)
+        twin_scores.append(scores)
+    sim_rows = S.combine(real_scores, twin_scores)
+    rk = S.ranking(sim_rows)
+    table = S.format_table(sim_rows, len(seeds))
+    command_line = " ".join(shlex.quote(a) for a in ["simgen", *getattr(args, "argv", ["simcheck"])])
+    notes = [f"real: {Path(args.file).name} against {args.truth.name} ({args.truth_frame or 'imu'} poses, "
+             f"{truth.n_pairs} pairs); twin: {Path(args.twin).name}, seeds {', '.join(map(str, seeds))}, against "
+             "its own truth (IMU poses, every frame); both run without truth and noise parameters (a real file's "
+             "defaults)",
+             "ATE: se3-aligned position RMSE; drift: final position error after the origin alignment, in % of "
+             "the truth path; twin columns: the mean over the seeds; ratio = real / twin",
+             *S.format_ranking(rk), S.verdict(sim_rows, rk)]
+    md = "\n".join([f"# simgen simcheck: {Path(args.file).name} vs its twin {Path(args.twin).name}", "", "```",
+                    command_line, "```", "", table, "", *notes]) + "\n"
+    csv_text = S.format_csv(sim_rows)
+
+    def write(folder: Path) -> None:
+        (folder / "simcheck.md").write_text(md)
+        (folder / "simcheck.csv").write_text(csv_text)
+
+    from visslam.io.output_set import commit_output_set
+
+    try:
+        commit_output_set(args.out, write, SIMCHECK_SET)
+    except OSError as exc:
+        raise ConfigError(f"--out {args.out}: writing the check failed ({exc.strerror or exc})") from None
+    print("\n".join([table, "", *notes, f"wrote {args.out}/simcheck.md, simcheck.csv"]))
+    return 0
+
+
 def add_truth_options(p: argparse.ArgumentParser) -> None:
     """``--truth``, ``--truth-frame``, ``--truth-times``, ``--max-dt`` as ``visslam eval`` has them."""
     from visslam.cli.eval import TRUTH_FRAMES
@@ -242,6 +309,24 @@ def build_parser() -> argparse.ArgumentParser:
     tw.add_argument("--iterations", type=positive_int, default=6,
                     help="rounds of the count fit (one generation each; default 6)")
     tw.set_defaults(handler=_twin)
+    sc = sub.add_parser("simcheck", help="the benchmark's rows on a real file and on its twin: ATE and drift "
+                                         "side by side, ratios, rankings")
+    sc.add_argument("file", help="the real course npz file")
+    sc.add_argument("--twin", type=argtypes.path, required=True, metavar="TWIN.toml",
+                    help="its twin scenario (simgen twin)")
+    add_truth_options(sc)
+    sc.add_argument("-o", "--out", type=argtypes.path, required=True, metavar="DIR",
+                    help="write simcheck.md and simcheck.csv here (as one set)")
+    sc.add_argument("--seeds", type=positive_int, default=1, help="twin files generated, seeds SEED.. (default 1)")
+    sc.add_argument("--seed", type=seed_type, default=None, help="first twin seed (default: the scenario's)")
+    sc.add_argument("--rows", default=None, metavar="NAME,NAME,...",
+                    help="benchmark rows to run (default all; see visslam benchmark --rows)")
+    sc.add_argument("--no-batch", action="store_true", help="leave out the batch row (minutes on a real file)")
+    sc.add_argument("-q", "--quiet", action="store_true", help="no line per row on stderr")
+    from visslam.cli.run import add_filter_options
+
+    add_filter_options(sc, choose_variant=False)  # each row sets its own filter and chart
+    sc.set_defaults(handler=_simcheck)
     v = sub.add_parser("preview", help="draw a top view (trajectory, landmarks, buildings, observations)")
     v.add_argument("scenario", help="scenario TOML file")
     v.add_argument("-o", "--output", "--out", required=True, help="output image (.png)")
@@ -332,6 +417,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     argtypes.check_single_values(parser, args)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # for reports
     return run_command("simgen", args)
 
 

@@ -47,6 +47,7 @@ from visslam.io.dataset import Dataset
 MAD_TO_SIGMA = 1.482602218505602
 SMOOTH_SAMPLES = 3.0  # Gaussian std (samples) of the twist smoothing before dead reckoning
 FIT_ITERATIONS = 6
+BIAS_Z = 3.0  # standard errors a residual median must exceed to become a bias
 MIN_TRIANGULATION_DISPARITY_PX = 1.0  # below this a stereo depth says little
 BAND_QUANTILES = (0.05, 0.95)  # of the landmarks' lateral offsets and heights
 # the scalars the count fit matches (FeatureStats properties)
@@ -279,6 +280,14 @@ def robust_sigma(x: NDArray) -> NDArray[np.float64]:
     return MAD_TO_SIGMA * np.median(np.abs(x - med), axis=0)
 
 
+def significant_median(x: NDArray, z: float = BIAS_Z) -> NDArray[np.float64]:
+    """(P, 3) -> (3,) the median per axis where it exceeds ``z`` standard errors (1.2533 sigma /
+    sqrt(P) for Gaussian samples), else 0: a bias estimated from noise would drive a drift of its own."""
+    med = np.median(x, axis=0)
+    se = 1.2533141373155 * robust_sigma(x) / np.sqrt(max(x.shape[0], 1))
+    return np.where(np.abs(med) > z * se, med, 0.0)
+
+
 def imu_config(dataset: Dataset, report: DoctorReport, world_T_imu: NDArray | None) -> tuple[ImuConfig, str]:
     """White noise (the doctor's, or the residual against the truth's twists when ``world_T_imu``
     is the truth; its median then a constant bias), velocity frame and scale; and a note."""
@@ -292,8 +301,8 @@ def imu_config(dataset: Dataset, report: DoctorReport, world_T_imu: NDArray | No
         u_true[:, :3] *= scale
         r = (dataset.twists_imu - u_true)[:-1]  # the last column repeats the previous twist
         sv, sw = robust_sigma(r[:, :3]), robust_sigma(r[:, 3:])
-        bv, bw = np.median(r[:, :3], axis=0), np.median(r[:, 3:], axis=0)
-        note = "IMU noise: the residual against the truth's twists (robust sigma; median as bias)"
+        bv, bw = significant_median(r[:, :3]), significant_median(r[:, 3:])
+        note = "IMU noise: the residual against the truth's twists (robust sigma; a significant median as bias)"
     else:
         sv, sw = np.asarray(report.noise.sigma_v), np.asarray(report.noise.sigma_w)
         bv, bw = np.zeros(3), np.zeros(3)

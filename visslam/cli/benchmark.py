@@ -60,9 +60,28 @@ def _dests(add: Callable[[argparse.ArgumentParser], None]) -> set[str]:
     return {a.dest for a in p._actions}
 
 
+def row_configs(args: argparse.Namespace, rows, dataset) -> list:
+    """Each row's FilterConfig on ``dataset``, built by ``visslam run``'s ``build_config`` from the
+    options given (``args``, with :func:`add_filter_options`'s dests) and the row's overrides."""
+    from visslam.cli.run import add_filter_options, add_noise_options, build_config
+    from visslam.eval import benchmark as B
+
+    run_options, noise_options = _dests(add_filter_options), _dests(add_noise_options)
+    return [build_config(argparse.Namespace(**B.row_options(vars(args), r, run_options, noise_options)), dataset)
+            for r in rows]
+
+
+def row_progress(prog: str):
+    """A :func:`visslam.eval.benchmark.run_rows` callback printing one line per row on stderr."""
+    def report(score) -> None:
+        print(f"{prog}: {score.name}: ATE se3 {score.ate_m:.3f} m, {score.wall_s:.1f} s; extrinsic "
+              f"{score.fix_extrinsic}", file=sys.stderr, flush=True)
+    return report
+
+
 def handle(args: argparse.Namespace) -> int:
     from visslam.cli.eval import is_dataset_file
-    from visslam.cli.run import add_filter_options, add_noise_options, build_config, prepare_out_dir
+    from visslam.cli.run import prepare_out_dir
     from visslam.eval import benchmark as B
     from visslam.eval.consistency import truth_pose_covariance
     from visslam.eval.external_truth import format_pairing, pair_truth
@@ -87,24 +106,12 @@ def handle(args: argparse.Namespace) -> int:
     truth = pair_truth(pose_file, dataset.timestamps_s, body=args.truth_frame, max_dt_s=args.max_dt, times_s=times,
                        times_name=f"--truth-times {args.truth_times}")
     Q = truth_pose_covariance(*args.truth_sigma) if any(args.truth_sigma) else None
-    run_options, noise_options = _dests(add_filter_options), _dests(add_noise_options)
-    configs = [build_config(argparse.Namespace(**B.row_options(vars(args), r, run_options, noise_options)), dataset)
-               for r in rows]  # every option error before any work
+    configs = row_configs(args, rows, dataset)  # every option error before any work
     prepare_out_dir(args.out)
 
     load_before = os.getloadavg()
-    results, evaluations, scores = [], [], []
-    for row, config in zip(rows, configs):
-        t0 = time.perf_counter()
-        result = B.run_row(row, dataset, config)
-        ev = B.evaluate_row(result, truth, Q)
-        score = B.score_row(row, result, ev, time.perf_counter() - t0)
-        results.append(result)
-        evaluations.append(ev)
-        scores.append(score)
-        if not args.quiet:
-            print(f"visslam benchmark: {row.name}: ATE se3 {score.ate_m:.3f} m, {score.wall_s:.1f} s; extrinsic "
-                  f"{score.fix_extrinsic}", file=sys.stderr, flush=True)
+    results, evaluations, scores = B.run_rows(rows, configs, dataset, truth, Q,
+                                              on_row=None if args.quiet else row_progress("visslam benchmark"))
     load_after = os.getloadavg()
 
     frame = "the left camera" if args.truth_frame == "cam" else "the IMU"

@@ -365,6 +365,39 @@ def benchmark_markdown(title: str, command_line: str, table: str, notes: Sequenc
                       "Rows:", "", *rows, "", "Machine:", "", *(f"- {m}" for m in machine)]) + "\n"
 
 
+def run_rows(rows: Sequence[Row], configs: Sequence[FilterConfig], dataset: Dataset, truth: PoseTruth,
+             truth_covariance: NDArray | None = None, on_row=None
+             ) -> tuple[list[FilterResult], list[TruthEvaluation], list[RowScore]]:
+    """Run and score every row on one file (what ``visslam benchmark`` does between its checks and its outputs).
+
+    Parameters
+    ----------
+    rows, configs : the rows and the FilterConfig of each (same length)
+    dataset : the file
+    truth : its truth poses paired with its frames
+    truth_covariance : (6, 6) the truth's own covariance, or None
+    on_row : called with each row's RowScore as it is done (progress), or None
+
+    Returns
+    -------
+    results, evaluations, scores : one per row, in order
+    """
+    import time
+
+    results, evaluations, scores = [], [], []
+    for row, config in zip(rows, configs):
+        t0 = time.perf_counter()
+        result = run_row(row, dataset, config)
+        ev = evaluate_row(result, truth, truth_covariance)
+        score = score_row(row, result, ev, time.perf_counter() - t0)
+        results.append(result)
+        evaluations.append(ev)
+        scores.append(score)
+        if on_row is not None:
+            on_row(score)
+    return results, evaluations, scores
+
+
 def evaluate_row(result: FilterResult, truth: PoseTruth, truth_covariance: NDArray | None = None) -> TruthEvaluation:
     """Score a row as ``visslam eval RUN --truth POSES`` does with its defaults (the external-truth path).
 
