@@ -307,6 +307,10 @@ def imu_config(dataset: Dataset, report: DoctorReport, world_T_imu: NDArray | No
         sv, sw = np.asarray(report.noise.sigma_v), np.asarray(report.noise.sigma_w)
         bv, bw = np.zeros(3), np.zeros(3)
         note = "IMU noise: the doctor's white-noise levels (no truth)"
+    if not (np.all(np.isfinite(sv)) and np.all(np.isfinite(sw))):  # too few samples to measure
+        sv = np.where(np.isfinite(sv), sv, ImuConfig().noise_sigma_v)
+        sw = np.where(np.isfinite(sw), sw, ImuConfig().noise_sigma_w)
+        note += "; not measurable on this file where the scenario default is written"
     cfg = ImuConfig(noise_sigma_v=tuple(_rounded(v, 4) for v in sv), noise_sigma_w=tuple(_rounded(v, 5) for v in sw),
                     bias_v=tuple(_rounded(v, 4) for v in bv), bias_w=tuple(_rounded(v, 5) for v in bw),
                     velocity_frame=frame, velocity_scale=_rounded(scale, 5), **extra)
