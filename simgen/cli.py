@@ -146,6 +146,128 @@ def _bench_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def load_truth(args: argparse.Namespace, dataset):
+    """The truth of ``--truth`` paired with ``dataset``'s frames as ``visslam eval --truth`` pairs
+    it (TUM by time stamp, KITTI by ``--truth-times`` or frame index), or None without ``--truth``."""
+    from visslam.cli.eval import is_dataset_file
+    from visslam.eval.external_truth import pair_truth
+    from visslam.io.trajectory_files import read_pose_file, read_times_file
+
+    if args.truth is None:
+        for flag, value in (("--truth-times", args.truth_times), ("--truth-frame", args.truth_frame)):
+            if value is not None:
+                raise ConfigError(f"{flag} {value}: needs --truth FILE")
+        return None
+    if is_dataset_file(args.truth):
+        raise ConfigError(f"--truth {args.truth}: a dataset file; expected truth poses (TUM or KITTI poses)")
+    pose_file = read_pose_file(args.truth)
+    times = read_times_file(args.truth_times) if args.truth_times is not None else None
+    return pair_truth(pose_file, dataset.timestamps_s, body=args.truth_frame or "imu", max_dt_s=args.max_dt,
+                      times_s=times, times_name=f"--truth-times {args.truth_times}")
+
+
+def _twin(args: argparse.Namespace) -> int:
+    from simgen.twin import build_twin
+    from visslam.io.atomic import atomic_write
+    from visslam.io.npz import load_dataset
+
+    _check_output(args.output)
+    dataset = load_dataset(args.file)
+    truth = load_truth(args, dataset)
+    twin = build_twin(dataset, truth, seed=args.seed, iterations=args.iterations, source=Path(args.file).name)
+    data = twin.text.encode("utf-8")
+    path = atomic_write(args.output, lambda fh: fh.write(data))
+    for line in twin.notes:
+        print(line)
+    last = twin.fit[-1]
+    print("fit (twin at seed {}): ".format(args.seed) + ", ".join(f"{k} {v:.3g}" for k, v in last.items()))
+    print(f"wrote {path}")
+    return 0
+
+
+SIMCHECK_SET = ("simcheck.md", "simcheck.csv")
+
+
+def _simcheck(args: argparse.Namespace) -> int:
+    import shlex
+
+    from simgen import simcheck as S
+    from simgen.generate import generate
+    from simgen.scenario import load_scenario
+    from visslam.cli.benchmark import row_configs, row_progress
+    from visslam.cli.run import prepare_out_dir
+    from visslam.eval import benchmark as B
+    from visslam.io.npz import load_dataset
+
+    if args.truth is None:
+        raise ConfigError("--truth FILE: required (the real file's truth poses)")
+    rows = B.select_rows(args.rows, batch=not args.no_batch)
+    if B.BATCH in rows:
+        from visslam.batch.gtsam_module import require_gtsam
+
+        require_gtsam()
+    scenario = load_scenario(args.twin)
+    real = S.as_real(load_dataset(args.file))  # a generated "real" file runs as a real one would
+    truth = load_truth(args, real)
+    configs = row_configs(args, rows, real)  # every option error before any work
+    prepare_out_dir(args.out)
+    progress = None if args.quiet else row_progress("simgen simcheck (real)")
+    _, _, real_scores = B.run_rows(rows, configs, real, truth, on_row=progress)
+    first = scenario.seed if args.seed is None else args.seed
+    seeds = [first + i for i in range(args.seeds)]
+    twin_scores = []
+    fmt = scenario.output.format
+    for seed in seeds:
+        twin = generate(scenario, seed, format=fmt)
+        run_on = S.as_real(twin)
+        progress = None if args.quiet else row_progress(f"simgen simcheck (twin seed {seed})")
+        _, _, scores = B.run_rows(rows, row_configs(args, rows, run_on), run_on, S.twin_truth(twin), on_row=progress)
+        twin_scores.append(scores)
+    sim_rows = S.combine(real_scores, twin_scores)
+    rk = S.ranking(sim_rows)
+    table = S.format_table(sim_rows, len(seeds))
+    command_line = " ".join(shlex.quote(a) for a in ["simgen", *getattr(args, "argv", ["simcheck"])])
+    notes = [f"real: {Path(args.file).name} against {args.truth.name} ({args.truth_frame or 'imu'} poses, "
+             f"{truth.n_pairs} pairs); twin: {Path(args.twin).name}, seeds {', '.join(map(str, seeds))}, against "
+             "its own truth (IMU poses, every frame); both run without truth and noise parameters (a real file's "
+             "defaults)",
+             "ATE: se3-aligned position RMSE; drift: final position error after the origin alignment, in % of "
+             "the truth path; twin columns: the mean over the seeds; ratio = real / twin",
+             *S.format_ranking(rk), S.verdict(sim_rows, rk)]
+    md = "\n".join([f"# simgen simcheck: {Path(args.file).name} vs its twin {Path(args.twin).name}", "", "```",
+                    command_line, "```", "", table, "", *notes]) + "\n"
+    csv_text = S.format_csv(sim_rows)
+
+    def write(folder: Path) -> None:
+        (folder / "simcheck.md").write_text(md)
+        (folder / "simcheck.csv").write_text(csv_text)
+
+    from visslam.io.output_set import commit_output_set
+
+    try:
+        commit_output_set(args.out, write, SIMCHECK_SET)
+    except OSError as exc:
+        raise ConfigError(f"--out {args.out}: writing the check failed ({exc.strerror or exc})") from None
+    print("\n".join([table, "", *notes, f"wrote {args.out}/simcheck.md, simcheck.csv"]))
+    return 0
+
+
+def add_truth_options(p: argparse.ArgumentParser) -> None:
+    """``--truth``, ``--truth-frame``, ``--truth-times``, ``--max-dt`` as ``visslam eval`` has them."""
+    from visslam.cli.eval import TRUTH_FRAMES
+    from visslam.eval.association import DEFAULT_MAX_DT_S
+
+    p.add_argument("--truth", type=argtypes.path, default=None, metavar="FILE",
+                   help="truth poses: a TUM file (t x y z qx qy qz qw) or KITTI odometry poses (12 numbers per line)")
+    p.add_argument("--truth-frame", choices=TRUTH_FRAMES, default=None,
+                   help="what the truth poses are of: imu (default) or cam, the left camera (KITTI's are cam0's), "
+                        "carried to the IMU by the file's extrinsic after the doctor's fixes")
+    p.add_argument("--truth-times", type=argtypes.path, default=None, metavar="TIMES.txt",
+                   help="time stamps of KITTI poses (times.txt); without it truth line k = frame k")
+    p.add_argument("--max-dt", type=argtypes.nonnegative_float, default=DEFAULT_MAX_DT_S, metavar="S",
+                   help=f"largest time difference when pairing by time stamp (default {DEFAULT_MAX_DT_S:g} s)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``simgen`` parser with its ``generate``, ``preview`` and ``bench`` commands."""
     from importlib.metadata import PackageNotFoundError, version
@@ -178,6 +300,33 @@ def build_parser() -> argparse.ArgumentParser:
     )
     g.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     g.set_defaults(handler=_generate)
+    tw = sub.add_parser("twin", help="write a scenario whose generated file resembles a given (real) file")
+    tw.add_argument("file", help="course npz file (format A or B)")
+    add_truth_options(tw)
+    tw.add_argument("-o", "--output", "--out", required=True, help="output scenario .toml (written atomically)")
+    tw.add_argument("--seed", type=seed_type, default=0, help="the twin's seed, which the count fit generates with "
+                                                              "(default 0)")
+    tw.add_argument("--iterations", type=positive_int, default=6,
+                    help="rounds of the count fit (one generation each; default 6)")
+    tw.set_defaults(handler=_twin)
+    sc = sub.add_parser("simcheck", help="the benchmark's rows on a real file and on its twin: ATE and drift "
+                                         "side by side, ratios, rankings")
+    sc.add_argument("file", help="the real course npz file")
+    sc.add_argument("--twin", type=argtypes.path, required=True, metavar="TWIN.toml",
+                    help="its twin scenario (simgen twin)")
+    add_truth_options(sc)
+    sc.add_argument("-o", "--out", type=argtypes.path, required=True, metavar="DIR",
+                    help="write simcheck.md and simcheck.csv here (as one set)")
+    sc.add_argument("--seeds", type=positive_int, default=1, help="twin files generated, seeds SEED.. (default 1)")
+    sc.add_argument("--seed", type=seed_type, default=None, help="first twin seed (default: the scenario's)")
+    sc.add_argument("--rows", default=None, metavar="NAME,NAME,...",
+                    help="benchmark rows to run (default all; see visslam benchmark --rows)")
+    sc.add_argument("--no-batch", action="store_true", help="leave out the batch row (minutes on a real file)")
+    sc.add_argument("-q", "--quiet", action="store_true", help="no line per row on stderr")
+    from visslam.cli.run import add_filter_options
+
+    add_filter_options(sc, choose_variant=False)  # each row sets its own filter and chart
+    sc.set_defaults(handler=_simcheck)
     v = sub.add_parser("preview", help="draw a top view (trajectory, landmarks, buildings, observations)")
     v.add_argument("scenario", help="scenario TOML file")
     v.add_argument("-o", "--output", "--out", required=True, help="output image (.png)")
@@ -268,6 +417,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     argtypes.check_single_values(parser, args)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # for reports
     return run_command("simgen", args)
 
 
