@@ -51,6 +51,7 @@ MAX_AGE = 40  # moment groups by start age up to this
 MIN_GROUP = 30  # observations a moment group needs
 _TAIL_P = (0.75, 0.99)
 METHODS = ("auto", "truth", "points", "landmarks")
+JUMP_SIGMAS = 5.0  # the jump threshold in robust sigmas of the lag-1 steps, at least
 PHI_MIN = 0.5  # below it a drift is white noise at the frame scale (phi = 0: the same thing)
 
 
@@ -270,7 +271,8 @@ def fit_track_errors(dataset: Dataset, world_T_imu: NDArray, *, method: str = "a
         ``visslam.filter.run.resolve_extrinsic``) and observations
     world_T_imu : (n, 4, 4) truth or trusted IMU poses of frames 0..n-1 (unused with stored true pixels)
     method : "auto" (stored true pixels when the file has them, else fitted points), "truth", "points"
-    jump_threshold_px : a persistent left step longer than this is a jump
+    jump_threshold_px : a persistent left step longer than this is a jump (raised to JUMP_SIGMAS robust
+        sigmas of the lag-1 steps where the white noise is that large)
 
     Returns
     -------
@@ -283,7 +285,15 @@ def fit_track_errors(dataset: Dataset, world_T_imu: NDArray, *, method: str = "a
     order, age = track_order(o.frame[keep], o.landmark[keep])
     e = e_all[keep][order]
     # ages restart where a column's rows are not consecutive frames (a row left out)
-    jump = detect_jumps(e, age, jump_threshold_px)
+    # a step of the white noise must not read as a jump: the threshold is at least JUMP_SIGMAS
+    # robust sigmas of a left channel's lag-1 step (a 2-D Gaussian step passes 5 sigma once in 3e5)
+    lag = np.flatnonzero(age[1:] == age[:-1] + 1) + 1
+    if lag.size:
+        step_sigma = max(np.sqrt(robust_var(e[lag, c] - e[lag - 1, c])) for c in (0, 1))
+        threshold = max(jump_threshold_px, JUMP_SIGMAS * float(step_sigma))
+    else:
+        threshold = jump_threshold_px
+    jump = detect_jumps(e, age, threshold)
     steps = np.zeros_like(e)
     steps[1:][jump[1:]] = (e[1:] - e[:-1])[jump[1:]]
     clean = e - segment_cumsum(steps, age)
@@ -295,7 +305,9 @@ def fit_track_errors(dataset: Dataset, world_T_imu: NDArray, *, method: str = "a
     j_at = np.bincount(age[jump], minlength=A).astype(float)
     rate, growth = _hazard_fit(n_at, j_at)
     d_left = np.hypot(steps[jump, 0], steps[jump, 1])
-    scale = float(np.mean(d_left) - jump_threshold_px) if d_left.size else 5.0
+    scale = float(np.mean(d_left) - threshold) if d_left.size else 5.0  # exponential: memoryless
+    if threshold > jump_threshold_px and scale > 0:  # the jumps between the two thresholds, unseen
+        rate *= float(np.exp((threshold - jump_threshold_px) / scale))
     lag1 = np.flatnonzero(age[1:] == age[:-1] + 1) + 1
     dd = clean[lag1] - clean[lag1 - 1]
     disp_jump = robust_var(steps[jump, 0] - steps[jump, 2]) if d_left.size >= 5 else 0.0

@@ -15,9 +15,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from simgen import limits, noise, trajectory
-from simgen.track_errors import track_errors
+from simgen.track_errors import equivalent_noise, track_errors
 from simgen.scenario import CameraConfig, Scenario
-from simgen.tracks import TrackFormer
+from simgen.tracks import TrackFormer, drop_short_tracks
 from simgen.twists import true_twists
 from simgen.visibility import MAX_CANDIDATES_PER_BLOCK, visible_blocks
 from simgen.world import World, build_world
@@ -190,6 +190,9 @@ def generate(
     frame, landmark, z_true, column = observed_pairs(
         scenario, camera, world_T_imu, world, rng["tracks"], progress=lambda f: report(0.15 + 0.6 * f)
     )
+    if scenario.tracks.min_length_frames > 1:
+        keep, column = drop_short_tracks(column, scenario.tracks.min_length_frames)
+        frame, landmark, z_true = frame[keep], landmark[keep], z_true[keep]
     report(0.75)
     n_cols = int(column.max()) + 1 if column.size else 0
     col_landmark = np.zeros(n_cols, dtype=np.int64)
@@ -230,11 +233,14 @@ def generate(
         z_px=None if jumped is None else frozen_array(z_true),
         jumped=None if jumped is None else frozen_array(jumped, np.bool_),
     )
+    sigma_file, outlier_file = sigma_px, float(cam_cfg.outlier_fraction)
+    if jumped is not None:  # no white sigma matches a drifting error: state what a front end would measure
+        sigma_file, outlier_file = equivalent_noise(z, z_true, jumped | is_outlier)
     params = NoiseParams(
         sigma_linear_velocity=frozen_array(scenario.imu.noise_sigma_v),
         sigma_angular_velocity=frozen_array(scenario.imu.noise_sigma_w),
-        sigma_pixel=frozen_array(sigma_px),
-        outlier_fraction=float(cam_cfg.outlier_fraction),
+        sigma_pixel=frozen_array(sigma_file),
+        outlier_fraction=outlier_file,
     )
     report(1.0)
     return Dataset(

@@ -506,6 +506,16 @@ class TracksConfig:
         lo=0,
         hi=100_000,
     )
+    min_length_frames: int = spec(
+        1,
+        "int",
+        "tracks shorter than this are left out of the file after they are formed (the course files "
+        "have none shorter than 3 frames, as `visslam track --min-track-length 3`); the per-frame "
+        "cap counted them; columns are renumbered in order of their first frame (1 = keep all)",
+        unit="frames",
+        lo=1,
+        hi=10_000_000,
+    )
 
 
 @dataclass(frozen=True)

@@ -127,3 +127,19 @@ def track_errors(
     flag = np.empty(P, dtype=bool)
     flag[order] = jumped
     return error, flag
+
+
+def equivalent_noise(z: NDArray[np.float64], z_true: NDArray[np.float64],
+                     mismatch: NDArray[np.bool_]) -> tuple[NDArray[np.float64], float]:
+    """The ``noise_*`` a file with tracker-like errors states, as ``visslam track`` states its own:
+    the robust sigma (1.4826 MAD) per channel of ``z - z_true`` (P, 4) over the observations that
+    are not ``mismatch`` (P,) (jumped or outliers), and the share of those that are.
+
+    No white sigma matches a drifting error; this is what a front end measured against its truth
+    would write, so a filter reading the file's noise gets a sensible, not a matched, value."""
+    e = (z - z_true)[~mismatch]
+    if e.shape[0] == 0:
+        return np.zeros(4), float(np.mean(mismatch)) if mismatch.size else 0.0
+    med = np.median(e, axis=0)
+    sigma = 1.4826 * np.median(np.abs(e - med), axis=0)
+    return sigma, float(np.mean(mismatch))

@@ -111,3 +111,23 @@ class TrackFormer:
         column = np.concatenate(col_parts) if col_parts else np.zeros(0, np.int64)
         order = np.argsort(keep, kind="stable")
         return keep[order], column[order]
+
+
+def drop_short_tracks(column: NDArray[np.int64], min_length: int) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
+    """Leave out the tracks with fewer than ``min_length`` observations.
+
+    Parameters
+    ----------
+    column : (Q,) column of each observation (columns numbered in order of their first frame)
+    min_length : observations a track needs to be kept
+
+    Returns
+    -------
+    keep : (Q,) bool, the observations of the kept tracks
+    column : (K,) their columns renumbered 0.. in the same order
+    """
+    length = np.bincount(column) if column.size else np.zeros(0, np.int64)
+    kept = length >= min_length
+    new_id = np.cumsum(kept) - 1
+    keep = kept[column]
+    return keep, new_id[column[keep]]

@@ -21,8 +21,9 @@ and written generically (:mod:`simgen.scenario_text`):
 - ``[tracks]``: ``max_per_frame`` and ``max_length_frames`` from the file, drop-out probability and
   variation fitted by simulation (:func:`fit_counts`) so that obs/frame and the mean and median
   track length match ``visslam features``.
-- ``[track_errors]``: :func:`track_errors_section`, the hook of the tracker-like track-error model
-  (wired at merge).
+- ``[track_errors]``: the tracker-like track-error model (:mod:`simgen.track_errors`) fitted to the
+  file's tracks against the truth poses, or without truth against the default SLAM filter's
+  (:func:`track_errors_section`); it replaces the white ``[camera] noise_sigma_px``.
 """
 
 from __future__ import annotations
@@ -34,8 +35,8 @@ from numpy.typing import NDArray
 from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation
 
-from simgen.scenario import (CameraConfig, ImuConfig, LandmarksConfig, OutputConfig, Scenario, TracksConfig,
-                             TrajectoryConfig, parse_scenario)
+from simgen.scenario import (CameraConfig, ImuConfig, LandmarksConfig, OutputConfig, Scenario, TrackErrorsConfig,
+                             TracksConfig, TrajectoryConfig, parse_scenario)
 from simgen.scenario_text import scenario_text
 from simgen.twists import true_twists
 from visslam.core import level, se3
@@ -47,13 +48,12 @@ from visslam.io.dataset import Dataset
 MAD_TO_SIGMA = 1.482602218505602
 SMOOTH_SAMPLES = 3.0  # Gaussian std (samples) of the twist smoothing before dead reckoning
 FIT_ITERATIONS = 6
-BIAS_Z = 3.0  # standard errors a residual median must exceed to become a bias
 MIN_TRIANGULATION_DISPARITY_PX = 1.0  # below this a stereo depth says little
 BAND_QUANTILES = (0.05, 0.95)  # of the landmarks' lateral offsets and heights
 # the scalars the count fit matches (FeatureStats properties)
 FIT_TARGETS = ("per_frame_mean", "length_mean", "length_median", "disparity_median_px", "far_fraction")
 DAMPING = 0.8  # power of each ratio in the fit's updates (less overshoot)
-TRACK_VARIATION = 0.3  # dropout_variation of the twin's tracks
+TRACK_VARIATION = 0.6  # dropout_variation of the twin's tracks (0.3: the median track length 25 % long on 0027; 0.6 and 1.0: 17 %)
 NEAR_QUANTILE = 0.8  # the near corridor holds this share of the observed ranges, the far band the rest
 FAR_QUANTILE = 0.99  # the far band's visibility range
 
@@ -280,14 +280,6 @@ def robust_sigma(x: NDArray) -> NDArray[np.float64]:
     return MAD_TO_SIGMA * np.median(np.abs(x - med), axis=0)
 
 
-def significant_median(x: NDArray, z: float = BIAS_Z) -> NDArray[np.float64]:
-    """(P, 3) -> (3,) the median per axis where it exceeds ``z`` standard errors (1.2533 sigma /
-    sqrt(P) for Gaussian samples), else 0: a bias estimated from noise would drive a drift of its own."""
-    med = np.median(x, axis=0)
-    se = 1.2533141373155 * robust_sigma(x) / np.sqrt(max(x.shape[0], 1))
-    return np.where(np.abs(med) > z * se, med, 0.0)
-
-
 def imu_config(dataset: Dataset, report: DoctorReport, world_T_imu: NDArray | None) -> tuple[ImuConfig, str]:
     """White noise (the doctor's, or the residual against the truth's twists when ``world_T_imu``
     is the truth; its median then a constant bias), velocity frame and scale; and a note."""
@@ -301,8 +293,10 @@ def imu_config(dataset: Dataset, report: DoctorReport, world_T_imu: NDArray | No
         u_true[:, :3] *= scale
         r = (dataset.twists_imu - u_true)[:-1]  # the last column repeats the previous twist
         sv, sw = robust_sigma(r[:, :3]), robust_sigma(r[:, 3:])
-        bv, bw = significant_median(r[:, :3]), significant_median(r[:, 3:])
-        note = "IMU noise: the residual against the truth's twists (robust sigma; a significant median as bias)"
+        # the measured median is the bias, however small: a twin reproduces the file (0027: a gyro
+        # bias of 2 standard errors drives half of dead reckoning's drift)
+        bv, bw = np.median(r[:, :3], axis=0), np.median(r[:, 3:], axis=0)
+        note = "IMU noise: the residual against the truth's twists (robust sigma; the median as a constant bias)"
     else:
         sv, sw = np.asarray(report.noise.sigma_v), np.asarray(report.noise.sigma_w)
         bv, bw = np.zeros(3), np.zeros(3)
@@ -324,23 +318,32 @@ def tracks_config(stats: FeatureStats) -> TracksConfig:
     """The file's per-frame maximum and longest track as caps; a first drop-out guess 1 / mean length,
     variation TRACK_VARIATION."""
     return TracksConfig(max_length_frames=int(stats.length_max), max_per_frame=int(stats.per_frame_max),
+                        min_length_frames=int(max(stats.length_min, 1)),
                         dropout_probability=_rounded(min(1.0 / max(stats.length_mean, 1.0), 0.9), 5),
                         dropout_variation=TRACK_VARIATION)
 
 
-def track_errors_section(dataset: Dataset, world_T_imu: NDArray) -> object | None:
-    """Hook of the tracker-like track-error model: the fitted ``[track_errors]`` section, or None.
-
-    Wired at merge: ``return fit_track_errors(dataset, world_T_imu)`` (the track-error model's fit
-    against trusted poses, a ``TrackErrorsConfig``; written like every other section). Until then
-    None: the twin's tracks carry white pixel noise only.
+def track_errors_section(dataset: Dataset, world_T_imu: NDArray) -> TrackErrorsConfig:
+    """The fitted ``[track_errors]`` section (:func:`simgen.fit_tracks.fit_track_errors`).
 
     Parameters
     ----------
     dataset : the file (doctor's fixes applied)
-    world_T_imu : (N, 4, 4) the trusted poses (truth or dead reckoning) the twin drives
+    world_T_imu : (N, 4, 4) trusted poses: the truth, or without it the default SLAM filter's
+        estimate (dead reckoning drifts metres over a track's life; the filter's estimate is
+        locally accurate but was fitted to these tracks, so it hides part of their error)
     """
-    return None
+    from simgen.fit_tracks import fit_track_errors
+
+    return fit_track_errors(dataset, world_T_imu)
+
+
+def slam_poses(dataset: Dataset, velocity_frame: str) -> NDArray[np.float64]:
+    """(N, 4, 4) the default SLAM filter's IMU poses of ``dataset`` (extrinsic already fixed)."""
+    from visslam.filter.config import FilterConfig
+    from visslam.filter.run import run_filter
+
+    return np.asarray(run_filter(dataset, "slam", FilterConfig(fix_extrinsic="none", velocity_frame=velocity_frame)).world_T_imu)
 
 
 def _stats_row(dataset: Dataset, near_range_m: float) -> dict[str, float]:
@@ -438,9 +441,11 @@ def build_twin(dataset: Dataset, truth: PoseTruth | None = None, *, seed: int = 
         "tracks": tracks_config(stats),
         "output": OutputConfig(format=dataset.format, layout="sparse"),
     }
-    track_errors = track_errors_section(fixed, world_T_imu)
-    if track_errors is not None:
-        sections["track_errors"] = track_errors
+    fit_poses = world_T_imu if truth is not None else slam_poses(fixed, frame)
+    track_errors = track_errors_section(fixed, fit_poses)
+    sections["track_errors"] = track_errors
+    # the fitted white part stands for all the white pixel noise
+    sections["camera"] = replace(sections["camera"], noise_sigma_px=(0.0, 0.0, 0.0, 0.0))
     sections, history = fit_counts(sections, fixed, seed, iterations)
     notes = [f"trajectory: {poses_source}, {dataset.n_frames} frames with the file's time stamps",
              f"extrinsic: rotation {report.rotation.verdict}, translation {report.translation.verdict}; "
@@ -449,8 +454,8 @@ def build_twin(dataset: Dataset, truth: PoseTruth | None = None, *, seed: int = 
              f"repeated frames: {report.repeats.verdict}" + (
                  f" ({report.repeats.frames.size} of {report.repeats.n_pairs} pairs; not reproduced until the "
                  "repeated-frame quirk is merged)" if report.repeats.verdict == "found" else ""),
-             "track errors: " + ("fitted [track_errors]" if track_errors is not None else
-                                 "white pixel noise only (the track-error model's fit is wired at merge)"),
+             "track errors: [track_errors] fitted against the " + ("truth poses" if truth is not None
+                                                                    else "default SLAM filter's poses (no truth)"),
              f"counts fitted in {iterations} rounds: obs/frame, track length mean and median, disparity median"]
     comments = [f"Twin of {source} written by simgen twin (poses from the {poses_source}).",
                 *[n for n in notes], "Regenerate rather than edit: every number was measured on the file."]

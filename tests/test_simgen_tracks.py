@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 from scipy import stats
 
@@ -45,3 +47,30 @@ def test_dropout_variation_gives_a_heavier_tail():
     assert np.std(x) / np.mean(x) > 1.3
     assert np.mean(x >= 50) > 10 * (1 - p) ** 49
     assert x.mean() > 1.2 / p and geometric_p(x, p) < 1e-6
+
+
+def test_drop_short_tracks_keeps_the_long_ones_and_renumbers_in_order():
+    from simgen.tracks import drop_short_tracks
+
+    column = np.array([0, 1, 0, 2, 1, 0, 3, 3, 3, 4])  # lengths 3, 2, 1, 3, 1
+    keep, new = drop_short_tracks(column, 3)
+    assert keep.tolist() == [True, False, True, False, False, True, True, True, True, False]
+    assert new.tolist() == [0, 0, 0, 1, 1, 1]  # columns 0 and 3 become 0 and 1, order kept
+    keep1, new1 = drop_short_tracks(column, 1)
+    assert keep1.all() and new1.tolist() == column.tolist()
+
+
+def test_min_length_frames_leaves_no_shorter_track_in_the_file():
+    from simgen.generate import generate
+    from simgen.scenario import parse_scenario
+
+    text = (Path(__file__).parents[1] / "scenarios" / "loop_small.toml").read_text()
+    cut_text = (text.replace("[tracks]", "[tracks]\nmin_length_frames = 3") if "[tracks]" in text
+                else text + "\n[tracks]\nmin_length_frames = 3\n")
+    base = generate(parse_scenario(text, "loop_small.toml"))
+    cut = generate(parse_scenario(cut_text, "loop_small.toml"))
+    L0 = np.bincount(base.observations.landmark)
+    L = np.bincount(cut.observations.landmark)
+    assert (L0 < 3).any()  # the default keeps short tracks: the option has something to remove
+    assert L.min() >= 3 and L.size == (L0 >= 3).sum()
+    assert sorted(L.tolist()) == sorted(L0[L0 >= 3].tolist())

@@ -74,6 +74,11 @@ class FeatureStats:
         return float(np.median(t)) if t.size else 0.0
 
     @property
+    def length_min(self) -> int:
+        t = self._observed_lengths()
+        return int(np.min(t)) if t.size else 0
+
+    @property
     def length_max(self) -> int:
         t = self._observed_lengths()
         return int(np.max(t)) if t.size else 0

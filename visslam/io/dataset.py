@@ -103,8 +103,10 @@ class NoiseParams:
     ----------
     sigma_linear_velocity : (3,) m/s, white Gaussian per sample and axis
     sigma_angular_velocity : (3,) rad/s
-    sigma_pixel : (4,) px for ``[uL, vL, uR, vR]``, independent per channel
-    outlier_fraction : fraction of observations replaced by mismatches
+    sigma_pixel : (4,) px for ``[uL, vL, uR, vR]``, independent per channel (with simgen's
+        tracker-like ``[track_errors]``: the robust sigma of the non-jumped errors, not a matched value)
+    outlier_fraction : fraction of observations replaced by mismatches (with ``[track_errors]``:
+        jumped or replaced)
     """
 
     sigma_linear_velocity: NDArray[np.float64]
