@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from simgen import limits, noise, trajectory
 from simgen.scenario import CameraConfig, Scenario
 from simgen.tracks import TrackFormer
-from simgen.twists import true_twists
+from simgen.twists import offset_twists, poses_at, true_twists
 from simgen.visibility import MAX_CANDIDATES_PER_BLOCK, visible_blocks
 from simgen.world import World, build_world
 from visslam.core import level, se3
@@ -86,6 +86,32 @@ def measured_frame(u_body: NDArray, world_T_imu: NDArray, frame: str) -> NDArray
     out = u_body.copy()
     out[:, :3] = level.level_velocity(world_T_imu[:, :3, :3], u_body[:, :3])
     return out
+
+
+def imu_twists(u_true: NDArray, world_T_imu: NDArray, t_s: NDArray, cfg) -> NDArray[np.float64]:
+    """(N, 6) twists the IMU reports before bias and noise.
+
+    The true ones ``u_true`` (N, 6) (in the file's velocity frame), or with ``[imu] time_offset_s``
+    those of the shifted times (:func:`simgen.twists.offset_twists`); with
+    ``velocity_direction_offset_s = d`` the body velocity of each column is then expressed in the
+    body frame of ``d`` seconds later, ``R(t)' R(t + d)`` of the motion model
+    (:func:`simgen.twists.poses_at`; ``exp(-d w^) v`` while the rate is constant), the error the
+    doctor's velocity timing measures; last the velocity and gyro scales.
+    """
+    u = u_true
+    offset, turn = float(cfg.time_offset_s), float(cfg.velocity_direction_offset_s)
+    if offset != 0.0 or turn != 0.0:
+        body, poses = offset_twists(world_T_imu, t_s, offset)
+        if turn != 0.0:
+            later = poses_at(world_T_imu, t_s, t_s + offset + turn)
+            R = np.einsum("fji,fjk->fik", poses[:, :3, :3], later[:, :3, :3])  # R(t)' R(t + d)
+            body = body.copy()
+            body[:, :3] = np.einsum("fji,fj->fi", R, body[:, :3])  # v in the frame of t + d: R' v
+        u = measured_frame(body, poses, cfg.velocity_frame)
+    s_v, s_w = float(cfg.velocity_scale), float(cfg.angular_velocity_scale)
+    if s_v == 1.0 and s_w == 1.0:
+        return u
+    return np.concatenate([s_v * u[:, :3], s_w * u[:, 3:]], axis=1)
 
 
 def ground_truth_motion(scenario: Scenario, rng: np.random.Generator) -> tuple[NDArray, NDArray]:
@@ -197,12 +223,12 @@ def generate(
     z, is_outlier = noise.outliers(z, cam_cfg, rng["outliers"])
     report(0.85)
 
-    u_true = measured_frame(true_twists(world_T_imu, t_s), world_T_imu, scenario.imu.velocity_frame)
+    imu_cfg = scenario.imu
+    u_true = measured_frame(true_twists(world_T_imu, t_s), world_T_imu, imu_cfg.velocity_frame)
     tau = np.append(np.diff(t_s), 0.0)
-    bias = noise.imu_bias(scenario.imu, tau, rng["bias"])
-    s = float(scenario.imu.velocity_scale)
-    u_written = u_true if s == 1.0 else np.concatenate([s * u_true[:, :3], u_true[:, 3:]], axis=1)
-    u_meas = noise.imu_measurements(u_written, bias, scenario.imu, rng["motion"])
+    bias = noise.imu_bias(imu_cfg, tau, rng["bias"])
+    u_written = imu_twists(u_true, world_T_imu, t_s, imu_cfg)
+    u_meas = noise.imu_measurements(u_written, bias, imu_cfg, rng["motion"])
     fmt = (format or scenario.output.format).upper()
     true_extrinsic = stores_true_extrinsic(cam_cfg)
 
@@ -217,7 +243,11 @@ def generate(
         bias_angular_velocity=None if bias is None else frozen_array(bias[:, 3:]),
         velocity_frame=scenario.imu.velocity_frame,
         imu_T_cam=None if true_extrinsic else frozen_array(camera.imu_T_cam),
-        velocity_scale=s,
+        velocity_scale=float(imu_cfg.velocity_scale),
+        angular_velocity_scale=float(imu_cfg.angular_velocity_scale),
+        time_offset_s=float(imu_cfg.time_offset_s),
+        velocity_direction_offset_s=float(imu_cfg.velocity_direction_offset_s),
+        bias_correlation_time_s=float(imu_cfg.bias_correlation_time_s) if bias is not None else 0.0,
     )
     params = NoiseParams(
         sigma_linear_velocity=frozen_array(scenario.imu.noise_sigma_v),

@@ -441,6 +441,20 @@ class ImuConfig:
         lo=0.0,
         hi=10.0,
     )
+    bias_correlation_time_s: float = spec(
+        0.0,
+        "float",
+        "correlation time T of the bias walks (both `bias_walk_v` and `bias_walk_w`): 0 = the pure "
+        "random walk above; T > 0 makes each axis a first-order Gauss-Markov process around the "
+        "constant bias, `db = -(b - b0)/T dt + q dW`, discretised exactly: `b[k+1] - b0 = phi (b[k] - b0) "
+        "+ q sqrt(T/2 (1 - phi^2)) N(0, 1)`, `phi = exp(-tau_k/T)`. `q` keeps its meaning and unit "
+        "(the walk's intensity: for times much shorter than T the bias wanders as the random walk "
+        "does); the stationary std is `q sqrt(T/2)` and the process starts stationary (`b[0] - b0 ~ "
+        "N(0, q^2 T/2)`); T in `gt_bias_correlation_time_s`",
+        unit="s",
+        lo=0.0,
+        hi=1e6,
+    )
     velocity_frame: str = spec(
         "body",
         "str",
@@ -457,6 +471,40 @@ class ImuConfig:
         "`v` the true velocity (`gt_linear_velocity`) and `s` in `gt_velocity_scale`",
         lo=0.5,
         hi=2.0,
+    )
+    angular_velocity_scale: float = spec(
+        1.0,
+        "float",
+        "scale factor of the written angular velocity (a gyro scale error): `angular_velocity = s w + "
+        "bias + noise` with `w` the true rate (`gt_angular_velocity`) and `s` in "
+        "`gt_angular_velocity_scale`",
+        lo=0.5,
+        hi=2.0,
+    )
+    time_offset_s: float = spec(
+        0.0,
+        "float",
+        "clock offset of the IMU against the images: twist column k holds the true twist at time "
+        "`t_k + offset` (both velocities; bias, scales and noise added after). Exact for the course's "
+        "motion model: the true pose between frames is `T_j exp((t - t_j) u_j^)` (extrapolated with "
+        "the first/last twist beyond the ends) and column k is the twist that carries the pose at "
+        "`t_k + offset` to the pose at `t_(k+1) + offset` in `tau_k`; `gt_linear_velocity` and "
+        "`gt_angular_velocity` stay the twists at `t_k`, the offset is in `gt_time_offset_s`",
+        unit="s",
+        lo=-10.0,
+        hi=10.0,
+    )
+    velocity_direction_offset_s: float = spec(
+        0.0,
+        "float",
+        "the written linear velocity is expressed in the body frame of `d` seconds later: `R(t)' R(t + d) "
+        "v` in the course's motion model (`exp(-d w^) v` at a constant rate), the velocity timing the "
+        "doctor measures (`visslam doctor`, velocity scale line: delta about -0.03 s on 0027.npz); "
+        "unlike `time_offset_s`, whose shift a car's forward velocity hides, it turns the velocity "
+        "sideways in turns; `d` in `gt_velocity_direction_offset_s`",
+        unit="s",
+        lo=-10.0,
+        hi=10.0,
     )
 
 

@@ -131,6 +131,10 @@ class GroundTruth:
     imu_T_cam : (4, 4) or None, the true extrinsic when the file stores another (a quirk of the
         stored calibration); None when the stored one is true
     velocity_scale : the factor ``s`` of the written linear velocities, ``s v + bias + noise``
+    angular_velocity_scale : the factor of the written angular velocities (a gyro scale error)
+    time_offset_s : the IMU's clock offset: column k holds the twist at ``t_k + offset`` (s)
+    velocity_direction_offset_s : the linear velocity is in the body frame of ``d`` s later (s)
+    bias_correlation_time_s : correlation time of the Gauss-Markov bias (s); 0 = random walk
     """
 
     world_T_imu: NDArray[np.float64]
@@ -143,6 +147,10 @@ class GroundTruth:
     velocity_frame: str = "body"
     imu_T_cam: NDArray[np.float64] | None = None
     velocity_scale: float = 1.0
+    angular_velocity_scale: float = 1.0
+    time_offset_s: float = 0.0
+    velocity_direction_offset_s: float = 0.0
+    bias_correlation_time_s: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -41,6 +41,16 @@ key                             shape      meaning
                                            (``[camera]`` stored-extrinsic quirks)
 ``gt_velocity_scale``           ()         optional, ``s`` of ``linear_velocity = s v + bias + noise``
                                            (``[imu] velocity_scale``); absent = 1
+``gt_angular_velocity_scale``   ()         optional, the same for ``angular_velocity`` (``[imu]
+                                           angular_velocity_scale``); absent = 1
+``gt_time_offset_s``            ()         optional, IMU clock offset: twist column k is the true
+                                           twist at ``t_k + offset`` (``[imu] time_offset_s``);
+                                           absent = 0
+``gt_velocity_direction_offset_s`` ()       optional, ``linear_velocity`` is in the body frame of
+                                           that many seconds later (``[imu]
+                                           velocity_direction_offset_s``); absent = 0
+``gt_bias_correlation_time_s``  ()         optional, correlation time T of the Gauss-Markov biases
+                                           (``[imu] bias_correlation_time_s``); absent = random walk
 ``noise_sigma_linear_velocity`` (3,)       white noise sigma per sample (m/s)
 ``noise_sigma_angular_velocity`` (3,)      white noise sigma per sample (rad/s)
 ``noise_sigma_pixel``           (4,)       pixel noise sigma of uL, vL, uR, vR (px)
@@ -399,7 +409,11 @@ def _load_ground_truth(r: _Reader, obs: Observations) -> GroundTruth | None:
         bias_angular_velocity=optional("gt_bias_angular_velocity"),
         velocity_frame=_velocity_frame(r),
         imu_T_cam=_true_extrinsic(r),
-        velocity_scale=_velocity_scale(r),
+        velocity_scale=_positive(r, "gt_velocity_scale"),
+        angular_velocity_scale=_positive(r, "gt_angular_velocity_scale"),
+        time_offset_s=_scalar(r, "gt_time_offset_s", 0.0),
+        velocity_direction_offset_s=_scalar(r, "gt_velocity_direction_offset_s", 0.0),
+        bias_correlation_time_s=_scalar(r, "gt_bias_correlation_time_s", 0.0, lo=0.0),
     )
 
 
@@ -412,13 +426,24 @@ def _true_extrinsic(r: _Reader) -> NDArray | None:
     return frozen_array(X)
 
 
-def _velocity_scale(r: _Reader) -> float:
-    if "gt_velocity_scale" not in r.keys:
+def _positive(r: _Reader, key: str) -> float:
+    """A scale factor: absent = 1, else a finite number > 0."""
+    if key not in r.keys:
         return 1.0
-    s = float(r.array("gt_velocity_scale", ()))
+    s = float(r.array(key, ()))
     if not (np.isfinite(s) and s > 0):
-        raise r.error("gt_velocity_scale", f"must be a finite number > 0, got {s}")
+        raise r.error(key, f"must be a finite number > 0, got {s}")
     return s
+
+
+def _scalar(r: _Reader, key: str, absent: float, lo: float = -np.inf) -> float:
+    """A finite scalar (>= ``lo``), ``absent`` when the key is missing."""
+    if key not in r.keys:
+        return absent
+    x = float(r.array(key, ()))
+    if not (np.isfinite(x) and x >= lo):
+        raise r.error(key, f"must be a finite number{f' >= {lo:g}' if np.isfinite(lo) else ''}, got {x}")
+    return x
 
 
 def _velocity_frame(r: _Reader) -> str:
@@ -500,6 +525,14 @@ def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: Dataset
             members["gt_imu_T_cam"] = gt.imu_T_cam
         if gt.velocity_scale != 1.0:  # absent: 1
             members["gt_velocity_scale"] = np.array(gt.velocity_scale)
+        if gt.angular_velocity_scale != 1.0:
+            members["gt_angular_velocity_scale"] = np.array(gt.angular_velocity_scale)
+        if gt.time_offset_s != 0.0:
+            members["gt_time_offset_s"] = np.array(gt.time_offset_s)
+        if gt.velocity_direction_offset_s != 0.0:
+            members["gt_velocity_direction_offset_s"] = np.array(gt.velocity_direction_offset_s)
+        if gt.bias_correlation_time_s != 0.0:
+            members["gt_bias_correlation_time_s"] = np.array(gt.bias_correlation_time_s)
     if dataset.noise is not None:
         n = dataset.noise
         members.update({

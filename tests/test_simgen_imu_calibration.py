@@ -1,0 +1,262 @@
+"""IMU errors beyond white noise and calibration errors in simgen (issue 17, parts 2 and 3), each
+off by default: stored as specified, recorded in the truth keys, recovered from them; each with a
+companion showing the check fails when the error is absent or recorded wrong.
+
+- ``[imu] bias_correlation_time_s``: the bias walk as a first-order Gauss-Markov process;
+- ``[imu] angular_velocity_scale``: a gyro scale factor;
+- ``[imu] time_offset_s``: the IMU's clock off the images (the twist of ``t_k + offset``);
+- ``[imu] velocity_direction_offset_s``: the velocity in the body frame of a later time, what the
+  doctor's velocity timing measures.
+
+Statistical checks use fixed seeds; their margins are stated beside them in units of the
+statistic's own standard error.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from simgen import noise
+from simgen.generate import STREAMS, generate, streams
+from simgen.scenario import load_scenario, noiseless, override
+from visslam.core import se3
+from visslam.diagnostics import scale
+from visslam.errors import DatasetError
+from visslam.io.npz import load_dataset, save_dataset
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+LOOP = override(load_scenario(SCENARIOS / "loop_small.toml"), trajectory__n_frames=200)
+HELIX = noiseless(override(load_scenario(SCENARIOS / "aerial_3d.toml"), trajectory__n_frames=300))
+
+
+def hat(u):
+    """(4, 4) se(3) matrix of a twist (6,), written out here so the oracle is not the package's."""
+    v, w = u[:3], u[3:]
+    return np.array([[0, -w[2], w[1], v[0]], [w[2], 0, -w[0], v[1]], [-w[1], w[0], 0, v[2]], [0, 0, 0, 0]])
+
+
+def twists(ds):
+    return np.concatenate([ds.ground_truth.linear_velocity_imu, ds.ground_truth.angular_velocity_imu], axis=1)
+
+
+# --- defaults: the files keep their bytes ---------------------------------------------------------------------
+
+# sha256 of `simgen generate` output on main before these options (commit 8a53601), seeds of the scenarios
+DEFAULT_SHA256 = {
+    ("loop_small", "A"): "1a080d104dce607f6c9131e664541f98ed1f227a0c553d8418af2620a533faad",
+    ("loop_small", "B"): "87d076be8d1642dd9cea85f95f851c419134ecc142d3ecd1a972401935452039",
+    ("kitti03_like", "A"): "55337c6bf20124c78fef2529e63daa9e71eaeb89f5c23b103125fc0989572eea",
+    ("kitti03_like", "B"): "17d77c48c4d03ccdc7f7973d89b772c643788da859db4bf1bddb949c1cd59500",
+}
+
+
+@pytest.mark.parametrize("name", ["loop_small", "kitti03_like"])
+def test_default_files_are_byte_identical(name, tmp_path):
+    sc = load_scenario(SCENARIOS / f"{name}.toml")
+    for fmt in ("A", "B"):
+        path = save_dataset(generate(sc, format=fmt), tmp_path / f"{fmt}.npz", format=fmt, layout=sc.output.layout)
+        assert hashlib.sha256(path.read_bytes()).hexdigest() == DEFAULT_SHA256[(name, fmt)], (name, fmt)
+
+
+def test_new_streams_leave_the_old_ones_alone():
+    """Streams are SeedSequence children by index: those appended keep the first seven as they were."""
+    old = ("map", "trajectory", "motion", "pixel", "tracks", "outliers", "bias")
+    assert STREAMS[: len(old)] == old
+    own = streams(11)
+    for name, child in zip(old, np.random.SeedSequence(11).spawn(len(old))):
+        assert own[name].random() == np.random.default_rng(child).random()
+
+
+# --- Gauss-Markov bias -----------------------------------------------------------------------------------------
+
+Q_W, T_GM, TAU = 0.002, 2.0, 0.1  # rad/s/sqrt(s), s, s
+
+
+def gm_bias(T: float, n: int = 20000, seed: int = 3):
+    sc = override(LOOP, imu__bias_walk_v=[0.05] * 3, imu__bias_walk_w=[Q_W] * 3, imu__bias_correlation_time_s=T)
+    return noise.imu_bias(sc.imu, np.append(np.full(n - 1, TAU), 0.0), np.random.default_rng(seed))
+
+
+def gm_statistics(b):
+    """Sample std per axis over the series and the lag-1 autocorrelation, pooled over the axes."""
+    x = b - b.mean(axis=0)
+    return x.std(axis=0), float(np.sum(x[1:] * x[:-1]) / np.sum(x[:-1] ** 2))
+
+
+def test_gauss_markov_bias_has_the_stationary_std_and_correlation():
+    """20000 steps of 0.1 s = 1000 correlation times: per axis ~500 independent stretches, so the std's
+    relative standard error is ~1/sqrt(2 * 500) = 3 %, pooled over the 3 gyro axes the mean's ~1.8 %; the
+    bound 6 % is > 3 of them. The lag-1 correlation's standard error is ~sqrt((1 - phi^2) / 60000) = 0.0013;
+    the bound 0.006 is > 4 of them."""
+    b = gm_bias(T_GM)
+    std, rho = gm_statistics(b[:, 3:])
+    stationary = Q_W * np.sqrt(T_GM / 2)
+    assert abs(std.mean() / stationary - 1) < 0.06
+    assert abs(rho - np.exp(-TAU / T_GM)) < 0.006
+    std_v, _ = gm_statistics(b[:, :3])
+    assert abs(std_v.mean() / (0.05 * np.sqrt(T_GM / 2)) - 1) < 0.06
+
+
+def test_companion_random_walk_fails_the_gauss_markov_check():
+    """Correlation time 0 (today's random walk of the same intensity): the series wanders far beyond the
+    stationary std (its spread over 2000 s is ~ q sqrt(2000 / 6) = 18 times the Gauss-Markov one)."""
+    std, rho = gm_statistics(gm_bias(0.0)[:, 3:])
+    assert std.mean() / (Q_W * np.sqrt(T_GM / 2)) > 3
+    assert rho > 0.99  # not exp(-tau / T) = 0.951
+
+
+def test_gauss_markov_bias_is_written_and_read_back(tmp_path):
+    sc = override(noiseless(LOOP), imu__bias_walk_w=[Q_W] * 3, imu__bias_correlation_time_s=T_GM)
+    ds = generate(sc, seed=2)
+    gt = ds.ground_truth
+    np.testing.assert_allclose(ds.angular_velocity_imu - gt.angular_velocity_imu, gt.bias_angular_velocity, atol=1e-15)
+    loaded = load_dataset(save_dataset(ds, tmp_path / "gm.npz"))
+    assert loaded.ground_truth.bias_correlation_time_s == T_GM
+    np.testing.assert_array_equal(loaded.ground_truth.bias_angular_velocity, gt.bias_angular_velocity)
+    plain = load_dataset(save_dataset(generate(override(sc, imu__bias_correlation_time_s=0.0), seed=2),
+                                      tmp_path / "rw.npz"))
+    assert plain.ground_truth.bias_correlation_time_s == 0.0  # absent key: the random walk
+
+
+# --- gyro scale ------------------------------------------------------------------------------------------------
+
+def test_gyro_scale_is_stored_and_recovered(tmp_path):
+    plain = generate(LOOP, seed=4)
+    ds = generate(override(LOOP, imu__angular_velocity_scale=1.03), seed=4)
+    gt = ds.ground_truth
+    np.testing.assert_array_equal(gt.angular_velocity_imu, plain.ground_truth.angular_velocity_imu)
+    # measured = s w + bias + noise with the plain file's noise draws
+    np.testing.assert_allclose(ds.angular_velocity_imu - 1.03 * gt.angular_velocity_imu,
+                               plain.angular_velocity_imu - plain.ground_truth.angular_velocity_imu, atol=1e-15)
+    np.testing.assert_array_equal(ds.linear_velocity_imu, plain.linear_velocity_imu)
+    loaded = load_dataset(save_dataset(ds, tmp_path / "g.npz"))
+    s = loaded.ground_truth.angular_velocity_scale
+    assert s == 1.03
+    w, m = loaded.ground_truth.angular_velocity_imu, loaded.angular_velocity_imu
+    fitted = float(np.sum(w * m) / np.sum(w * w))  # least squares of measured on true
+    assert abs(fitted - s) < 0.005  # yaw rates to 0.6 rad/s against 0.005 rad/s noise: sd ~0.0007
+    # companion: the plain file fits 1 and has no key
+    w0, m0 = plain.ground_truth.angular_velocity_imu, plain.angular_velocity_imu
+    assert abs(float(np.sum(w0 * m0) / np.sum(w0 * w0)) - 1.0) < 0.005 and abs(fitted - 1.0) > 0.02
+    with np.load(save_dataset(plain, tmp_path / "p.npz"), allow_pickle=False) as z:
+        assert "gt_angular_velocity_scale" not in z.files
+
+
+# --- time offset -----------------------------------------------------------------------------------------------
+
+def model_pose(T, t, s):
+    """The course motion model's pose at time s: T_j expm((s - t_j) u_j^) (oracle written here)."""
+    j = int(np.clip(np.searchsorted(t, s, side="right") - 1, 0, len(t) - 2))
+    u = se3.log(se3.inverse(T[j]) @ T[j + 1]) / (t[j + 1] - t[j])
+    return T[j] @ expm((s - t[j]) * hat(u))
+
+
+def fitted_offset(ds):
+    """Least squares of (measured - true twist) on the true twist's central-difference derivative."""
+    u, t = twists(ds), ds.timestamps_s
+    du = (u[2:] - u[:-2]) / (t[2:] - t[:-2])[:, None]
+    r = (ds.twists_imu - u)[1:-1]
+    return float(np.sum(du[1:-1] * r[1:-1]) / np.sum(du[1:-1] ** 2))
+
+
+@pytest.mark.parametrize("offset", [0.05, -0.05])
+def test_time_offset_twists_are_the_model_twists_of_the_shifted_times(offset, tmp_path):
+    """Noiseless helix: column k carries the model pose at t_k + offset to that at t_(k+1) + offset, and the
+    offset fitted from measured - true twists is the stored one (the fit's first-order error is 0.1 %)."""
+    ds = generate(override(HELIX, imu__time_offset_s=offset), seed=1)
+    T, t = ds.ground_truth.world_T_imu, ds.timestamps_s
+    for k in (0, 1, 57, 150, len(t) - 2):
+        A, B = model_pose(T, t, t[k] + offset), model_pose(T, t, t[k + 1] + offset)
+        np.testing.assert_allclose(A @ expm((t[k + 1] - t[k]) * hat(ds.twists_imu[k])), B, atol=1e-9)
+    loaded = load_dataset(save_dataset(ds, tmp_path / "o.npz"))
+    assert loaded.ground_truth.time_offset_s == offset
+    assert abs(fitted_offset(loaded) - offset) < 0.02 * abs(offset)
+
+
+def test_companion_without_time_offset_fits_zero_and_the_shifted_check_fails():
+    ds = generate(HELIX, seed=1)
+    assert ds.ground_truth.time_offset_s == 0.0 and abs(fitted_offset(ds)) < 1e-3
+    T, t, k = ds.ground_truth.world_T_imu, ds.timestamps_s, 57
+    A, B = model_pose(T, t, t[k] + 0.05), model_pose(T, t, t[k + 1] + 0.05)
+    assert not np.allclose(A @ expm((t[k + 1] - t[k]) * hat(ds.twists_imu[k])), B, atol=1e-6)
+
+
+# the doctor's velocity timing needs changes of speed and turns (tests/test_doctor_checks.py's drive)
+PROFILE = [[0, 2, 0], [5, 8, 0], [8, 8, 0.3], [14, 3, 0.3], [18, 3, -0.3], [24, 10, -0.3], [27, 10, 0], [32, 1, 0],
+           [35, 6, 0.4], [40, 6, 0.4], [44, 12, 0], [50, 4, -0.4], [56, 4, -0.4], [60, 9, 0]]
+
+
+def doctor_timing(**imu):
+    sc = override(load_scenario(SCENARIOS / "kitti03_like.toml"), trajectory__profile=PROFILE,
+                  trajectory__n_frames=570, camera__imu_t_cam_m=[1.2, -0.35, 0.7],
+                  **{f"imu__{k}": v for k, v in imu.items()})
+    return scale.diagnose(generate(sc, seed=2))
+
+
+@pytest.fixture(scope="module")
+def timing_none():
+    return doctor_timing()
+
+
+def test_doctor_timing_says_zero_without_an_offset(timing_none):
+    r = timing_none
+    assert np.isfinite(r.delta_s) and abs(r.delta_s) < 3 * r.delta_sd  # measured 0.021 +- 0.018
+
+
+@pytest.mark.parametrize("d", [0.05, -0.05])
+def test_doctor_timing_recovers_the_velocity_direction_offset(timing_none, d):
+    """Measured +0.070 for +0.05 and -0.030 for -0.05 (sd ~0.018 s): within 3 sd of d. The discriminating
+    check is the paired one (same seeds, so the same noise draws): the timing moves by d within 0.01 s;
+    without the offset it moves by 0 and a clock offset does not move it either (companion below)."""
+    r = doctor_timing(velocity_direction_offset_s=d)
+    assert abs(r.delta_s - d) < 3 * r.delta_sd
+    assert abs(r.delta_s - timing_none.delta_s - d) < 0.01
+    assert r.verdict == "fine"
+
+
+def test_doctor_timing_does_not_see_a_clock_offset(timing_none):
+    """A clock offset shifts the whole twist; a car's body velocity stays forward, so the doctor's timing
+    (a rotation of the velocity's direction) stays where it was: 0.019 against 0.021 s, and the paired
+    check above fails for it. Documented in docs/scenarios.md: `velocity_direction_offset_s` plants what
+    the doctor measures."""
+    r = doctor_timing(time_offset_s=0.05)
+    moved = r.delta_s - timing_none.delta_s
+    assert abs(moved) < 0.01 and not abs(moved - 0.05) < 0.01
+
+
+def test_velocity_direction_offset_is_stored_and_read_back(tmp_path):
+    """Noiseless loop: v_file = R(t)' R(t + d) v, to first order exp(-d w^) v (the doctor's model)."""
+    ds = generate(override(noiseless(LOOP), imu__velocity_direction_offset_s=0.05), seed=1)
+    gt = ds.ground_truth
+    v, w = gt.linear_velocity_imu, gt.angular_velocity_imu
+    first_order = v - 0.05 * np.cross(w, v)
+    np.testing.assert_allclose(ds.linear_velocity_imu[:-1], first_order[:-1], atol=0.01)  # ~(0.03 * 6)^2 / 2
+    assert np.abs(ds.linear_velocity_imu - v).max() > 0.1  # companion: the offset shows (w v d = 0.18 m/s)
+    np.testing.assert_array_equal(ds.angular_velocity_imu, w)
+    loaded = load_dataset(save_dataset(ds, tmp_path / "d.npz"))
+    assert loaded.ground_truth.velocity_direction_offset_s == 0.05
+
+
+# --- the reader ------------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("key, value, says", [
+    ("gt_angular_velocity_scale", np.array(0.0), "> 0"),
+    ("gt_time_offset_s", np.array(np.nan), "finite"),
+    ("gt_velocity_direction_offset_s", np.array(np.inf), "finite"),
+    ("gt_bias_correlation_time_s", np.array(-1.0), ">= 0"),
+    ("gt_time_offset_s", np.zeros(3), "shape"),
+])
+def test_bad_imu_truth_is_refused_naming_the_key(tmp_path, key, value, says):
+    path = save_dataset(generate(LOOP, seed=1), tmp_path / "p.npz")
+    with np.load(path, allow_pickle=False) as z:
+        members = {k: z[k] for k in z.files}
+    members[key] = value
+    np.savez(path, **members)
+    with pytest.raises(DatasetError, match=f"{key}.*{says}") as info:
+        load_dataset(path)
+    assert "\n" not in str(info.value)
