@@ -1,6 +1,6 @@
 """Scenario + seed -> :class:`visslam.io.dataset.Dataset` with ground truth.
 
-Randomness comes from ``np.random.SeedSequence(seed).spawn(7)``: one independent
+Randomness comes from ``np.random.SeedSequence(seed).spawn(len(STREAMS))``: one independent
 Generator per concern (see :data:`STREAMS`). With ``map_seed`` the map and trajectory
 streams come from ``map_seed`` instead, so the world stays fixed while every noise and
 track stream follows ``seed`` (Monte Carlo over noise only).
@@ -13,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from simgen import limits, noise, trajectory
+from simgen import calibration, limits, noise, trajectory
 from simgen.scenario import CameraConfig, Scenario
 from simgen.tracks import TrackFormer
 from simgen.twists import offset_twists, poses_at, true_twists
@@ -24,7 +24,8 @@ from visslam.core.stereo import StereoCamera
 from visslam.io.dataset import Dataset, GroundTruth, NoiseParams, Observations, frozen_array
 
 # Order matters: it fixes which child of the SeedSequence feeds which concern.
-STREAMS = ("map", "trajectory", "motion", "pixel", "tracks", "outliers", "bias")
+# New streams go at the END: SeedSequence.spawn children keep their index, so older streams (and files) stay.
+STREAMS = ("map", "trajectory", "motion", "pixel", "tracks", "outliers", "bias", "calibration")
 WORLD_STREAMS = ("map", "trajectory")
 
 
@@ -75,6 +76,25 @@ def stores_true_extrinsic(camera_cfg) -> bool:
     """Whether the file stores the true extrinsic (no quirk asked for)."""
     return not (camera_cfg.mirror_stored_extrinsic or camera_cfg.invert_stored_translation
                 or any(camera_cfg.stored_translation_offset_m))
+
+
+def stored_camera(camera: StereoCamera, camera_cfg: CameraConfig, fmt: str,
+                  rng: np.random.Generator) -> StereoCamera:
+    """The rig the file stores: ``camera`` (the true rig) itself when the scenario asks for no
+    calibration error and no stored-extrinsic quirk; else the calibration errors
+    (:mod:`simgen.calibration`, drawn from ``rng``) with the quirks (:func:`stored_extrinsic`)
+    applied on the perturbed extrinsic. Unchanged parts are ``camera``'s own arrays."""
+    if not calibration.perturbs(camera_cfg) and stores_true_extrinsic(camera_cfg):
+        return camera
+    rig = calibration.perturbed_camera(camera, camera_cfg, rng) if calibration.perturbs(camera_cfg) else camera
+    X = rig.imu_T_cam if stores_true_extrinsic(camera_cfg) else stored_extrinsic(rig.imu_T_cam, camera_cfg, fmt)
+    same = (camera_cfg.calibration_sigma_rotation_rad == 0 and camera_cfg.calibration_sigma_translation_m == 0
+            and stores_true_extrinsic(camera_cfg))
+    return StereoCamera(
+        K=camera.K if np.array_equal(rig.K, camera.K) else rig.K,
+        baseline_m=rig.baseline_m,
+        imu_T_cam=camera.imu_T_cam if same else frozen_array(X),
+    )
 
 
 def measured_frame(u_body: NDArray, world_T_imu: NDArray, frame: str) -> NDArray[np.float64]:
@@ -230,7 +250,7 @@ def generate(
     u_written = imu_twists(u_true, world_T_imu, t_s, imu_cfg)
     u_meas = noise.imu_measurements(u_written, bias, imu_cfg, rng["motion"])
     fmt = (format or scenario.output.format).upper()
-    true_extrinsic = stores_true_extrinsic(cam_cfg)
+    stored = stored_camera(camera, cam_cfg, fmt, rng["calibration"])
 
     observations = Observations.from_arrays(frame, column, z, N, n_cols)
     gt = GroundTruth(
@@ -242,7 +262,9 @@ def generate(
         bias_linear_velocity=None if bias is None else frozen_array(bias[:, :3]),
         bias_angular_velocity=None if bias is None else frozen_array(bias[:, 3:]),
         velocity_frame=scenario.imu.velocity_frame,
-        imu_T_cam=None if true_extrinsic else frozen_array(camera.imu_T_cam),
+        imu_T_cam=None if stored.imu_T_cam is camera.imu_T_cam else frozen_array(camera.imu_T_cam),
+        K=None if np.array_equal(stored.K, camera.K) else camera.K,
+        baseline_m=None if stored.baseline_m == camera.baseline_m else float(camera.baseline_m),
         velocity_scale=float(imu_cfg.velocity_scale),
         angular_velocity_scale=float(imu_cfg.angular_velocity_scale),
         time_offset_s=float(imu_cfg.time_offset_s),
@@ -260,9 +282,7 @@ def generate(
         timestamps_s=frozen_array(t_s),
         linear_velocity_imu=frozen_array(u_meas[:, :3]),
         angular_velocity_imu=frozen_array(u_meas[:, 3:]),
-        camera=camera if true_extrinsic else StereoCamera(
-            K=camera.K, baseline_m=camera.baseline_m,
-            imu_T_cam=frozen_array(stored_extrinsic(camera.imu_T_cam, cam_cfg, fmt))),
+        camera=stored,
         observations=observations,
         format=fmt,  # type: ignore[arg-type]
         ground_truth=gt,

@@ -349,6 +349,53 @@ class CameraConfig:
         lo=-1e3,
         hi=1e3,
     )
+    calibration_sigma_focal_px: float = spec(
+        0.0,
+        "float",
+        "calibration error: the stored `fx` and `fy` each get an independent N(0, sigma^2) error (at "
+        "most 5 % of the smaller focal length); the observations come from the true camera, whose K "
+        "is in `gt_K` (the errors are drawn from their own stream, see docs/scenarios.md)",
+        unit="px",
+        lo=0.0,
+        hi=1e4,
+    )
+    calibration_sigma_principal_px: float = spec(
+        0.0,
+        "float",
+        "calibration error: the stored `cx` and `cy` each get an independent N(0, sigma^2) error; the true "
+        "K in `gt_K`",
+        unit="px",
+        lo=0.0,
+        hi=1e4,
+    )
+    calibration_sigma_baseline_m: float = spec(
+        0.0,
+        "float",
+        "calibration error: the stored baseline gets an N(0, sigma^2) error (at most 5 % of `baseline_m`); "
+        "the true one in `gt_baseline_m`",
+        unit="m",
+        lo=0.0,
+        hi=1e3,
+    )
+    calibration_sigma_rotation_rad: float = spec(
+        0.0,
+        "float",
+        "calibration error: the stored extrinsic rotation is `exp(xi^) R` with `xi ~ N(0, sigma^2 I)` "
+        "(a small random rotation in the IMU frame); the stored-extrinsic quirks act on the perturbed "
+        "extrinsic, the true one in `gt_imu_T_cam`",
+        unit="rad",
+        lo=0.0,
+        hi=0.5,
+    )
+    calibration_sigma_translation_m: float = spec(
+        0.0,
+        "float",
+        "calibration error: the stored camera position in the IMU frame gets an N(0, sigma^2 I) error "
+        "(before the stored-extrinsic quirks); the true extrinsic in `gt_imu_T_cam`",
+        unit="m",
+        lo=0.0,
+        hi=1e3,
+    )
     min_depth_m: float = spec(
         1.0,
         "float",
@@ -695,6 +742,12 @@ def _check_cross_fields(s: Scenario, for_file: bool = True) -> None:
         R = np.array(c.imu_R_cam)
         if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0):
             raise ScenarioError(src, "camera.imu_R_cam", "must be a rotation matrix (orthonormal, det +1)")
+    if c.calibration_sigma_focal_px > 0.05 * min(c.fx, c.fy):
+        raise ScenarioError(src, "camera.calibration_sigma_focal_px", f"must be at most 5 % of the smaller focal "
+                            f"length, {0.05 * min(c.fx, c.fy):g} px, got {c.calibration_sigma_focal_px}")
+    if c.calibration_sigma_baseline_m > 0.05 * c.baseline_m:
+        raise ScenarioError(src, "camera.calibration_sigma_baseline_m", f"must be at most 5 % of baseline_m, "
+                            f"{0.05 * c.baseline_m:g} m, got {c.calibration_sigma_baseline_m}")
     if lm.far_density_per_m > 0 and lm.far_max_range_m <= c.min_depth_m:
         raise ScenarioError(
             src,

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.linalg import expm
+from scipy.spatial.transform import Rotation
 
 from simgen import noise
 from simgen.generate import STREAMS, generate, streams
@@ -260,3 +261,110 @@ def test_bad_imu_truth_is_refused_naming_the_key(tmp_path, key, value, says):
     with pytest.raises(DatasetError, match=f"{key}.*{says}") as info:
         load_dataset(path)
     assert "\n" not in str(info.value)
+
+
+# --- calibration errors ----------------------------------------------------------------------------------------
+
+CALIB = dict(camera__calibration_sigma_focal_px=4.0, camera__calibration_sigma_principal_px=2.0,
+             camera__calibration_sigma_baseline_m=0.01, camera__calibration_sigma_rotation_rad=0.005,
+             camera__calibration_sigma_translation_m=0.02)
+SIGMAS = dict(focal=4.0, principal=2.0, baseline=0.01, rotation=0.005, translation=0.02)
+
+
+def calibration_errors(cam_cfg, seeds=range(300)):
+    """Stored minus true calibration over many seeds, drawn as generate() draws them (its stream)."""
+    from simgen.generate import stereo_camera, stored_camera
+
+    true = stereo_camera(cam_cfg)
+    out = {k: [] for k in SIGMAS}
+    for seed in seeds:
+        st = stored_camera(true, cam_cfg, "B", streams(seed)["calibration"])
+        out["focal"] += [st.K[0, 0] - true.K[0, 0], st.K[1, 1] - true.K[1, 1]]
+        out["principal"] += [st.K[0, 2] - true.K[0, 2], st.K[1, 2] - true.K[1, 2]]
+        out["baseline"].append(st.baseline_m - true.baseline_m)
+        dR = st.imu_T_cam[:3, :3] @ true.imu_T_cam[:3, :3].T
+        out["rotation"] += list(Rotation.from_matrix(dR).as_rotvec())
+        out["translation"] += list(st.imu_T_cam[:3, 3] - true.imu_T_cam[:3, 3])
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def test_stored_calibration_has_the_asked_sigmas():
+    """300 seeds: 300 to 900 samples per error, the sample std's relative standard error 1/sqrt(2n) is 2.4 % to
+    4.1 %; the bound 15 % is >= 3.6 of them. The means are 0 within 4 standard errors."""
+    err = calibration_errors(override(LOOP, **CALIB).camera)
+    for k, sigma in SIGMAS.items():
+        e = err[k]
+        assert abs(e.std() / sigma - 1) < 0.15, k
+        assert abs(e.mean()) < 4 * sigma / np.sqrt(e.size), k
+
+
+def test_companion_wrong_sigma_and_no_error_fail_the_check():
+    err = calibration_errors(override(LOOP, **{**CALIB, "camera__calibration_sigma_focal_px": 8.0}).camera)
+    assert not abs(err["focal"].std() / SIGMAS["focal"] - 1) < 0.15
+    none = calibration_errors(LOOP.camera, seeds=range(5))
+    assert all(np.all(v == 0) for v in none.values())
+
+
+@pytest.mark.parametrize("fmt", ["A", "B"])
+def test_perturbed_calibration_is_stored_with_the_truth_and_the_quirks(fmt, tmp_path):
+    """The file stores the perturbed K, b and extrinsic (the quirks applied on the perturbed one), the truth
+    keys hold the true rig, and the observations are those of the true rig (the unperturbed file's)."""
+    from simgen.generate import stereo_camera, stored_extrinsic
+
+    quirks = dict(camera__invert_stored_translation=True, camera__stored_translation_offset_m=[0.1, 0.0, 0.0])
+    sc = override(LOOP, **CALIB, **quirks)
+    ds = generate(sc, seed=6, format=fmt)
+    plain = generate(override(LOOP, **quirks), seed=6, format=fmt)
+    true = stereo_camera(sc.camera)
+    np.testing.assert_array_equal(ds.observations.z_px, plain.observations.z_px)
+    np.testing.assert_array_equal(ds.twists_imu, plain.twists_imu)
+    loaded = load_dataset(save_dataset(ds, tmp_path / "c.npz", format=fmt))
+    gt = loaded.ground_truth
+    np.testing.assert_array_equal(gt.K, true.K)
+    assert gt.baseline_m == true.baseline_m
+    np.testing.assert_allclose(gt.imu_T_cam, true.imu_T_cam, atol=1e-12)
+    cam = loaded.camera
+    assert not np.array_equal(cam.K, true.K) and cam.baseline_m != true.baseline_m
+    # undo the quirks on the stored extrinsic: the perturbed one, a small rotation and shift off the truth
+    perturbed = calibration_errors_one(sc.camera, 6)
+    np.testing.assert_allclose(cam.imu_T_cam, stored_extrinsic(perturbed, sc.camera, fmt), atol=1e-9)
+    angle = np.linalg.norm(Rotation.from_matrix(perturbed[:3, :3] @ true.imu_T_cam[:3, :3].T).as_rotvec())
+    assert 0 < angle < 5 * 0.005 * np.sqrt(3)
+    assert 0 < np.linalg.norm(perturbed[:3, 3] - true.imu_T_cam[:3, 3]) < 5 * 0.02 * np.sqrt(3)
+
+
+def calibration_errors_one(cam_cfg, seed):
+    from simgen.calibration import perturbed_camera
+    from simgen.generate import stereo_camera
+
+    return np.array(perturbed_camera(stereo_camera(cam_cfg), cam_cfg, streams(seed)["calibration"]).imu_T_cam)
+
+
+def test_companion_without_calibration_errors_no_truth_keys(tmp_path):
+    with np.load(save_dataset(generate(LOOP, seed=6), tmp_path / "p.npz"), allow_pickle=False) as z:
+        assert not {"gt_K", "gt_baseline_m", "gt_imu_T_cam"} & set(z.files)
+    only_b = generate(override(LOOP, camera__calibration_sigma_baseline_m=0.01), seed=6)
+    assert only_b.ground_truth.K is None and only_b.ground_truth.imu_T_cam is None
+    assert only_b.ground_truth.baseline_m == 0.6 != only_b.camera.baseline_m
+
+
+@pytest.mark.parametrize("key, value, says", [
+    ("gt_K", np.array([[500.0, 1.0, 300], [0, 500, 200], [0, 0, 1]]), "skew"),
+    ("gt_K", np.array([[-500.0, 0, 300], [0, 500, 200], [0, 0, 1]]), "> 0"),
+    ("gt_baseline_m", np.array(0.0), "> 0"),
+])
+def test_bad_calibration_truth_is_refused_naming_the_key(tmp_path, key, value, says):
+    path = save_dataset(generate(override(LOOP, **CALIB), seed=1), tmp_path / "p.npz")
+    with np.load(path, allow_pickle=False) as z:
+        members = {k: z[k] for k in z.files}
+    members[key] = value
+    np.savez(path, **members)
+    with pytest.raises(DatasetError, match=f"{key}.*{says}"):
+        load_dataset(path)
+
+
+def test_calibration_sigma_too_large_is_refused():
+    from simgen.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match="calibration_sigma_baseline_m"):
+        override(LOOP, camera__calibration_sigma_baseline_m=0.1)

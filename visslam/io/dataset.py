@@ -129,7 +129,9 @@ class GroundTruth:
     velocity_frame : "body" or "level" (heading-only, :mod:`visslam.core.level`): the frame the
         generator wrote the linear velocities in (ground truth: a filter's default must not read it)
     imu_T_cam : (4, 4) or None, the true extrinsic when the file stores another (a quirk of the
-        stored calibration); None when the stored one is true
+        stored calibration or a calibration error); None when the stored one is true
+    K : (3, 3) or None, the true intrinsics when the file stores others (calibration errors)
+    baseline_m : the true baseline when the file stores another, else None
     velocity_scale : the factor ``s`` of the written linear velocities, ``s v + bias + noise``
     angular_velocity_scale : the factor of the written angular velocities (a gyro scale error)
     time_offset_s : the IMU's clock offset: column k holds the twist at ``t_k + offset`` (s)
@@ -146,6 +148,8 @@ class GroundTruth:
     bias_angular_velocity: NDArray[np.float64] | None = None
     velocity_frame: str = "body"
     imu_T_cam: NDArray[np.float64] | None = None
+    K: NDArray[np.float64] | None = None
+    baseline_m: float | None = None
     velocity_scale: float = 1.0
     angular_velocity_scale: float = 1.0
     time_offset_s: float = 0.0

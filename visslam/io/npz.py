@@ -38,7 +38,10 @@ key                             shape      meaning
 ``gt_bias_linear_velocity``     (3, N)     optional, bias added to linear_velocity
 ``gt_bias_angular_velocity``    (3, N)     optional, bias added to angular_velocity
 ``gt_imu_T_cam``                (4, 4)     optional, the true extrinsic when the file stores another
-                                           (``[camera]`` stored-extrinsic quirks)
+                                           (``[camera]`` stored-extrinsic quirks, calibration errors)
+``gt_K``                        (3, 3)     optional, the true intrinsics when ``K`` is perturbed
+                                           (``[camera] calibration_sigma_*``)
+``gt_baseline_m``               ()         optional, the true baseline when ``b`` is perturbed
 ``gt_velocity_scale``           ()         optional, ``s`` of ``linear_velocity = s v + bias + noise``
                                            (``[imu] velocity_scale``); absent = 1
 ``gt_angular_velocity_scale``   ()         optional, the same for ``angular_velocity`` (``[imu]
@@ -377,13 +380,13 @@ def _load(r: _Reader) -> Dataset:
     )
 
 
-def _check_intrinsics(r: _Reader, K: NDArray) -> None:
+def _check_intrinsics(r: _Reader, K: NDArray, key: str = "K") -> None:
     if not (np.array_equal(K[2], [0.0, 0.0, 1.0]) and K[1, 0] == 0.0):
-        raise r.error("K", "not an intrinsic matrix (must be upper triangular with last row [0, 0, 1])")
+        raise r.error(key, "not an intrinsic matrix (must be upper triangular with last row [0, 0, 1])")
     if not (K[0, 0] > 0 and K[1, 1] > 0):
-        raise r.error("K", f"focal lengths must be > 0, got fx={K[0, 0]}, fy={K[1, 1]}")
+        raise r.error(key, f"focal lengths must be > 0, got fx={K[0, 0]}, fy={K[1, 1]}")
     if K[0, 1] != 0.0:
-        raise r.error("K", f"skew {K[0, 1]} is not supported by the stereo model (must be 0)")
+        raise r.error(key, f"skew {K[0, 1]} is not supported by the stereo model (must be 0)")
 
 
 def _load_ground_truth(r: _Reader, obs: Observations) -> GroundTruth | None:
@@ -409,6 +412,8 @@ def _load_ground_truth(r: _Reader, obs: Observations) -> GroundTruth | None:
         bias_angular_velocity=optional("gt_bias_angular_velocity"),
         velocity_frame=_velocity_frame(r),
         imu_T_cam=_true_extrinsic(r),
+        K=_true_intrinsics(r),
+        baseline_m=None if "gt_baseline_m" not in r.keys else _positive(r, "gt_baseline_m"),
         velocity_scale=_positive(r, "gt_velocity_scale"),
         angular_velocity_scale=_positive(r, "gt_angular_velocity_scale"),
         time_offset_s=_scalar(r, "gt_time_offset_s", 0.0),
@@ -424,6 +429,15 @@ def _true_extrinsic(r: _Reader) -> NDArray | None:
     if not se3.is_rigid(X):
         raise r.error("gt_imu_T_cam", "is not a rigid transform")
     return frozen_array(X)
+
+
+def _true_intrinsics(r: _Reader) -> NDArray | None:
+    if "gt_K" not in r.keys:
+        return None
+    K = r.array("gt_K", (3, 3))
+    _check_intrinsics(r, K, "gt_K")
+    _check_magnitude(r, "gt_K", K, LIMITS["K"], "px")
+    return frozen_array(K)
 
 
 def _positive(r: _Reader, key: str) -> float:
@@ -523,6 +537,10 @@ def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: Dataset
             members["gt_velocity_frame"] = np.array(gt.velocity_frame, dtype=np.str_)
         if gt.imu_T_cam is not None:  # absent: the stored extrinsic is the true one
             members["gt_imu_T_cam"] = gt.imu_T_cam
+        if gt.K is not None:  # absent: the stored K is the true one
+            members["gt_K"] = gt.K
+        if gt.baseline_m is not None:
+            members["gt_baseline_m"] = np.array(gt.baseline_m, dtype=np.float64)
         if gt.velocity_scale != 1.0:  # absent: 1
             members["gt_velocity_scale"] = np.array(gt.velocity_scale)
         if gt.angular_velocity_scale != 1.0:
