@@ -13,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from simgen import calibration, limits, noise, trajectory
+from simgen import calibration, limits, noise, repeats, trajectory
 from simgen.scenario import CameraConfig, Scenario
 from simgen.tracks import TrackFormer
 from simgen.twists import offset_twists, poses_at, true_twists
@@ -25,7 +25,7 @@ from visslam.io.dataset import Dataset, GroundTruth, NoiseParams, Observations, 
 
 # Order matters: it fixes which child of the SeedSequence feeds which concern.
 # New streams go at the END: SeedSequence.spawn children keep their index, so older streams (and files) stay.
-STREAMS = ("map", "trajectory", "motion", "pixel", "tracks", "outliers", "bias", "calibration")
+STREAMS = ("map", "trajectory", "motion", "pixel", "tracks", "outliers", "bias", "calibration", "repeats")
 WORLD_STREAMS = ("map", "trajectory")
 
 
@@ -241,6 +241,10 @@ def generate(
     sigma_px = np.array(cam_cfg.noise_sigma_px)
     z = noise.pixel_noise(z_true, sigma_px, rng["pixel"])
     z, is_outlier = noise.outliers(z, cam_cfg, rng["outliers"])
+    repeated = None
+    if cam_cfg.repeated_frame_fraction > 0:
+        drawn = repeats.repeated_pairs(t_s.shape[0], float(cam_cfg.repeated_frame_fraction), rng["repeats"])
+        z, is_outlier, repeated = repeats.repeat_frames(frame, column, z, is_outlier, drawn)
     report(0.85)
 
     imu_cfg = scenario.imu
@@ -265,6 +269,7 @@ def generate(
         imu_T_cam=None if stored.imu_T_cam is camera.imu_T_cam else frozen_array(camera.imu_T_cam),
         K=None if np.array_equal(stored.K, camera.K) else camera.K,
         baseline_m=None if stored.baseline_m == camera.baseline_m else float(camera.baseline_m),
+        repeated_frames=None if repeated is None else frozen_array(repeated, np.int64),
         velocity_scale=float(imu_cfg.velocity_scale),
         angular_velocity_scale=float(imu_cfg.angular_velocity_scale),
         time_offset_s=float(imu_cfg.time_offset_s),

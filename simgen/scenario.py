@@ -434,6 +434,17 @@ class CameraConfig:
         lo=0.0,
         hi=0.9,
     )
+    repeated_frame_fraction: float = spec(
+        0.0,
+        "float",
+        "share of frame pairs (k, k+1) in which every column seen in both frames gets at k+1 exactly its "
+        "pixels of frame k (new columns at k+1 are normal), the course files' repeated frames (8 % of "
+        "0027.npz's pairs, 15 % of 03.npz's, measured by `visslam doctor`); as there, repeated pairs are "
+        "isolated (never two in a row) and irregularly spaced (a chain: after a repeat none, else one with "
+        "probability f / (1 - f); see simgen/repeats.py). The frames k+1 in `gt_repeated_frames`",
+        lo=0.0,
+        hi=0.45,
+    )
 
 
 @dataclass(frozen=True)

@@ -368,3 +368,81 @@ def test_calibration_sigma_too_large_is_refused():
 
     with pytest.raises(ScenarioError, match="calibration_sigma_baseline_m"):
         override(LOOP, camera__calibration_sigma_baseline_m=0.1)
+
+
+# --- repeated frames -------------------------------------------------------------------------------------------
+
+def test_repeated_pairs_are_isolated_with_the_asked_share():
+    """100000 pairs at f = 0.082 (0027.npz's share): ~8200 repeats, the share's standard error ~0.0008 (the
+    chain's no-repeat-after-repeat makes it smaller than binomial's 0.0009); bound 0.004 is > 4 of them.
+    The gaps are 1 + Geometric(q): mean 1/f = 12.2, std sqrt(1 - q)/q = 10.6 (0027.npz: 11.8, 10.1);
+    their standard errors ~0.12 and ~0.15, bounds 0.6 and 0.8."""
+    from simgen.repeats import repeated_pairs
+
+    f, n = 0.082, 100_001
+    r = repeated_pairs(n, f, np.random.default_rng(4))
+    gaps = np.diff(r)
+    q = f / (1 - f)
+    assert abs(r.size / (n - 1) - f) < 0.004
+    assert gaps.min() == 2  # isolated, as on both real files
+    assert abs(gaps.mean() - 1 / f) < 0.6 and abs(gaps.std() - np.sqrt(1 - q) / q) < 0.8
+    # companion: independent pairs of the same share have repeats in a row, which the real files never have
+    bern = np.flatnonzero(np.random.default_rng(4).random(n - 1) < f)
+    assert np.diff(bern).min() == 1
+
+
+@pytest.fixture(scope="module")
+def repeated_loop():
+    sc = override(load_scenario(SCENARIOS / "loop_small.toml"), camera__repeated_frame_fraction=0.15)
+    return generate(sc, seed=3), generate(override(sc, camera__repeated_frame_fraction=0.0), seed=3)
+
+
+def test_repeated_frames_repeat_the_previous_pixels_exactly(repeated_loop, tmp_path):
+    ds, plain = repeated_loop
+    rep = ds.ground_truth.repeated_frames
+    obs, z = ds.observations, ds.observations.z_px
+    np.testing.assert_array_equal(obs.frame, plain.observations.frame)
+    key = {(int(f), int(c)): i for i, (f, c) in enumerate(zip(obs.frame, obs.landmark))}
+    n_shared = n_new = 0
+    for r in rep:
+        for i in np.flatnonzero(obs.frame == r):
+            j = key.get((int(r) - 1, int(obs.landmark[i])))
+            if j is None:  # a new column at r: its own noisy pixels, those of the plain file
+                np.testing.assert_array_equal(z[i], plain.observations.z_px[i])
+                n_new += 1
+            else:
+                np.testing.assert_array_equal(z[i], z[j])
+                n_shared += 1
+    assert n_shared > 1000 and n_new > 20
+    untouched = ~np.isin(obs.frame, rep)
+    np.testing.assert_array_equal(z[untouched], plain.observations.z_px[untouched])
+    loaded = load_dataset(save_dataset(ds, tmp_path / "r.npz"))
+    np.testing.assert_array_equal(loaded.ground_truth.repeated_frames, rep)
+
+
+def test_doctor_finds_the_repeated_frames(repeated_loop):
+    """The doctor's line lists exactly the planted pairs; the count is 0.15 of 399 pairs within 30 %
+    (the count's sd is ~6 of 60: > 3 sd)."""
+    from visslam.diagnostics import repeats
+
+    ds, plain = repeated_loop
+    rep = ds.ground_truth.repeated_frames
+    r = repeats.diagnose(ds)
+    assert r.verdict == "found" and np.array_equal(r.frames + 1, rep)
+    assert abs(rep.size / 399 - 0.15) < 0.3 * 0.15
+    assert "repeated frames: found" in r.describe()
+    # companion: without the option nothing is found and no truth key is written
+    none = repeats.diagnose(plain)
+    assert none.verdict == "none" and plain.ground_truth.repeated_frames is None
+
+
+@pytest.mark.parametrize("value, says", [(np.array([0, 5]), r"\[1, 399\]"), (np.array([5, 400]), r"\[1, 399\]"),
+                                         (np.array([9, 5]), "increasing"), (np.array([1.5]), "integer")])
+def test_bad_repeated_frames_truth_is_refused(repeated_loop, tmp_path, value, says):
+    path = save_dataset(repeated_loop[0], tmp_path / "p.npz")
+    with np.load(path, allow_pickle=False) as z:
+        members = {k: z[k] for k in z.files}
+    members["gt_repeated_frames"] = value
+    np.savez(path, **members)
+    with pytest.raises(DatasetError, match=f"gt_repeated_frames.*{says}"):
+        load_dataset(path)

@@ -132,6 +132,7 @@ class GroundTruth:
         stored calibration or a calibration error); None when the stored one is true
     K : (3, 3) or None, the true intrinsics when the file stores others (calibration errors)
     baseline_m : the true baseline when the file stores another, else None
+    repeated_frames : (R,) int64 or None, frames k+1 whose shared features repeat frame k's pixels
     velocity_scale : the factor ``s`` of the written linear velocities, ``s v + bias + noise``
     angular_velocity_scale : the factor of the written angular velocities (a gyro scale error)
     time_offset_s : the IMU's clock offset: column k holds the twist at ``t_k + offset`` (s)
@@ -150,6 +151,7 @@ class GroundTruth:
     imu_T_cam: NDArray[np.float64] | None = None
     K: NDArray[np.float64] | None = None
     baseline_m: float | None = None
+    repeated_frames: NDArray[np.int64] | None = None
     velocity_scale: float = 1.0
     angular_velocity_scale: float = 1.0
     time_offset_s: float = 0.0

@@ -42,6 +42,9 @@ key                             shape      meaning
 ``gt_K``                        (3, 3)     optional, the true intrinsics when ``K`` is perturbed
                                            (``[camera] calibration_sigma_*``)
 ``gt_baseline_m``               ()         optional, the true baseline when ``b`` is perturbed
+``gt_repeated_frames``          (R,)       optional, int64 frames k+1 whose features seen in k and k+1
+                                           repeat frame k's pixels (``[camera]
+                                           repeated_frame_fraction``)
 ``gt_velocity_scale``           ()         optional, ``s`` of ``linear_velocity = s v + bias + noise``
                                            (``[imu] velocity_scale``); absent = 1
 ``gt_angular_velocity_scale``   ()         optional, the same for ``angular_velocity`` (``[imu]
@@ -413,6 +416,7 @@ def _load_ground_truth(r: _Reader, obs: Observations) -> GroundTruth | None:
         velocity_frame=_velocity_frame(r),
         imu_T_cam=_true_extrinsic(r),
         K=_true_intrinsics(r),
+        repeated_frames=_repeated_frames(r, N),
         baseline_m=None if "gt_baseline_m" not in r.keys else _positive(r, "gt_baseline_m"),
         velocity_scale=_positive(r, "gt_velocity_scale"),
         angular_velocity_scale=_positive(r, "gt_angular_velocity_scale"),
@@ -438,6 +442,17 @@ def _true_intrinsics(r: _Reader) -> NDArray | None:
     _check_intrinsics(r, K, "gt_K")
     _check_magnitude(r, "gt_K", K, LIMITS["K"], "px")
     return frozen_array(K)
+
+
+def _repeated_frames(r: _Reader, N: int) -> NDArray | None:
+    if "gt_repeated_frames" not in r.keys:
+        return None
+    k = r.array("gt_repeated_frames", (-1,), "i").astype(np.int64)
+    if k.size and (k.min() < 1 or k.max() > N - 1):
+        raise r.error("gt_repeated_frames", f"frames must be in [1, {N - 1}], got {int(k.min())} .. {int(k.max())}")
+    if np.any(np.diff(k) <= 0):
+        raise r.error("gt_repeated_frames", "must be strictly increasing")
+    return frozen_array(k, np.int64)
 
 
 def _positive(r: _Reader, key: str) -> float:
@@ -541,6 +556,8 @@ def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: Dataset
             members["gt_K"] = gt.K
         if gt.baseline_m is not None:
             members["gt_baseline_m"] = np.array(gt.baseline_m, dtype=np.float64)
+        if gt.repeated_frames is not None:
+            members["gt_repeated_frames"] = gt.repeated_frames
         if gt.velocity_scale != 1.0:  # absent: 1
             members["gt_velocity_scale"] = np.array(gt.velocity_scale)
         if gt.angular_velocity_scale != 1.0:
