@@ -753,6 +753,12 @@ def _check_cross_fields(s: Scenario, for_file: bool = True) -> None:
         R = np.array(c.imu_R_cam)
         if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0):
             raise ScenarioError(src, "camera.imu_R_cam", "must be a rotation matrix (orthonormal, det +1)")
+    T_gm = s.imu.bias_correlation_time_s
+    for name, limit, unit in (("bias_walk_v", 100.0, "m/s"), ("bias_walk_w", 10.0, "rad/s")):
+        stationary = max(getattr(s.imu, name)) * math.sqrt(T_gm / 2)
+        if stationary > limit:  # the range of the constant bias: a file beyond it is refused when read
+            raise ScenarioError(src, "imu.bias_correlation_time_s", f"gives the {name} Gauss-Markov bias a stationary "
+                                f"std q sqrt(T/2) = {stationary:.3g} {unit}, above {limit:g} {unit}; shorten T or q")
     if c.calibration_sigma_focal_px > 0.05 * min(c.fx, c.fy):
         raise ScenarioError(src, "camera.calibration_sigma_focal_px", f"must be at most 5 % of the smaller focal "
                             f"length, {0.05 * min(c.fx, c.fy):g} px, got {c.calibration_sigma_focal_px}")

@@ -236,7 +236,7 @@ def test_velocity_direction_offset_is_stored_and_read_back(tmp_path):
     gt = ds.ground_truth
     v, w = gt.linear_velocity_imu, gt.angular_velocity_imu
     first_order = v - 0.05 * np.cross(w, v)
-    np.testing.assert_allclose(ds.linear_velocity_imu[:-1], first_order[:-1], atol=0.01)  # ~(0.03 * 6)^2 / 2
+    np.testing.assert_allclose(ds.linear_velocity_imu[:-1], first_order[:-1], atol=0.01)  # 2nd order (d w)^2 v / 2 = 0.003 m/s at 0.6 rad/s, 6 m/s
     assert np.abs(ds.linear_velocity_imu - v).max() > 0.1  # companion: the offset shows (w v d = 0.18 m/s)
     np.testing.assert_array_equal(ds.angular_velocity_imu, w)
     loaded = load_dataset(save_dataset(ds, tmp_path / "d.npz"))
@@ -446,3 +446,12 @@ def test_bad_repeated_frames_truth_is_refused(repeated_loop, tmp_path, value, sa
     np.savez(path, **members)
     with pytest.raises(DatasetError, match=f"gt_repeated_frames.*{says}"):
         load_dataset(path)
+
+
+def test_gauss_markov_bias_beyond_the_bias_range_is_refused():
+    """A stationary std above the constant bias's range would write a file the reader refuses."""
+    from simgen.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match="bias_correlation_time_s.*stationary std"):
+        override(LOOP, imu__bias_walk_w=[10.0, 0.0, 0.0], imu__bias_correlation_time_s=1e6)
+    override(LOOP, imu__bias_walk_w=[10.0, 0.0, 0.0])  # companion: the random walk of that intensity is allowed
