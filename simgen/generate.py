@@ -14,11 +14,11 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from simgen import limits, noise, trajectory
-from simgen.track_errors import equivalent_noise, track_errors
+from simgen import calibration, limits, noise, repeats, trajectory
 from simgen.scenario import CameraConfig, Scenario
+from simgen.track_errors import equivalent_noise, track_errors
 from simgen.tracks import TrackFormer, drop_short_tracks
-from simgen.twists import true_twists
+from simgen.twists import offset_twists, poses_at, true_twists
 from simgen.visibility import MAX_CANDIDATES_PER_BLOCK, visible_blocks
 from simgen.world import World, build_world
 from visslam.core import level, se3
@@ -27,9 +27,10 @@ from visslam.io.dataset import Dataset, GroundTruth, NoiseParams, Observations, 
 
 # Order matters: it fixes which child of the SeedSequence feeds which concern. Children 7 and 8
 # belong to ``simgen render`` (per-frame image noise ``spawn_key=(7, k)``, texture seed ``(8,)``;
-# see simgen.render.sequence): generate draws nothing from them, and new concerns go after them.
+# see simgen.render.sequence): generate draws nothing from them. New concerns go at the END:
+# SeedSequence.spawn children keep their index, so older streams (and files) stay.
 STREAMS = ("map", "trajectory", "motion", "pixel", "tracks", "outliers", "bias", "render_noise", "render_texture",
-           "track_errors")
+           "track_errors", "calibration", "repeats")
 WORLD_STREAMS = ("map", "trajectory")
 
 
@@ -82,6 +83,25 @@ def stores_true_extrinsic(camera_cfg) -> bool:
                 or any(camera_cfg.stored_translation_offset_m))
 
 
+def stored_camera(camera: StereoCamera, camera_cfg: CameraConfig, fmt: str,
+                  rng: np.random.Generator) -> StereoCamera:
+    """The rig the file stores: ``camera`` (the true rig) itself when the scenario asks for no
+    calibration error and no stored-extrinsic quirk; else the calibration errors
+    (:mod:`simgen.calibration`, drawn from ``rng``) with the quirks (:func:`stored_extrinsic`)
+    applied on the perturbed extrinsic. Unchanged parts are ``camera``'s own arrays."""
+    if not calibration.perturbs(camera_cfg) and stores_true_extrinsic(camera_cfg):
+        return camera
+    rig = calibration.perturbed_camera(camera, camera_cfg, rng) if calibration.perturbs(camera_cfg) else camera
+    X = rig.imu_T_cam if stores_true_extrinsic(camera_cfg) else stored_extrinsic(rig.imu_T_cam, camera_cfg, fmt)
+    same = (camera_cfg.calibration_sigma_rotation_rad == 0 and camera_cfg.calibration_sigma_translation_m == 0
+            and stores_true_extrinsic(camera_cfg))
+    return StereoCamera(
+        K=camera.K if np.array_equal(rig.K, camera.K) else rig.K,
+        baseline_m=rig.baseline_m,
+        imu_T_cam=camera.imu_T_cam if same else frozen_array(X),
+    )
+
+
 def measured_frame(u_body: NDArray, world_T_imu: NDArray, frame: str) -> NDArray[np.float64]:
     """True twists (N, 6) in the frame the file reports them in: the body twists, or with
     ``frame = "level"`` their linear parts in the level frame of the pose each step starts from,
@@ -91,6 +111,32 @@ def measured_frame(u_body: NDArray, world_T_imu: NDArray, frame: str) -> NDArray
     out = u_body.copy()
     out[:, :3] = level.level_velocity(world_T_imu[:, :3, :3], u_body[:, :3])
     return out
+
+
+def imu_twists(u_true: NDArray, world_T_imu: NDArray, t_s: NDArray, cfg) -> NDArray[np.float64]:
+    """(N, 6) twists the IMU reports before bias and noise.
+
+    The true ones ``u_true`` (N, 6) (in the file's velocity frame), or with ``[imu] time_offset_s``
+    those of the shifted times (:func:`simgen.twists.offset_twists`); with
+    ``velocity_direction_offset_s = d`` the body velocity of each column is then expressed in the
+    body frame of ``d`` seconds later, ``R(t)' R(t + d)`` of the motion model
+    (:func:`simgen.twists.poses_at`; ``exp(-d w^) v`` while the rate is constant), the error the
+    doctor's velocity timing measures; last the velocity and gyro scales.
+    """
+    u = u_true
+    offset, turn = float(cfg.time_offset_s), float(cfg.velocity_direction_offset_s)
+    if offset != 0.0 or turn != 0.0:
+        body, poses = offset_twists(world_T_imu, t_s, offset)
+        if turn != 0.0:
+            later = poses_at(world_T_imu, t_s, t_s + offset + turn)
+            R = np.einsum("fji,fjk->fik", poses[:, :3, :3], later[:, :3, :3])  # R(t)' R(t + d)
+            body = body.copy()
+            body[:, :3] = np.einsum("fji,fj->fi", R, body[:, :3])  # v in the frame of t + d: R' v
+        u = measured_frame(body, poses, cfg.velocity_frame)
+    s_v, s_w = float(cfg.velocity_scale), float(cfg.angular_velocity_scale)
+    if s_v == 1.0 and s_w == 1.0:
+        return u
+    return np.concatenate([s_v * u[:, :3], s_w * u[:, 3:]], axis=1)
 
 
 def ground_truth_motion(scenario: Scenario, rng: np.random.Generator) -> tuple[NDArray, NDArray]:
@@ -207,16 +253,20 @@ def generate(
         e_track, jumped = track_errors(scenario.track_errors, frame, column, rng["track_errors"])
         z = z + e_track
     z, is_outlier = noise.outliers(z, cam_cfg, rng["outliers"])
+    repeated = None
+    if cam_cfg.repeated_frame_fraction > 0:
+        drawn = repeats.repeated_pairs(t_s.shape[0], float(cam_cfg.repeated_frame_fraction), rng["repeats"])
+        z, is_outlier, repeated = repeats.repeat_frames(frame, column, z, is_outlier, drawn)
     report(0.85)
 
-    u_true = measured_frame(true_twists(world_T_imu, t_s), world_T_imu, scenario.imu.velocity_frame)
+    imu_cfg = scenario.imu
+    u_true = measured_frame(true_twists(world_T_imu, t_s), world_T_imu, imu_cfg.velocity_frame)
     tau = np.append(np.diff(t_s), 0.0)
-    bias = noise.imu_bias(scenario.imu, tau, rng["bias"])
-    s = float(scenario.imu.velocity_scale)
-    u_written = u_true if s == 1.0 else np.concatenate([s * u_true[:, :3], u_true[:, 3:]], axis=1)
-    u_meas = noise.imu_measurements(u_written, bias, scenario.imu, rng["motion"])
+    bias = noise.imu_bias(imu_cfg, tau, rng["bias"])
+    u_written = imu_twists(u_true, world_T_imu, t_s, imu_cfg)
+    u_meas = noise.imu_measurements(u_written, bias, imu_cfg, rng["motion"])
     fmt = (format or scenario.output.format).upper()
-    true_extrinsic = stores_true_extrinsic(cam_cfg)
+    stored = stored_camera(camera, cam_cfg, fmt, rng["calibration"])
 
     observations = Observations.from_arrays(frame, column, z, N, n_cols)
     gt = GroundTruth(
@@ -228,8 +278,15 @@ def generate(
         bias_linear_velocity=None if bias is None else frozen_array(bias[:, :3]),
         bias_angular_velocity=None if bias is None else frozen_array(bias[:, 3:]),
         velocity_frame=scenario.imu.velocity_frame,
-        imu_T_cam=None if true_extrinsic else frozen_array(camera.imu_T_cam),
-        velocity_scale=s,
+        imu_T_cam=None if stored.imu_T_cam is camera.imu_T_cam else frozen_array(camera.imu_T_cam),
+        K=None if np.array_equal(stored.K, camera.K) else camera.K,
+        baseline_m=None if stored.baseline_m == camera.baseline_m else float(camera.baseline_m),
+        repeated_frames=None if repeated is None else frozen_array(repeated, np.int64),
+        velocity_scale=float(imu_cfg.velocity_scale),
+        angular_velocity_scale=float(imu_cfg.angular_velocity_scale),
+        time_offset_s=float(imu_cfg.time_offset_s),
+        velocity_direction_offset_s=float(imu_cfg.velocity_direction_offset_s),
+        bias_correlation_time_s=float(imu_cfg.bias_correlation_time_s) if bias is not None else 0.0,
         z_px=None if jumped is None else frozen_array(z_true),
         jumped=None if jumped is None else frozen_array(jumped, np.bool_),
     )
@@ -247,9 +304,7 @@ def generate(
         timestamps_s=frozen_array(t_s),
         linear_velocity_imu=frozen_array(u_meas[:, :3]),
         angular_velocity_imu=frozen_array(u_meas[:, 3:]),
-        camera=camera if true_extrinsic else StereoCamera(
-            K=camera.K, baseline_m=camera.baseline_m,
-            imu_T_cam=frozen_array(stored_extrinsic(camera.imu_T_cam, cam_cfg, fmt))),
+        camera=stored,
         observations=observations,
         format=fmt,  # type: ignore[arg-type]
         ground_truth=gt,

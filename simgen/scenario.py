@@ -363,6 +363,53 @@ class CameraConfig:
         lo=-1e3,
         hi=1e3,
     )
+    calibration_sigma_focal_px: float = spec(
+        0.0,
+        "float",
+        "calibration error: the stored `fx` and `fy` each get an independent N(0, sigma^2) error (at "
+        "most 5 % of the smaller focal length); the observations come from the true camera, whose K "
+        "is in `gt_K` (the errors are drawn from their own stream, see docs/scenarios.md)",
+        unit="px",
+        lo=0.0,
+        hi=1e4,
+    )
+    calibration_sigma_principal_px: float = spec(
+        0.0,
+        "float",
+        "calibration error: the stored `cx` and `cy` each get an independent N(0, sigma^2) error; the true "
+        "K in `gt_K`",
+        unit="px",
+        lo=0.0,
+        hi=1e4,
+    )
+    calibration_sigma_baseline_m: float = spec(
+        0.0,
+        "float",
+        "calibration error: the stored baseline gets an N(0, sigma^2) error (at most 5 % of `baseline_m`); "
+        "the true one in `gt_baseline_m`",
+        unit="m",
+        lo=0.0,
+        hi=1e3,
+    )
+    calibration_sigma_rotation_rad: float = spec(
+        0.0,
+        "float",
+        "calibration error: the stored extrinsic rotation is `exp(xi^) R` with `xi ~ N(0, sigma^2 I)` "
+        "(a small random rotation in the IMU frame); the stored-extrinsic quirks act on the perturbed "
+        "extrinsic, the true one in `gt_imu_T_cam`",
+        unit="rad",
+        lo=0.0,
+        hi=0.5,
+    )
+    calibration_sigma_translation_m: float = spec(
+        0.0,
+        "float",
+        "calibration error: the stored camera position in the IMU frame gets an N(0, sigma^2 I) error "
+        "(before the stored-extrinsic quirks); the true extrinsic in `gt_imu_T_cam`",
+        unit="m",
+        lo=0.0,
+        hi=1e3,
+    )
     min_depth_m: float = spec(
         1.0,
         "float",
@@ -400,6 +447,17 @@ class CameraConfig:
         "tuple (still inside both images, disparity >= minimum)",
         lo=0.0,
         hi=0.9,
+    )
+    repeated_frame_fraction: float = spec(
+        0.0,
+        "float",
+        "share of frame pairs (k, k+1) in which every column seen in both frames gets at k+1 exactly its "
+        "pixels of frame k (new columns at k+1 are normal), the course files' repeated frames (8 % of "
+        "0027.npz's pairs, 15 % of 03.npz's, measured by `visslam doctor`); as there, repeated pairs are "
+        "isolated (never two in a row) and irregularly spaced (a chain: after a repeat none, else one with "
+        "probability f / (1 - f); see simgen/repeats.py). The frames k+1 in `gt_repeated_frames`",
+        lo=0.0,
+        hi=0.45,
     )
 
 
@@ -455,6 +513,20 @@ class ImuConfig:
         lo=0.0,
         hi=10.0,
     )
+    bias_correlation_time_s: float = spec(
+        0.0,
+        "float",
+        "correlation time T of the bias walks (both `bias_walk_v` and `bias_walk_w`): 0 = the pure "
+        "random walk above; T > 0 makes each axis a first-order Gauss-Markov process around the "
+        "constant bias, `db = -(b - b0)/T dt + q dW`, discretised exactly: `b[k+1] - b0 = phi (b[k] - b0) "
+        "+ q sqrt(T/2 (1 - phi^2)) N(0, 1)`, `phi = exp(-tau_k/T)`. `q` keeps its meaning and unit "
+        "(the walk's intensity: for times much shorter than T the bias wanders as the random walk "
+        "does); the stationary std is `q sqrt(T/2)` and the process starts stationary (`b[0] - b0 ~ "
+        "N(0, q^2 T/2)`); T in `gt_bias_correlation_time_s`",
+        unit="s",
+        lo=0.0,
+        hi=1e6,
+    )
     velocity_frame: str = spec(
         "body",
         "str",
@@ -471,6 +543,40 @@ class ImuConfig:
         "`v` the true velocity (`gt_linear_velocity`) and `s` in `gt_velocity_scale`",
         lo=0.5,
         hi=2.0,
+    )
+    angular_velocity_scale: float = spec(
+        1.0,
+        "float",
+        "scale factor of the written angular velocity (a gyro scale error): `angular_velocity = s w + "
+        "bias + noise` with `w` the true rate (`gt_angular_velocity`) and `s` in "
+        "`gt_angular_velocity_scale`",
+        lo=0.5,
+        hi=2.0,
+    )
+    time_offset_s: float = spec(
+        0.0,
+        "float",
+        "clock offset of the IMU against the images: twist column k holds the true twist at time "
+        "`t_k + offset` (both velocities; bias, scales and noise added after). Exact for the course's "
+        "motion model: the true pose between frames is `T_j exp((t - t_j) u_j^)` (extrapolated with "
+        "the first/last twist beyond the ends) and column k is the twist that carries the pose at "
+        "`t_k + offset` to the pose at `t_(k+1) + offset` in `tau_k`; `gt_linear_velocity` and "
+        "`gt_angular_velocity` stay the twists at `t_k`, the offset is in `gt_time_offset_s`",
+        unit="s",
+        lo=-10.0,
+        hi=10.0,
+    )
+    velocity_direction_offset_s: float = spec(
+        0.0,
+        "float",
+        "the written linear velocity is expressed in the body frame of `d` seconds later: `R(t)' R(t + d) "
+        "v` in the course's motion model (`exp(-d w^) v` at a constant rate), the velocity timing the "
+        "doctor measures (`visslam doctor`, velocity scale line: delta about -0.03 s on 0027.npz); "
+        "unlike `time_offset_s`, whose shift a car's forward velocity hides, it turns the velocity "
+        "sideways in turns; `d` in `gt_velocity_direction_offset_s`",
+        unit="s",
+        lo=-10.0,
+        hi=10.0,
     )
 
 
@@ -782,6 +888,18 @@ def _check_cross_fields(s: Scenario, for_file: bool = True) -> None:
         R = np.array(c.imu_R_cam)
         if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0):
             raise ScenarioError(src, "camera.imu_R_cam", "must be a rotation matrix (orthonormal, det +1)")
+    T_gm = s.imu.bias_correlation_time_s
+    for name, limit, unit in (("bias_walk_v", 100.0, "m/s"), ("bias_walk_w", 10.0, "rad/s")):
+        stationary = max(getattr(s.imu, name)) * math.sqrt(T_gm / 2)
+        if stationary > limit:  # the range of the constant bias: a file beyond it is refused when read
+            raise ScenarioError(src, "imu.bias_correlation_time_s", f"gives the {name} Gauss-Markov bias a stationary "
+                                f"std q sqrt(T/2) = {stationary:.3g} {unit}, above {limit:g} {unit}; shorten T or q")
+    if c.calibration_sigma_focal_px > 0.05 * min(c.fx, c.fy):
+        raise ScenarioError(src, "camera.calibration_sigma_focal_px", f"must be at most 5 % of the smaller focal "
+                            f"length, {0.05 * min(c.fx, c.fy):g} px, got {c.calibration_sigma_focal_px}")
+    if c.calibration_sigma_baseline_m > 0.05 * c.baseline_m:
+        raise ScenarioError(src, "camera.calibration_sigma_baseline_m", f"must be at most 5 % of baseline_m, "
+                            f"{0.05 * c.baseline_m:g} m, got {c.calibration_sigma_baseline_m}")
     if lm.far_density_per_m > 0 and lm.far_max_range_m <= c.min_depth_m:
         raise ScenarioError(
             src,

@@ -131,8 +131,15 @@ class GroundTruth:
     velocity_frame : "body" or "level" (heading-only, :mod:`visslam.core.level`): the frame the
         generator wrote the linear velocities in (ground truth: a filter's default must not read it)
     imu_T_cam : (4, 4) or None, the true extrinsic when the file stores another (a quirk of the
-        stored calibration); None when the stored one is true
+        stored calibration or a calibration error); None when the stored one is true
+    K : (3, 3) or None, the true intrinsics when the file stores others (calibration errors)
+    baseline_m : the true baseline when the file stores another, else None
+    repeated_frames : (R,) int64 or None, frames k+1 whose shared features repeat frame k's pixels
     velocity_scale : the factor ``s`` of the written linear velocities, ``s v + bias + noise``
+    angular_velocity_scale : the factor of the written angular velocities (a gyro scale error)
+    time_offset_s : the IMU's clock offset: column k holds the twist at ``t_k + offset`` (s)
+    velocity_direction_offset_s : the linear velocity is in the body frame of ``d`` s later (s)
+    bias_correlation_time_s : correlation time of the Gauss-Markov bias (s); 0 = random walk
     z_px : (P, 4) or None, the noise-free pixels ``[uL, vL, uR, vR]`` of the observations (written
         with ``simgen``'s ``[track_errors]``), so each observation's error is ``z - z_px``
     jumped : (P,) bool or None, the observation carries a track jump (its feature slid onto another
@@ -148,7 +155,14 @@ class GroundTruth:
     bias_angular_velocity: NDArray[np.float64] | None = None
     velocity_frame: str = "body"
     imu_T_cam: NDArray[np.float64] | None = None
+    K: NDArray[np.float64] | None = None
+    baseline_m: float | None = None
+    repeated_frames: NDArray[np.int64] | None = None
     velocity_scale: float = 1.0
+    angular_velocity_scale: float = 1.0
+    time_offset_s: float = 0.0
+    velocity_direction_offset_s: float = 0.0
+    bias_correlation_time_s: float = 0.0
     z_px: NDArray[np.float64] | None = None
     jumped: NDArray[np.bool_] | None = None
 

@@ -48,9 +48,25 @@ key                             shape      meaning
 ``gt_bias_linear_velocity``     (3, N)     optional, bias added to linear_velocity
 ``gt_bias_angular_velocity``    (3, N)     optional, bias added to angular_velocity
 ``gt_imu_T_cam``                (4, 4)     optional, the true extrinsic when the file stores another
-                                           (``[camera]`` stored-extrinsic quirks)
+                                           (``[camera]`` stored-extrinsic quirks, calibration errors)
+``gt_K``                        (3, 3)     optional, the true intrinsics when ``K`` is perturbed
+                                           (``[camera] calibration_sigma_*``)
+``gt_baseline_m``               ()         optional, the true baseline when ``b`` is perturbed
+``gt_repeated_frames``          (R,)       optional, int64 frames k+1 whose features seen in k and k+1
+                                           repeat frame k's pixels (``[camera]
+                                           repeated_frame_fraction``)
 ``gt_velocity_scale``           ()         optional, ``s`` of ``linear_velocity = s v + bias + noise``
                                            (``[imu] velocity_scale``); absent = 1
+``gt_angular_velocity_scale``   ()         optional, the same for ``angular_velocity`` (``[imu]
+                                           angular_velocity_scale``); absent = 1
+``gt_time_offset_s``            ()         optional, IMU clock offset: twist column k is the true
+                                           twist at ``t_k + offset`` (``[imu] time_offset_s``);
+                                           absent = 0
+``gt_velocity_direction_offset_s`` ()       optional, ``linear_velocity`` is in the body frame of
+                                           that many seconds later (``[imu]
+                                           velocity_direction_offset_s``); absent = 0
+``gt_bias_correlation_time_s``  ()         optional, correlation time T of the Gauss-Markov biases
+                                           (``[imu] bias_correlation_time_s``); absent = random walk
 ``noise_sigma_linear_velocity`` (3,)       white noise sigma per sample (m/s)
 ``noise_sigma_angular_velocity`` (3,)      white noise sigma per sample (rad/s)
 ``noise_sigma_pixel``           (4,)       pixel noise sigma of uL, vL, uR, vR (px)
@@ -395,13 +411,13 @@ def _load(r: _Reader) -> Dataset:
     )
 
 
-def _check_intrinsics(r: _Reader, K: NDArray) -> None:
+def _check_intrinsics(r: _Reader, K: NDArray, key: str = "K") -> None:
     if not (np.array_equal(K[2], [0.0, 0.0, 1.0]) and K[1, 0] == 0.0):
-        raise r.error("K", "not an intrinsic matrix (must be upper triangular with last row [0, 0, 1])")
+        raise r.error(key, "not an intrinsic matrix (must be upper triangular with last row [0, 0, 1])")
     if not (K[0, 0] > 0 and K[1, 1] > 0):
-        raise r.error("K", f"focal lengths must be > 0, got fx={K[0, 0]}, fy={K[1, 1]}")
+        raise r.error(key, f"focal lengths must be > 0, got fx={K[0, 0]}, fy={K[1, 1]}")
     if K[0, 1] != 0.0:
-        raise r.error("K", f"skew {K[0, 1]} is not supported by the stereo model (must be 0)")
+        raise r.error(key, f"skew {K[0, 1]} is not supported by the stereo model (must be 0)")
 
 
 def _load_ground_truth(r: _Reader, obs: Observations) -> GroundTruth | None:
@@ -427,7 +443,14 @@ def _load_ground_truth(r: _Reader, obs: Observations) -> GroundTruth | None:
         bias_angular_velocity=optional("gt_bias_angular_velocity"),
         velocity_frame=_velocity_frame(r),
         imu_T_cam=_true_extrinsic(r),
-        velocity_scale=_velocity_scale(r),
+        K=_true_intrinsics(r),
+        repeated_frames=_repeated_frames(r, N),
+        baseline_m=None if "gt_baseline_m" not in r.keys else _positive(r, "gt_baseline_m"),
+        velocity_scale=_positive(r, "gt_velocity_scale"),
+        angular_velocity_scale=_positive(r, "gt_angular_velocity_scale"),
+        time_offset_s=_scalar(r, "gt_time_offset_s", 0.0),
+        velocity_direction_offset_s=_scalar(r, "gt_velocity_direction_offset_s", 0.0),
+        bias_correlation_time_s=_scalar(r, "gt_bias_correlation_time_s", 0.0, lo=0.0),
         z_px=_true_pixels(r, obs),
         jumped=_jump_flags(r, obs),
     )
@@ -460,13 +483,44 @@ def _true_extrinsic(r: _Reader) -> NDArray | None:
     return frozen_array(X)
 
 
-def _velocity_scale(r: _Reader) -> float:
-    if "gt_velocity_scale" not in r.keys:
+def _true_intrinsics(r: _Reader) -> NDArray | None:
+    if "gt_K" not in r.keys:
+        return None
+    K = r.array("gt_K", (3, 3))
+    _check_intrinsics(r, K, "gt_K")
+    _check_magnitude(r, "gt_K", K, LIMITS["K"], "px")
+    return frozen_array(K)
+
+
+def _repeated_frames(r: _Reader, N: int) -> NDArray | None:
+    if "gt_repeated_frames" not in r.keys:
+        return None
+    k = r.array("gt_repeated_frames", (-1,), "i").astype(np.int64)
+    if k.size and (k.min() < 1 or k.max() > N - 1):
+        raise r.error("gt_repeated_frames", f"frames must be in [1, {N - 1}], got {int(k.min())} .. {int(k.max())}")
+    if np.any(np.diff(k) <= 0):
+        raise r.error("gt_repeated_frames", "must be strictly increasing")
+    return frozen_array(k, np.int64)
+
+
+def _positive(r: _Reader, key: str) -> float:
+    """A scale factor: absent = 1, else a finite number > 0."""
+    if key not in r.keys:
         return 1.0
-    s = float(r.array("gt_velocity_scale", ()))
+    s = float(r.array(key, ()))
     if not (np.isfinite(s) and s > 0):
-        raise r.error("gt_velocity_scale", f"must be a finite number > 0, got {s}")
+        raise r.error(key, f"must be a finite number > 0, got {s}")
     return s
+
+
+def _scalar(r: _Reader, key: str, absent: float, lo: float = -np.inf) -> float:
+    """A finite scalar (>= ``lo``), ``absent`` when the key is missing."""
+    if key not in r.keys:
+        return absent
+    x = float(r.array(key, ()))
+    if not (np.isfinite(x) and x >= lo):
+        raise r.error(key, f"must be a finite number{f' >= {lo:g}' if np.isfinite(lo) else ''}, got {x}")
+    return x
 
 
 def _velocity_frame(r: _Reader) -> str:
@@ -556,8 +610,22 @@ def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: Dataset
             members["gt_velocity_frame"] = np.array(gt.velocity_frame, dtype=np.str_)
         if gt.imu_T_cam is not None:  # absent: the stored extrinsic is the true one
             members["gt_imu_T_cam"] = gt.imu_T_cam
+        if gt.K is not None:  # absent: the stored K is the true one
+            members["gt_K"] = gt.K
+        if gt.baseline_m is not None:
+            members["gt_baseline_m"] = np.array(gt.baseline_m, dtype=np.float64)
+        if gt.repeated_frames is not None:
+            members["gt_repeated_frames"] = gt.repeated_frames
         if gt.velocity_scale != 1.0:  # absent: 1
             members["gt_velocity_scale"] = np.array(gt.velocity_scale)
+        if gt.angular_velocity_scale != 1.0:
+            members["gt_angular_velocity_scale"] = np.array(gt.angular_velocity_scale)
+        if gt.time_offset_s != 0.0:
+            members["gt_time_offset_s"] = np.array(gt.time_offset_s)
+        if gt.velocity_direction_offset_s != 0.0:
+            members["gt_velocity_direction_offset_s"] = np.array(gt.velocity_direction_offset_s)
+        if gt.bias_correlation_time_s != 0.0:
+            members["gt_bias_correlation_time_s"] = np.array(gt.bias_correlation_time_s)
     if dataset.noise is not None:
         n = dataset.noise
         members.update({
