@@ -262,7 +262,7 @@ def _sig(x: float, lo: float = 0.0, hi: float = np.inf) -> float:
 
 
 def fit_track_errors(dataset: Dataset, world_T_imu: NDArray, *, method: str = "auto",
-                     jump_threshold_px: float = 3.0) -> TrackErrorsConfig:
+                     jump_threshold_px: float = 3.0, skip_frames: NDArray | None = None) -> TrackErrorsConfig:
     """Fit the ``[track_errors]`` model to ``dataset``'s tracks (see the module doc).
 
     Parameters
@@ -273,6 +273,10 @@ def fit_track_errors(dataset: Dataset, world_T_imu: NDArray, *, method: str = "a
     method : "auto" (stored true pixels when the file has them, else fitted points), "truth", "points"
     jump_threshold_px : a persistent left step longer than this is a jump (raised to JUMP_SIGMAS robust
         sigmas of the lag-1 steps where the white noise is that large)
+    skip_frames : frames whose step from the previous frame is not a jump and not counted as a chance
+        of one: the course files' repeated frames (``visslam doctor``'s pairs (k, k+1): pass k + 1 and
+        k + 2), whose steps the ``repeated_frame_fraction`` quirk models; on 0027 they are 48 % and 7 %
+        of the persistent steps (the tracks stay a frame behind after a repeat)
 
     Returns
     -------
@@ -294,6 +298,9 @@ def fit_track_errors(dataset: Dataset, world_T_imu: NDArray, *, method: str = "a
     else:
         threshold = jump_threshold_px
     jump = detect_jumps(e, age, threshold)
+    skipped = (np.isin(o.frame[keep][order], np.asarray(skip_frames, np.int64)) if skip_frames is not None
+               else np.zeros(age.size, dtype=bool))
+    jump &= ~skipped
     steps = np.zeros_like(e)
     steps[1:][jump[1:]] = (e[1:] - e[:-1])[jump[1:]]
     clean = e - segment_cumsum(steps, age)
@@ -301,7 +308,7 @@ def fit_track_errors(dataset: Dataset, world_T_imu: NDArray, *, method: str = "a
     A = int(age.max(initial=0)) + 1
     has_next = np.zeros(age.size, dtype=bool)
     has_next[:-1] = age[1:] == age[:-1] + 1
-    n_at = np.bincount(age[has_next], minlength=A).astype(float)  # rows where a jump could be seen
+    n_at = np.bincount(age[has_next & ~skipped], minlength=A).astype(float)  # rows where a jump could be seen
     j_at = np.bincount(age[jump], minlength=A).astype(float)
     rate, growth = _hazard_fit(n_at, j_at)
     d_left = np.hypot(steps[jump, 0], steps[jump, 1])

@@ -12,10 +12,10 @@ and written generically (:mod:`simgen.scenario_text`):
   doctor's fixes) plus the quirk options the doctor found (``mirror_stored_extrinsic``,
   ``invert_stored_translation``); image size from the observed pixels; pixel noise from the doctor
   (u) and the median ``|vL - vR|`` (v); depth and range limits from the stereo depths
-  ``fx b / d``.
+  ``fx b / d``; the repeated frames at the share the doctor finds (``repeated_frame_fraction``).
 - ``[imu]``: white noise per axis from the doctor, or with the truth the residual of the file's
-  twists against the truth's (robust sigma, median as a constant bias); velocity frame and scale
-  from the doctor.
+  twists against the truth's (robust sigma, median as a constant bias); velocity frame, scale and
+  velocity timing (``velocity_direction_offset_s``) from the doctor.
 - ``[landmarks]``: a corridor whose lateral and height bands come from the triangulated first
   observations of the tracks (in the IMU frame), its density fitted by simulation.
 - ``[tracks]``: ``max_per_frame`` and ``max_length_frames`` from the file, drop-out probability and
@@ -48,6 +48,7 @@ from visslam.io.dataset import Dataset
 MAD_TO_SIGMA = 1.482602218505602
 SMOOTH_SAMPLES = 3.0  # Gaussian std (samples) of the twist smoothing before dead reckoning
 FIT_ITERATIONS = 6
+CALIBRATION_ROUNDS = 3  # rounds of calibrate_track_errors
 MIN_TRIANGULATION_DISPARITY_PX = 1.0  # below this a stereo depth says little
 BAND_QUANTILES = (0.05, 0.95)  # of the landmarks' lateral offsets and heights
 # the scalars the count fit matches (FeatureStats properties)
@@ -198,6 +199,10 @@ def stereo_points_cam(dataset: Dataset, z_px: NDArray) -> tuple[NDArray, NDArray
     return np.stack([x, y, depth], axis=1), ok
 
 
+def _fmt(v: list[float]) -> str:
+    return "/".join(f"{x:.3g}" for x in v)
+
+
 def _rounded(x: float, digits: int = 4) -> float:
     return float(round(float(x), digits))
 
@@ -285,7 +290,9 @@ def imu_config(dataset: Dataset, report: DoctorReport, world_T_imu: NDArray | No
     is the truth; its median then a constant bias), velocity frame and scale; and a note."""
     frame = velocity_frame_of(report)
     scale = float(report.scale.scale) if report.scale.verdict == "scaled" else 1.0
-    extra: dict[str, object] = {}  # at merge: the doctor's/fit's new [imu] fields (bias walk, time offset, ...)
+    # the velocity timing the doctor measures (0027: about -0.03 s), where it can be told
+    delta = float(report.scale.delta_s)
+    extra: dict[str, object] = {"velocity_direction_offset_s": _rounded(delta, 4)} if np.isfinite(delta) else {}
     if world_T_imu is not None:
         from simgen.generate import measured_frame
 
@@ -323,7 +330,8 @@ def tracks_config(stats: FeatureStats) -> TracksConfig:
                         dropout_variation=TRACK_VARIATION)
 
 
-def track_errors_section(dataset: Dataset, world_T_imu: NDArray) -> TrackErrorsConfig:
+def track_errors_section(dataset: Dataset, world_T_imu: NDArray,
+                         repeated_pairs: NDArray | None = None) -> TrackErrorsConfig:
     """The fitted ``[track_errors]`` section (:func:`simgen.fit_tracks.fit_track_errors`).
 
     Parameters
@@ -332,10 +340,14 @@ def track_errors_section(dataset: Dataset, world_T_imu: NDArray) -> TrackErrorsC
     world_T_imu : (N, 4, 4) trusted poses: the truth, or without it the default SLAM filter's
         estimate (dead reckoning drifts metres over a track's life; the filter's estimate is
         locally accurate but was fitted to these tracks, so it hides part of their error)
+    repeated_pairs : k of the doctor's repeated frame pairs (k, k+1): their steps are the
+        ``repeated_frame_fraction`` quirk's, not jumps
     """
     from simgen.fit_tracks import fit_track_errors
 
-    return fit_track_errors(dataset, world_T_imu)
+    skip = None if repeated_pairs is None else np.concatenate([np.asarray(repeated_pairs) + 1,
+                                                               np.asarray(repeated_pairs) + 2])
+    return fit_track_errors(dataset, world_T_imu, skip_frames=skip)
 
 
 def slam_poses(dataset: Dataset, velocity_frame: str) -> NDArray[np.float64]:
@@ -397,6 +409,69 @@ def fit_counts(sections: dict[str, object], target: Dataset, seed: int,
     return sections, history
 
 
+def calibrate_track_errors(sections: dict[str, object], target: Dataset, seed: int,
+                           rounds: int = CALIBRATION_ROUNDS) -> tuple[dict[str, object], list[dict[str, list[float]]]]:
+    """Scale the fitted drift steps and white part so that the doctor's pixel sigmas of the twin
+    match the file's (indirect inference: one estimator, :func:`visslam.diagnostics.noise.diagnose`'s
+    two-view fits of consecutive frames and of frames ``drift_gap`` apart, applied to both files).
+
+    Why: the one-point-per-column fit reads everything that moves a track's residuals against the
+    given poses as drift, the truth's and the calibration's small errors included; on 0027 the twin
+    of the raw fit had doctor sigmas 3.7x (frame to frame) and 4-6x (10 frames) the file's. The
+    jumps, which the fit finds robustly, are kept as fitted.
+
+    Per channel, with ``s1, sg`` the sigmas at gap 1 and g: a random walk's steps add ``(g - 1) S``
+    to ``sg^2 - s1^2``, so ``S <- S (file's excess / twin's excess)``; the white variance takes what
+    is left of the frame-to-frame difference, ``W <- max(0, W + (file s1^2 - twin s1^2) - dS)``.
+
+    Returns
+    -------
+    the sections with the scaled ``[track_errors]``, and per round the twin's sigmas (``s1``, ``sg``)
+    and the file's (``target``)
+    """
+    from simgen.generate import generate
+    from visslam.diagnostics import noise
+
+    real = noise.diagnose(target)
+    R1, Rg = np.asarray(real.sigma_px, float), np.asarray(real.sigma_px_drift, float)
+    history: list[dict[str, list[float]]] = []
+    if not (np.all(np.isfinite(R1)) and np.all(np.isfinite(Rg))):
+        return sections, history
+    for it in range(rounds + 1):
+        te = sections["track_errors"]
+        scenario = parse_scenario(scenario_text(sections, seed), "<twin>", for_file=False)
+        sim = noise.diagnose(generate(scenario, seed))
+        T1, Tg = np.asarray(sim.sigma_px, float), np.asarray(sim.sigma_px_drift, float)
+        history.append({"s1": T1.round(4).tolist(), "sg": Tg.round(4).tolist(), "target_s1": R1.round(4).tolist(),
+                        "target_sg": Rg.round(4).tolist()})
+        if it == rounds or not (np.all(np.isfinite(T1)) and np.all(np.isfinite(Tg))):
+            break
+        W, S = np.square(te.white_sigma_px), np.square(te.drift_step_px)
+        excess_real, excess_twin = Rg**2 - R1**2, Tg**2 - T1**2
+        ratio = np.where(excess_twin > 1e-9, np.clip(np.maximum(excess_real, 0.0) / np.maximum(excess_twin, 1e-9),
+                                                     1e-2, 1e2), 1.0)
+        S_new = S * ratio
+        W_new = np.maximum(W + (R1**2 - T1**2) - (S_new - S), 0.0)
+        sections["track_errors"] = replace(
+            te, white_sigma_px=tuple(_rounded(float(x), 5) for x in np.sqrt(W_new)),
+            drift_step_px=tuple(_rounded(float(x), 5) for x in np.sqrt(S_new)))
+    return sections, history
+
+
+def matched_row_correlation(te: TrackErrorsConfig, dataset: Dataset) -> TrackErrorsConfig:
+    """``[track_errors]`` with the v rows' left/right correlation set so that the white part gives the
+    file's median ``|vL - vR|``: ``0.6745 s sqrt(2 (1 - rho))`` for two rows of sigma ``s``
+    correlated ``rho`` (clipped to [0, 1]). The fit's correlation comes from the lag-1 steps, which
+    after the calibration are mostly the drift's, not the white part that sets the row difference."""
+    z = dataset.observations.z_px
+    s_v = float(np.mean([te.white_sigma_px[1], te.white_sigma_px[3]]))
+    if not len(z) or s_v <= 0:
+        return te
+    m = float(np.median(np.abs(z[:, 1] - z[:, 3])))
+    rho = float(np.clip(1.0 - 0.5 * (m / (0.6744897501960817 * s_v)) ** 2, 0.0, 1.0))
+    return replace(te, lr_correlation=(te.lr_correlation[0], _rounded(rho, 4)))
+
+
 # ------------------------------------------------------------------ the twin
 
 
@@ -442,21 +517,31 @@ def build_twin(dataset: Dataset, truth: PoseTruth | None = None, *, seed: int = 
         "output": OutputConfig(format=dataset.format, layout="sparse"),
     }
     fit_poses = world_T_imu if truth is not None else slam_poses(fixed, frame)
-    track_errors = track_errors_section(fixed, fit_poses)
+    track_errors = track_errors_section(fixed, fit_poses,
+                                        report.repeats.frames if report.repeats.verdict == "found" else None)
     sections["track_errors"] = track_errors
     # the fitted white part stands for all the white pixel noise
     sections["camera"] = replace(sections["camera"], noise_sigma_px=(0.0, 0.0, 0.0, 0.0))
+    if report.repeats.verdict == "found":  # the course files' repeated frames, at the measured share
+        sections["camera"] = replace(sections["camera"], repeated_frame_fraction=_rounded(
+            min(report.repeats.frames.size / max(report.repeats.n_pairs, 1), 0.45), 4))
     sections, history = fit_counts(sections, fixed, seed, iterations)
+    sections, calibration = calibrate_track_errors(sections, fixed, seed, CALIBRATION_ROUNDS if iterations else 0)
+    sections["track_errors"] = matched_row_correlation(sections["track_errors"], fixed)
     notes = [f"trajectory: {poses_source}, {dataset.n_frames} frames with the file's time stamps",
              f"extrinsic: rotation {report.rotation.verdict}, translation {report.translation.verdict}; "
              f"velocity scale {report.scale.verdict}, velocity frame {report.velocity_frame.verdict} -> {imu.velocity_frame}",
              imu_note,
              f"repeated frames: {report.repeats.verdict}" + (
-                 f" ({report.repeats.frames.size} of {report.repeats.n_pairs} pairs; not reproduced until the "
-                 "repeated-frame quirk is merged)" if report.repeats.verdict == "found" else ""),
+                 f" ({report.repeats.frames.size} of {report.repeats.n_pairs} pairs: repeated_frame_fraction)"
+                 if report.repeats.verdict == "found" else ""),
              "track errors: [track_errors] fitted against the " + ("truth poses" if truth is not None
                                                                     else "default SLAM filter's poses (no truth)"),
-             f"counts fitted in {iterations} rounds: obs/frame, track length mean and median, disparity median"]
+             f"counts fitted in {iterations} rounds: obs/frame, track length mean and median, disparity median",
+             *([f"track errors scaled in {len(calibration) - 1} rounds to the doctor's pixel sigmas: file "
+                f"{_fmt(calibration[-1]['target_s1'])} px frame to frame, {_fmt(calibration[-1]['target_sg'])} px "
+                f"over 10 frames; twin {_fmt(calibration[-1]['s1'])}, {_fmt(calibration[-1]['sg'])} px"]
+               if calibration else [])]
     comments = [f"Twin of {source} written by simgen twin (poses from the {poses_source}).",
                 *[n for n in notes], "Regenerate rather than edit: every number was measured on the file."]
     text = scenario_text(sections, seed, comments)
