@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from simgen import calibration, limits, noise, repeats, trajectory
 from simgen.scenario import CameraConfig, Scenario
-from simgen.track_errors import equivalent_noise, track_errors
+from simgen.track_errors import equivalent_noise, row_check, track_errors
 from simgen.tracks import TrackFormer, drop_short_tracks
 from simgen.twists import offset_twists, poses_at, true_twists
 from simgen.visibility import MAX_CANDIDATES_PER_BLOCK, visible_blocks
@@ -252,6 +252,14 @@ def generate(
     if scenario.track_errors.active:  # off: nothing drawn, the file is what it was
         e_track, jumped = track_errors(scenario.track_errors, frame, column, rng["track_errors"])
         z = z + e_track
+        if scenario.track_errors.max_row_diff_px > 0:  # the tracker's row check ends tracks
+            keep = row_check(frame, column, z, scenario.track_errors.max_row_diff_px)
+            if scenario.tracks.min_length_frames > 1:
+                keep[keep] = drop_short_tracks(column[keep], scenario.tracks.min_length_frames)[0]
+            frame, column, z, z_true, jumped = frame[keep], column[keep], z[keep], z_true[keep], jumped[keep]
+            kept_cols = np.unique(column)  # still in order of their first frame: a track keeps its start
+            column = np.searchsorted(kept_cols, column)
+            col_landmark, n_cols = col_landmark[kept_cols], kept_cols.size
     z, is_outlier = noise.outliers(z, cam_cfg, rng["outliers"])
     repeated = None
     if cam_cfg.repeated_frame_fraction > 0:

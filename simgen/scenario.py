@@ -722,6 +722,16 @@ class TrackErrorsConfig:
         lo=0.0,
         hi=1e3,
     )
+    max_row_diff_px: float = spec(
+        0.0,
+        "float",
+        "the course tracker's stereo check: a track ends at its first observation whose `|vL - vR|` "
+        "exceeds this (the course files have none above 1 px), before outliers and repeated frames "
+        "are applied; tracks left shorter than `[tracks] min_length_frames` go too (0 = off)",
+        unit="px",
+        lo=0.0,
+        hi=1e4,
+    )
 
     @property
     def active(self) -> bool:

@@ -143,3 +143,21 @@ def equivalent_noise(z: NDArray[np.float64], z_true: NDArray[np.float64],
     med = np.median(e, axis=0)
     sigma = 1.4826 * np.median(np.abs(e - med), axis=0)
     return sigma, float(np.mean(mismatch))
+
+
+def row_check(frame: NDArray[np.int64], column: NDArray[np.int64], z: NDArray[np.float64],
+              max_row_diff_px: float) -> NDArray[np.bool_]:
+    """(P,) the observations before each track's first ``|vL - vR| > max_row_diff_px``: a tracker
+    whose right match fails its row check ends the track there (``[track_errors] max_row_diff_px``).
+
+    Parameters
+    ----------
+    frame, column : (P,) observations
+    z : (P, 4) their pixels ``[uL, vL, uR, vR]``
+    """
+    order, age = track_order(np.asarray(frame), np.asarray(column))
+    bad = np.abs(z[order, 1] - z[order, 3]) > max_row_diff_px
+    ended = segment_cumsum(bad.astype(np.int64), age) > 0
+    keep = np.empty(frame.shape[0], dtype=bool)
+    keep[order] = ~ended
+    return keep

@@ -422,7 +422,8 @@ def calibrate_track_errors(sections: dict[str, object], target: Dataset, seed: i
 
     Per channel, with ``s1, sg`` the sigmas at gap 1 and g: a random walk's steps add ``(g - 1) S``
     to ``sg^2 - s1^2``, so ``S <- S (file's excess / twin's excess)``; the white variance takes what
-    is left of the frame-to-frame difference, ``W <- max(0, W + (file s1^2 - twin s1^2) - dS)``.
+    is left of the frame-to-frame difference, ``W <- max(0, W + (file s1^2 - twin s1^2) - dS)``; the v
+    rows' correlation follows the new white part each round (:func:`matched_row_correlation`).
 
     Returns
     -------
@@ -452,9 +453,9 @@ def calibrate_track_errors(sections: dict[str, object], target: Dataset, seed: i
                                                      1e-2, 1e2), 1.0)
         S_new = S * ratio
         W_new = np.maximum(W + (R1**2 - T1**2) - (S_new - S), 0.0)
-        sections["track_errors"] = replace(
+        sections["track_errors"] = matched_row_correlation(replace(
             te, white_sigma_px=tuple(_rounded(float(x), 5) for x in np.sqrt(W_new)),
-            drift_step_px=tuple(_rounded(float(x), 5) for x in np.sqrt(S_new)))
+            drift_step_px=tuple(_rounded(float(x), 5) for x in np.sqrt(S_new))), target)
     return sections, history
 
 
@@ -519,7 +520,8 @@ def build_twin(dataset: Dataset, truth: PoseTruth | None = None, *, seed: int = 
     fit_poses = world_T_imu if truth is not None else slam_poses(fixed, frame)
     track_errors = track_errors_section(fixed, fit_poses,
                                         report.repeats.frames if report.repeats.verdict == "found" else None)
-    sections["track_errors"] = track_errors
+    # the file's largest row difference as the tracker's row check (0027: 1 px, the course tracker's)
+    sections["track_errors"] = replace(track_errors, max_row_diff_px=_rounded(max(stats.row_diff_max_px, 1e-3), 3))
     # the fitted white part stands for all the white pixel noise
     sections["camera"] = replace(sections["camera"], noise_sigma_px=(0.0, 0.0, 0.0, 0.0))
     if report.repeats.verdict == "found":  # the course files' repeated frames, at the measured share
@@ -527,7 +529,8 @@ def build_twin(dataset: Dataset, truth: PoseTruth | None = None, *, seed: int = 
             min(report.repeats.frames.size / max(report.repeats.n_pairs, 1), 0.45), 4))
     sections, history = fit_counts(sections, fixed, seed, iterations)
     sections, calibration = calibrate_track_errors(sections, fixed, seed, CALIBRATION_ROUNDS if iterations else 0)
-    sections["track_errors"] = matched_row_correlation(sections["track_errors"], fixed)
+    if calibration:  # the row check ends tracks by the errors' size: the counts again, with the new errors
+        sections, history = fit_counts(sections, fixed, seed, max(iterations // 2, 1))
     notes = [f"trajectory: {poses_source}, {dataset.n_frames} frames with the file's time stamps",
              f"extrinsic: rotation {report.rotation.verdict}, translation {report.translation.verdict}; "
              f"velocity scale {report.scale.verdict}, velocity frame {report.velocity_frame.verdict} -> {imu.velocity_frame}",

@@ -352,3 +352,31 @@ def test_white_dof_between_zero_and_one_is_refused():
     with pytest.raises(ScenarioError, match="track_errors.white_dof"):
         override(load_scenario(SCEN / "loop_small.toml"), track_errors__white_dof=0.5)
     assert replace(TrackErrorsConfig(), white_dof=1.0).white_dof == 1.0
+
+
+def test_row_check_ends_each_track_at_its_first_row_difference_beyond_the_limit():
+    """[track_errors] max_row_diff_px: no observation beyond the limit, every column still one
+    contiguous run starting at its first frame, columns renumbered in first-frame order, the
+    truth aligned (its true pixels, jump flags and landmarks follow the kept rows)."""
+    kw = dict(white_sigma_px=[0.2, 0.4, 0.2, 0.4], drift_step_px=[0.1, 0.1, 0.1, 0.1], lr_correlation=[0.9, 0.0])
+    free = generate(scenario("loop_small", 200, **kw), seed=3)
+    cut = generate(override(scenario("loop_small", 200, **kw, max_row_diff_px=1.0), tracks__min_length_frames=3),
+                   seed=3)
+    row = lambda d: np.abs(d.observations.z_px[:, 1] - d.observations.z_px[:, 3])  # noqa: E731
+    assert (row(free) > 1.0).mean() > 0.02  # without the check the limit is crossed: the test has a case
+    assert row(cut).max() <= 1.0
+    o = cut.observations
+    order, age = track_order(o.frame, o.landmark)
+    f, c = o.frame[order], o.landmark[order]
+    same = c[1:] == c[:-1]
+    assert np.all(f[1:][same] == f[:-1][same] + 1)  # contiguous runs
+    first = f[np.r_[True, ~same]]
+    assert np.all(np.diff(first) >= 0)  # columns in order of their first frame
+    assert np.bincount(o.landmark).min() >= 3
+    gt = cut.ground_truth
+    # the true pixels are the true landmarks' projections from the true poses: rows, columns and truth agree
+    from visslam.core.stereo import observe
+
+    z_hat = observe(cut.camera, gt.world_T_imu[o.frame], gt.m_world[o.landmark])
+    np.testing.assert_allclose(gt.z_px, z_hat, atol=1e-6)
+    assert cut.observations.n_landmarks < free.observations.n_landmarks
