@@ -371,7 +371,7 @@ def fit_counts(sections: dict[str, object], target: Dataset, seed: int,
 
     Each iteration generates the scenario (``seed``) and scales (by the ratios to the power
     DAMPING): the density by the ratio of obs/frame (real / twin), the drop-out probability by that
-    of the mean track length (twin / real), the near corridor's range ``camera.max_range_m`` by that of the median
+    of the geometric mean of the mean and median track length (twin / real), the near corridor's range ``camera.max_range_m`` by that of the median
     disparity (twin / real: nearer points, larger disparity), the far band's density by that of the share of observations beyond the
     near range (real / twin). Ratios are clipped to [1/3, 3]. The drop-out variation stays at
     TRACK_VARIATION: the median follows from the mean for near-geometric track lengths (it is
@@ -398,7 +398,11 @@ def fit_counts(sections: dict[str, object], target: Dataset, seed: int,
         f = lambda a, b: float(np.clip(a / b, 1 / 3, 3.0)) ** DAMPING if b > 0 and np.isfinite(a / b) else 1.0  # noqa: E731
         density = lm.corridor_density_per_m * f(real["per_frame_mean"], sim["per_frame_mean"])
         lat = f(sim["disparity_median_px"], real["disparity_median_px"])
-        p = tr.dropout_probability * f(sim["length_mean"], real["length_mean"])
+        # the geometric mean of the mean and median track length: the twin's lengths are less skewed
+        # than a tracker's (0027: mean/median 1.6 against 1.2), so one p cannot match both; this
+        # splits the miss between them (least squares of the two log ratios)
+        p = tr.dropout_probability * f(np.sqrt(sim["length_mean"] * sim["length_median"]),
+                                       np.sqrt(real["length_mean"] * real["length_median"]))
         far = lm.far_density_per_m * f(real["far_fraction"], sim["far_fraction"])
         cam = sections["camera"]
         near = float(np.clip(cam.max_range_m * lat, 2.0 * cam.min_depth_m, 0.99 * lm.far_max_range_m))
@@ -530,7 +534,7 @@ def build_twin(dataset: Dataset, truth: PoseTruth | None = None, *, seed: int = 
     sections, history = fit_counts(sections, fixed, seed, iterations)
     sections, calibration = calibrate_track_errors(sections, fixed, seed, CALIBRATION_ROUNDS if iterations else 0)
     if calibration:  # the row check ends tracks by the errors' size: the counts again, with the new errors
-        sections, history = fit_counts(sections, fixed, seed, max(iterations // 2, 1))
+        sections, history = fit_counts(sections, fixed, seed, iterations)
     notes = [f"trajectory: {poses_source}, {dataset.n_frames} frames with the file's time stamps",
              f"extrinsic: rotation {report.rotation.verdict}, translation {report.translation.verdict}; "
              f"velocity scale {report.scale.verdict}, velocity frame {report.velocity_frame.verdict} -> {imu.velocity_frame}",
