@@ -5,7 +5,10 @@ Errors per observation come from one of two places:
 - ``"truth"``: the file stores its noise-free pixels (``gt_features``, simgen with
   ``[track_errors]``): ``e = z - z_true``, exact, drift measured from 0 at each track's start;
 - ``"landmarks"``: the file's true landmarks projected with its true poses (``visslam track``
-  output: the landmark comes from the depth under the first left pixel), differences only;
+  output: the landmark comes from the depth under the first left pixel), absolute but
+  *anchored*: the left error at age 0 is 0 by construction, so those two channels' age-0 rows
+  are left out of the moments, and the right channels' age-0 rows (the first stereo match's own
+  error against the truth) carry the white part;
 - ``"points"``: one world point per column (four or more observations) fitted by robust least
   squares with the given poses (:func:`fit_points`), ``e = z - projection``. The point absorbs a
   constant offset (and some of a slow drift), so only differences along a track are used.
@@ -17,16 +20,21 @@ From the errors, with rows sorted by column then frame and ``a`` the age:
    outlier is not one); the hazard ``h(a) = rate a^growth`` by Poisson maximum likelihood over
    the ages, the mean length beyond the threshold, the disparity change's spread;
 2. with the jumps' steps removed, the drift and white part by robust moments: the MAD variance
-   of ``e(a)`` (truth only) and of ``e(a + L) - e(a)``, L = 1..5, against the model's
+   of ``e(a)`` (truth and landmarks) and of ``e(a + L) - e(a)``, L = 1..5, against the model's
    ``W + S (1 - phi^(2a)) / (1 - phi^2)`` and ``2 W + S [(1 - phi^(2L)) + (1 - phi^L)^2 (1 - phi^(2a))] / (1 - phi^2)``
    (least squares on their logarithms, weighted by the counts; ``phi`` in [0.5, 1]: a faster
    decaying drift cannot be told from the white part);
 3. tails: the ratio of the 99th to the 75th percentile of ``|e(0)|`` (truth) or of
    ``|e(1) - e(0)|`` (points), standardised, matched to the same statistic of Student-t draws; it
    goes to ``white_dof``, or to ``drift_dof`` when the white part is small beside the steps
-   (differences only);
-4. left/right correlation: ``(s+^2 - s-^2) / (s+^2 + s-^2)`` with ``s+-`` the robust sigmas of
-   the standardised lag-1 steps' sum and difference (blind to a tail).
+   (differences only); anchored (landmarks): ``white_dof`` from the right channels' ``e(0)``,
+   ``drift_dof`` from the left's first step ``e(1) - e(0) = e(1)`` (one draw, not a difference);
+4. left/right correlation: ``r = (s+^2 - s-^2) / (s+^2 + s-^2)`` with ``s+-`` the robust sigmas of
+   the standardised lag-1 steps' sum and difference (blind to a tail); the model's ``rho`` acts
+   on the white and the drift draws alike, so ``rho = r sqrt((S_l + 2 W_l)(S_r + 2 W_r)) /
+   (sqrt(S_l S_r) + 2 sqrt(W_l W_r))`` (= r when left and right have the same sigmas; a white
+   part on one side only, as a front end's right match has, no longer reads as a drift
+   decorrelation).
 
 Uses the poses it is given by design (a study or ``simgen twin``, never a filter default).
 """
@@ -52,6 +60,7 @@ MIN_GROUP = 30  # observations a moment group needs
 _TAIL_P = (0.75, 0.99)
 METHODS = ("auto", "truth", "points", "landmarks")
 JUMP_SIGMAS = 5.0  # the jump threshold in robust sigmas of the lag-1 steps, at least
+WHITE_FLOOR_PX = 1e-3  # a white sigma below this is the fit's bound (variance 1e-10), read as 0
 PHI_MIN = 0.5  # below it a drift is white noise at the frame scale (phi = 0: the same thing)
 
 
@@ -98,7 +107,8 @@ def track_residuals(dataset: Dataset, world_T_imu: NDArray, method: str = "auto"
     """(P, 4) errors ``z - true`` (NaN where unknown) and whether they are absolute (from stored
     true pixels) or relative to a fitted point. ``method``: "auto" (truth when stored), "truth", "points",
     "landmarks" (the file's true landmarks projected with its true poses, as ``visslam features`` does:
-    for ``visslam track`` output, whose first left pixel defines the landmark, so relative)."""
+    for ``visslam track`` output, whose first left pixel defines the landmark: absolute, but the left
+    error at age 0 is 0 by construction, see :func:`fit_track_errors`)."""
     gt = dataset.ground_truth
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
@@ -108,12 +118,27 @@ def track_residuals(dataset: Dataset, world_T_imu: NDArray, method: str = "auto"
         if gt is None:
             raise ValueError("method 'landmarks' needs the file's ground truth (gt_world_T_imu, gt_landmarks)")
         pe = pixel_errors(replace(dataset, ground_truth=replace(gt, z_px=None)))
-        return np.where(pe.in_front[:, None], pe.error_px, np.nan), False
+        return np.where(pe.in_front[:, None], pe.error_px, np.nan), True
     if method in ("auto", "truth") and gt is not None and gt.z_px is not None:
         return dataset.observations.z_px - gt.z_px, True
     if method == "truth":
         raise ValueError("method 'truth' needs the file's noise-free pixels (gt_features / gt_obs_features)")
     return -fit_points(dataset, world_T_imu)[1], False
+
+
+def first_match_outlier_fraction(dataset: Dataset, threshold_px: float = 3.0) -> float:
+    """Share of a tracked file's first observations whose right pixel is more than ``threshold_px``
+    from the truth in u or v: the stereo matcher's gross errors (a ``visslam track`` file, method
+    ``"landmarks"``: the left error at age 0 is 0 by construction, so the right one is the match's
+    alone). They come at every age at about that rate (a wrong match is re-made from the previous
+    disparity) and are not in the ``[track_errors]`` model: set ``[camera] outlier_fraction`` to it."""
+    e, _ = track_residuals(dataset, np.zeros((0, 4, 4)), "landmarks")
+    o = dataset.observations
+    ok = np.all(np.isfinite(e), axis=1)
+    _, age = track_order(o.frame[ok], o.landmark[ok])
+    order, _ = track_order(o.frame[ok], o.landmark[ok])
+    first = e[ok][order][age == 0]
+    return float(np.mean(np.any(np.abs(first[:, 2:]) > threshold_px, axis=1))) if first.size else 0.0
 
 
 def robust_var(x: NDArray) -> float:
@@ -204,8 +229,10 @@ def _robust_corr(x: NDArray, y: NDArray) -> float:
     return float(np.clip((p - m) / (p + m), 0.0, 1.0))
 
 
-def _moment_groups(e: NDArray, age: NDArray, absolute: bool) -> list[tuple[int, int, int, NDArray]]:
-    """(a, L, count, robust var per channel (4,)) groups: L = 0 is e(a) itself (absolute only)."""
+def _moment_groups(e: NDArray, age: NDArray, absolute: bool,
+                   anchored: bool = False) -> list[tuple[int, int, int, NDArray]]:
+    """(a, L, count, robust var per channel (4,)) groups: L = 0 is e(a) itself (absolute only);
+    ``anchored``: the left channels' e(0) is NaN (0 by construction, not a white part's draw)."""
     P = e.shape[0]
     groups = []
     for L in range(0 if absolute else 1, MAX_LAG + 1):
@@ -218,17 +245,23 @@ def _moment_groups(e: NDArray, age: NDArray, absolute: bool) -> list[tuple[int, 
             sel = d[a_of == a]
             sel = sel[np.all(np.isfinite(sel), axis=1)]
             if sel.shape[0] >= MIN_GROUP:
-                groups.append((a, L, sel.shape[0], np.array([robust_var(sel[:, c]) for c in range(4)])))
+                v = np.array([robust_var(sel[:, c]) for c in range(4)])
+                if anchored and L == 0 and a == 0:
+                    v[:2] = np.nan
+                groups.append((a, L, sel.shape[0], v))
     return groups
 
 
 def _drift_fit(groups, absolute: bool) -> tuple[NDArray, NDArray, float]:
-    """Least squares of the moment groups: white variance W (4,), step variance S (4,), phi."""
+    """Least squares of the moment groups: white variance W (4,), step variance S (4,), phi.
+    A NaN group variance (an anchored channel at age 0) is left out."""
     a = np.array([g[0] for g in groups], float)
     L = np.array([g[1] for g in groups], float)
     w = np.sqrt(np.array([g[2] for g in groups], float))
     v = np.array([g[3] for g in groups])  # (G, 4)
     v = np.maximum(v, 1e-12)
+    use = np.isfinite(v)
+    v = np.where(use, v, 1.0)
 
     def model(x):
         W, S, phi = np.exp(x[:4]), np.exp(x[4:8]), x[8]
@@ -241,7 +274,7 @@ def _drift_fit(groups, absolute: bool) -> tuple[NDArray, NDArray, float]:
         return m
 
     def resid(x):
-        return ((np.log(model(x)) - np.log(v)) * w[:, None]).ravel()
+        return np.where(use, (np.log(model(x)) - np.log(v)) * w[:, None], 0.0).ravel()
 
     v0 = np.median(v[L == 1], axis=0) if np.any(L == 1) else np.median(v, axis=0)
     best = None
@@ -254,6 +287,15 @@ def _drift_fit(groups, absolute: bool) -> tuple[NDArray, NDArray, float]:
             best = sol
     x = best.x
     return np.exp(x[:4]), np.exp(x[4:8]), float(x[8])
+
+
+def _white_corrected(r: float, w_l: float, w_r: float, s_l: float, s_r: float) -> float:
+    """The model's ``rho`` from the lag-1 steps' correlation ``r``: steps ``E + w(a) - w(a-1)``
+    with variances ``S + 2 W`` per side and covariance ``rho (sqrt(S_l S_r) + 2 sqrt(W_l W_r))``."""
+    den = np.sqrt(s_l * s_r) + 2.0 * np.sqrt(w_l * w_r)
+    if not den > 0:
+        return r
+    return float(np.clip(r * np.sqrt((s_l + 2.0 * w_l) * (s_r + 2.0 * w_r)) / den, 0.0, 1.0))
 
 
 def _sig(x: float, lo: float = 0.0, hi: float = np.inf) -> float:
@@ -270,7 +312,8 @@ def fit_track_errors(dataset: Dataset, world_T_imu: NDArray, *, method: str = "a
     dataset : its camera (extrinsic as given: fix a course file's first, see
         ``visslam.filter.run.resolve_extrinsic``) and observations
     world_T_imu : (n, 4, 4) truth or trusted IMU poses of frames 0..n-1 (unused with stored true pixels)
-    method : "auto" (stored true pixels when the file has them, else fitted points), "truth", "points"
+    method : "auto" (stored true pixels when the file has them, else fitted points), "truth", "points",
+        "landmarks" (``visslam track`` output: its true landmarks, the left error 0 at age 0)
     jump_threshold_px : a persistent left step longer than this is a jump (raised to JUMP_SIGMAS robust
         sigmas of the lag-1 steps where the white noise is that large)
     skip_frames : frames whose step from the previous frame is not a jump and not counted as a chance
@@ -320,26 +363,36 @@ def fit_track_errors(dataset: Dataset, world_T_imu: NDArray, *, method: str = "a
     disp_jump = robust_var(steps[jump, 0] - steps[jump, 2]) if d_left.size >= 5 else 0.0
     disp_sigma = np.sqrt(max(0.0, disp_jump - robust_var(dd[:, 0] - dd[:, 2]))) if d_left.size >= 5 else 0.0
 
-    x_tail = clean[age == 0] if absolute else dd[age[lag1] == 1]  # the white part alone, or its first step
-    spread = np.sqrt([robust_var(x_tail[:, 0]), robust_var(x_tail[:, 1])])
-    dof = fit_dof((x_tail[:, :2] / spread).ravel(), not absolute) if np.all(spread > 1e-9) else 0.0
+    def tail_dof(x: NDArray, difference: bool) -> float:  # (n, 2) draws, each channel standardised
+        spread = np.sqrt([robust_var(x[:, 0]), robust_var(x[:, 1])])
+        return fit_dof((x / spread).ravel(), difference) if np.all(spread > 1e-9) else 0.0
 
-    W, S, phi = _drift_fit(_moment_groups(clean, age, absolute), absolute)
+    anchored = method == "landmarks"
+    W, S, phi = _drift_fit(_moment_groups(clean, age, absolute, anchored), absolute)
     from scipy.stats import norm, t
 
-    # the tails go where the spread is: to the white part, or to the steps when the white part is
-    # negligible beside them (differences only: the first step's tails are the steps')
-    drift_tails = (not absolute) and W.sum() < 0.25 * S.sum()
-    white_dof, drift_dof = (0.0, dof) if drift_tails else (dof, 0.0)
+    if anchored:  # the right match's own error at age 0 (the left's is 0); the left's first step is the drift's
+        first_right = clean[age == 0][:, 2:]  # without the gross errors (first_match_outlier_fraction)
+        white_dof = tail_dof(first_right[np.all(np.abs(first_right) <= jump_threshold_px, axis=1)], False)
+        drift_dof = tail_dof(dd[age[lag1] == 1][:, :2], False)
+    else:
+        x_tail = clean[age == 0] if absolute else dd[age[lag1] == 1]  # the white part alone, or its first step
+        dof = tail_dof(x_tail[:, :2], not absolute)
+        # the tails go where the spread is: to the white part, or to the steps when the white part is
+        # negligible beside them (differences only: the first step's tails are the steps')
+        drift_tails = (not absolute) and W.sum() < 0.25 * S.sum()
+        white_dof, drift_dof = (0.0, dof) if drift_tails else (dof, 0.0)
 
     def k(nu):  # a t's MAD sigma over its scale
         return t.ppf(0.75, nu) / norm.ppf(0.75) if nu > 0 else 1.0
 
     white = np.sqrt(W) / k(white_dof)
+    white[white < WHITE_FLOOR_PX] = 0.0  # the least squares' lower bound: nothing was measured
     step = np.sqrt(S) / k(drift_dof)
     if np.all(step < 0.01):  # no drift: its coefficient means nothing, say "random walk" as the default
         step, phi = np.zeros(4), 1.0
-    rho = (_robust_corr(dd[:, 0], dd[:, 2]), _robust_corr(dd[:, 1], dd[:, 3]))
+    rho = tuple(_white_corrected(_robust_corr(dd[:, c], dd[:, c + 2]), W[c], W[c + 2], S[c], S[c + 2])
+                for c in (0, 1))
     return replace(
         TrackErrorsConfig(),
         white_sigma_px=tuple(_sig(x, 0, 1e3) for x in white),

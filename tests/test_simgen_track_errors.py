@@ -352,3 +352,31 @@ def test_white_dof_between_zero_and_one_is_refused():
     with pytest.raises(ScenarioError, match="track_errors.white_dof"):
         override(load_scenario(SCEN / "loop_small.toml"), track_errors__white_dof=0.5)
     assert replace(TrackErrorsConfig(), white_dof=1.0).white_dof == 1.0
+
+
+# ------------------------------------------------------------------ anchored files (visslam track output)
+
+ANCHORED = dict(white_sigma_px=[0.0, 0.0, 0.3, 0.2], drift_step_px=[0.2, 0.15, 0.2, 0.15], lr_correlation=[1.0, 1.0])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_landmarks_fit_finds_a_white_part_on_the_right_only(seed):
+    """A file shaped like ``visslam track``'s: the left error 0 at age 0 (no left white part), the
+    right match with its own white error, held against its true landmarks (method "landmarks",
+    now absolute with the left's age-0 rows left out). Measured on seeds 0-2: white right
+    0.294-0.297 / 0.195-0.197, left <= 0.032, steps 0.197-0.202 / 0.149-0.156."""
+    d = generate(override(scenario(n=500, **ANCHORED), seed=seed))
+    c = fit_track_errors(d, None, method="landmarks")
+    np.testing.assert_allclose(c.white_sigma_px[2:], [0.3, 0.2], rtol=0.08)
+    assert max(c.white_sigma_px[:2]) < 0.08
+    np.testing.assert_allclose(c.drift_step_px, ANCHORED["drift_step_px"], rtol=0.08)
+
+
+def test_first_match_outliers_are_counted():
+    """The right match's gross errors at age 0 (where the left is exact) as the outlier share; 0 without."""
+    from simgen.fit_tracks import first_match_outlier_fraction
+
+    d = generate(override(scenario(n=500, **ANCHORED), camera__outlier_fraction=0.01))
+    assert first_match_outlier_fraction(d) == pytest.approx(0.01, rel=0.4)  # 0.0081 (seeds 1, 2: 0.0074, 0.0119)
+    assert first_match_outlier_fraction(generate(scenario(n=200, **ANCHORED))) == 0.0
+
