@@ -80,7 +80,8 @@ def test_standard_ekf_slam_is_optimistic_on_a_near_field_run():
 
 def test_invariant_ekf_slam_is_consistent_on_the_same_near_field_run():
     """The consistent variant on the same study (same seeds, SLAM_RUNS runs): the right-invariant
-    EKF. Worst-checkpoint ANEES, Bonferroni interval, and the same with twice the runs:
+    EKF with Cartesian landmarks (the course's chart; the default's inverse depth is the next
+    test). Worst-checkpoint ANEES, Bonferroni interval, and the same with twice the runs:
 
     ========  ========================  ======================  ========================
     quantity  20 runs                   interval                40 runs (interval)
@@ -93,7 +94,7 @@ def test_invariant_ekf_slam_is_consistent_on_the_same_near_field_run():
     Landmarks are not asserted: consistent at 20 runs (3.105 in [2.865, 3.139]), optimistic at
     40 (3.311 against 3.098).
     """
-    v = verdicts(study(NEAR_FIELD_SLAM, "slam", SLAM_RUNS, FilterConfig(variant="iekf")))
+    v = verdicts(study(NEAR_FIELD_SLAM, "slam", SLAM_RUNS, FilterConfig(variant="iekf", landmark_chart="cartesian")))
     assert (v["pose"], v["position"], v["rotation"]) == ("consistent",) * 3
 
 
