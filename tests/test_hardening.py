@@ -257,6 +257,53 @@ def test_stale_temporaries_of_a_killed_writer_are_removed_on_the_next_write(tmp_
     assert target.read_bytes() == b"new" and not old.exists() and fresh.exists()
 
 
+# A simgen generate that stops with its output whole in the temporary, before the rename (where a
+# SIGKILL leaves the biggest temporary): prints "ready", then waits to be killed.
+_HANGING_GENERATE = """
+import os, sys, time
+def hang(fd):
+    print("ready", flush=True)
+    time.sleep(600)
+os.fsync = hang
+from simgen.cli import main
+sys.exit(main(["generate", sys.argv[1], "-o", sys.argv[2], "-q"]))
+"""
+
+
+def test_temporaries_of_a_simgen_generate_killed_with_sigkill_are_removed_at_the_next_write(tmp_path, capsys):
+    """Issue 18: a killed generate's ``.k10.npz.*.tmp`` stayed beside the output after later runs
+    (only temporaries over an hour old were removed). The temporary names its writer's pid: the
+    next write removes a dead writer's at once and keeps a live writer's (its companion here)."""
+    import subprocess
+    import sys
+
+    from simgen.cli import main as simgen_main
+
+    out = tmp_path / "k10.npz"
+    scenario = Path(__file__).resolve().parent / "data" / "mc_predict.toml"
+
+    def hanging_generate() -> subprocess.Popen:
+        proc = subprocess.Popen([sys.executable, "-c", _HANGING_GENERATE, str(scenario), str(out)],
+                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        assert proc.stdout.readline().strip() == "ready"
+        return proc
+
+    live = hanging_generate()  # started first: the killed one's start keeps the live one's temporary
+    try:
+        killed = hanging_generate()
+        killed.kill()
+        killed.wait()
+        temps = {p.name: p.stat().st_size for p in tmp_path.glob(".k10.npz.*.tmp")}
+        assert len(temps) == 2 and min(temps.values()) > 0, temps
+        assert simgen_main(["generate", str(scenario), "-o", str(out), "-q"]) == 0
+        left = [p.name for p in tmp_path.glob(".k10.npz.*.tmp")]
+        assert len(left) == 1 and f"-{live.pid}." in left[0], (left, killed.pid, live.pid)
+    finally:
+        live.kill()
+        live.wait()
+    assert load_dataset(out).timestamps_s.size > 0
+
+
 def test_a_rerun_replaces_the_whole_set(valid, tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", str(valid), "--out", str(out), "--quiet", "--fix-extrinsic", "none"]) == 0

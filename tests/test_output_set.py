@@ -99,6 +99,26 @@ def test_stale_staging_of_a_killed_writer_is_removed_on_the_next_commit(tmp_path
     assert not stale.exists() and fresh.exists()
 
 
+def test_staging_of_a_dead_writer_is_removed_at_once_and_a_live_writers_kept(tmp_path):
+    """A staging folder names its writer (``.run.HOST-PID.*.partial``): one whose process is gone
+    (killed with SIGKILL a moment ago) goes at the next commit, a live process's stays."""
+    import subprocess
+    import sys
+
+    from visslam.io.atomic import temporary_prefix
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()  # reaped: its pid names no process
+    mine = temporary_prefix("run")
+    dead_dir = tmp_path / (mine.replace(f"-{os.getpid()}.", f"-{dead.pid}.") + "abc.partial")
+    live_dir = tmp_path / (mine.replace(f"-{os.getpid()}.", f"-{os.getppid()}.") + "def.partial")
+    for d in (dead_dir, live_dir):
+        d.mkdir()
+        (d / "results.npz").write_text("half")
+    commit_output_set(tmp_path / "run", _writer("new"), OWNED)
+    assert not dead_dir.exists() and live_dir.exists()
+
+
 def test_a_rerun_drops_the_old_runs_eval_plots_and_keeps_user_files(tmp_path, capsys):
     """The names a rerun drops as the old run's products are exactly what eval writes."""
     from simgen.generate import generate

@@ -18,7 +18,7 @@ import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from visslam.io.atomic import STALE_AFTER_S
+from visslam.io.atomic import STALE_AFTER_S, is_stale, temporary_prefix
 
 _STAGING_SUFFIX = ".partial"
 _AT_FDCWD = -100
@@ -42,12 +42,12 @@ def _exchange(a: Path, b: Path) -> bool:
 
 
 def remove_stale_staging(target: Path, older_than_s: float = STALE_AFTER_S) -> int:
-    """Delete staging folders of ``target`` that a killed process left (older than ``older_than_s``)."""
+    """Delete staging folders of ``target`` that a killed process left (see :func:`visslam.io.atomic.is_stale`)."""
     removed = 0
     now = time.time()
     for d in target.parent.glob(f".{target.name}.*{_STAGING_SUFFIX}"):
         try:
-            if d.is_dir() and now - d.stat().st_mtime > older_than_s:
+            if d.is_dir() and is_stale(d, target.name, older_than_s, now):
                 shutil.rmtree(d)
                 removed += 1
         except OSError:  # not ours, or raced with another writer: leave it
@@ -74,7 +74,7 @@ def commit_output_set(target: Path, write: Callable[[Path], None], owned_names: 
     target.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_staging(target)
     owned = set(owned_names)
-    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=_STAGING_SUFFIX, dir=target.parent))
+    staging = Path(tempfile.mkdtemp(prefix=temporary_prefix(target.name), suffix=_STAGING_SUFFIX, dir=target.parent))
     try:
         os.chmod(staging, 0o777 & ~_umask())
         write(staging)
@@ -94,7 +94,7 @@ def commit_output_set(target: Path, write: Callable[[Path], None], owned_names: 
             return target
         for name in kept_dirs:  # no exchange: carry folders over, then two renames
             os.rename(target / name, staging / name)
-        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=_STAGING_SUFFIX, dir=target.parent))
+        old = Path(tempfile.mkdtemp(prefix=temporary_prefix(target.name), suffix=_STAGING_SUFFIX, dir=target.parent))
         os.rename(target, old / target.name)
         os.rename(staging, target)
         shutil.rmtree(old, ignore_errors=True)
