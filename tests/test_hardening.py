@@ -213,6 +213,45 @@ def test_preview_of_a_scenario_without_observations_writes_a_png(tmp_path):
     assert (tmp_path / "p.png").stat().st_size > 1000
 
 
+def _lever_arm_extrinsic(valid: Path) -> np.ndarray:
+    """The file's ``imu_T_cam`` with a KITTI-like lever arm (a zero translation transposes into a
+    rigid transform, a rotation of its own)."""
+    X = members(valid)["imu_T_cam"].copy()
+    X[:3, 3] = [1.58, 0.0, 0.65]
+    return X
+
+
+NOT_RIGID = {
+    "transposed": lambda X: X.T.copy(),  # [[R', 0], [t', 1]]
+    "bottom row [t, 1]": lambda X: np.vstack([X[:3], np.append(X[:3, 3], 1.0)]),
+    "not orthonormal": lambda X: X @ np.diag([1.0 + 1e-4, 1.0, 1.0, 1.0]),
+}
+
+
+@pytest.mark.parametrize("fmt", ["B", "A"])
+@pytest.mark.parametrize("defect", NOT_RIGID)
+def test_an_extrinsic_that_is_not_a_rigid_transform_is_one_line_for_info_run_and_doctor(valid, tmp_path, capsys,
+                                                                                         fmt, defect):
+    """Issue 18: a transposed extrinsic (bottom row ``[t, 1]``) must be refused by every command
+    that reads the file, in both formats (A stores ``cam_T_imu``), and ``run`` writes nothing."""
+    from visslam.core import se3
+
+    arrays = members(valid)
+    X = _lever_arm_extrinsic(valid)
+    key = "imu_T_cam" if fmt == "B" else "cam_T_imu"
+    stored = X if fmt == "B" else se3.inverse(X)
+    del arrays["imu_T_cam"]
+    if fmt == "A":
+        arrays["rotational_velocity"] = arrays.pop("angular_velocity")
+    good, bad = tmp_path / "good.npz", tmp_path / "bad.npz"
+    np.savez(good, **arrays, **{key: stored})
+    assert load_dataset(good).format == fmt  # the file is valid but for the defect
+    np.savez(bad, **arrays, **{key: NOT_RIGID[defect](stored)})
+    for argv in (["info", str(bad)], ["doctor", str(bad)], ["run", str(bad), "--out", str(tmp_path / "run"), "-q"]):
+        one_line_error(capsys, argv, "bad.npz", f"'{key}'", "rigid")
+    assert not (tmp_path / "run").exists()
+
+
 def test_eval_takes_the_results_file_as_well_as_its_folder(valid, tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", str(valid), "--out", str(out), "--quiet", "--fix-extrinsic", "none"]) == 0
