@@ -1,4 +1,5 @@
-"""Shared test fixtures: where the real course files are (skip when absent)."""
+"""Shared test fixtures: where the real course files are (skip when absent); the working-tree
+guard (``worktree_guard``: the suite fails when a test wrote into the checkout)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, settings
+# the guard's hooks, registered by being names of this conftest
+from worktree_guard import pytest_sessionfinish, pytest_sessionstart, pytest_terminal_summary  # noqa: F401
 
 REPO = Path(__file__).resolve().parents[1]
 # beside the repository; VISSLAM_REAL_DATA names another folder (e.g. from a git worktree)

@@ -230,8 +230,8 @@ NOT_RIGID = {
 
 @pytest.mark.parametrize("fmt", ["B", "A"])
 @pytest.mark.parametrize("defect", NOT_RIGID)
-def test_an_extrinsic_that_is_not_a_rigid_transform_is_one_line_for_info_run_and_doctor(valid, tmp_path, capsys,
-                                                                                         fmt, defect):
+def test_an_extrinsic_that_is_not_a_rigid_transform_is_one_line_for_info_run_and_doctor(
+        valid, tmp_path, capsys, fmt, defect):
     """Issue 18: a transposed extrinsic (bottom row ``[t, 1]``) must be refused by every command
     that reads the file, in both formats (A stores ``cam_T_imu``), and ``run`` writes nothing."""
     from visslam.core import se3
@@ -247,7 +247,8 @@ def test_an_extrinsic_that_is_not_a_rigid_transform_is_one_line_for_info_run_and
     np.savez(good, **arrays, **{key: stored})
     assert load_dataset(good).format == fmt  # the file is valid but for the defect
     np.savez(bad, **arrays, **{key: NOT_RIGID[defect](stored)})
-    for argv in (["info", str(bad)], ["doctor", str(bad)], ["run", str(bad), "--out", str(tmp_path / "run"), "-q"]):
+    run = ["run", str(bad), "--out", str(tmp_path / "run"), "-q"]
+    for argv in (["info", str(bad)], ["doctor", str(bad)], run):
         one_line_error(capsys, argv, "bad.npz", f"'{key}'", "rigid")
     assert not (tmp_path / "run").exists()
 
@@ -309,7 +310,7 @@ sys.exit(main(["generate", sys.argv[1], "-o", sys.argv[2], "-q"]))
 """
 
 
-def test_temporaries_of_a_simgen_generate_killed_with_sigkill_are_removed_at_the_next_write(tmp_path, capsys):
+def test_temporaries_of_a_simgen_generate_killed_with_sigkill_are_removed_at_the_next_write(tmp_path):
     """Issue 18: a killed generate's ``.k10.npz.*.tmp`` stayed beside the output after later runs
     (only temporaries over an hour old were removed). The temporary names its writer's pid: the
     next write removes a dead writer's at once and keeps a live writer's (its companion here)."""

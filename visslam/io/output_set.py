@@ -42,7 +42,7 @@ def _exchange(a: Path, b: Path) -> bool:
 
 
 def remove_stale_staging(target: Path, older_than_s: float = STALE_AFTER_S) -> int:
-    """Delete staging folders of ``target`` that a killed process left (see :func:`visslam.io.atomic.is_stale`)."""
+    """Delete staging folders of ``target`` that a killed process left (see ``atomic.is_stale``)."""
     removed = 0
     now = time.time()
     for d in target.parent.glob(f".{target.name}.*{_STAGING_SUFFIX}"):
@@ -53,6 +53,12 @@ def remove_stale_staging(target: Path, older_than_s: float = STALE_AFTER_S) -> i
         except OSError:  # not ours, or raced with another writer: leave it
             pass
     return removed
+
+
+def _staging_folder(target: Path) -> Path:
+    """A new hidden folder beside ``target`` named for this process (``.NAME.HOST-PID.*.partial``)."""
+    prefix = temporary_prefix(target.name)
+    return Path(tempfile.mkdtemp(prefix=prefix, suffix=_STAGING_SUFFIX, dir=target.parent))
 
 
 def commit_output_set(target: Path, write: Callable[[Path], None], owned_names: Iterable[str]) -> Path:
@@ -74,7 +80,7 @@ def commit_output_set(target: Path, write: Callable[[Path], None], owned_names: 
     target.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_staging(target)
     owned = set(owned_names)
-    staging = Path(tempfile.mkdtemp(prefix=temporary_prefix(target.name), suffix=_STAGING_SUFFIX, dir=target.parent))
+    staging = _staging_folder(target)
     try:
         os.chmod(staging, 0o777 & ~_umask())
         write(staging)
@@ -94,7 +100,7 @@ def commit_output_set(target: Path, write: Callable[[Path], None], owned_names: 
             return target
         for name in kept_dirs:  # no exchange: carry folders over, then two renames
             os.rename(target / name, staging / name)
-        old = Path(tempfile.mkdtemp(prefix=temporary_prefix(target.name), suffix=_STAGING_SUFFIX, dir=target.parent))
+        old = _staging_folder(target)
         os.rename(target, old / target.name)
         os.rename(staging, target)
         shutil.rmtree(old, ignore_errors=True)
