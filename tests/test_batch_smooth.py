@@ -138,6 +138,7 @@ def test_noiseless_batch_recovers_the_truth(noiseless):
     assert np.all(np.isfinite(r.pose_covariance)) and np.all(np.isnan(r.landmark_covariance))
 
 
+@pytest.mark.slow
 def test_noisy_batch_beats_dead_reckoning_and_the_filter(kitti_short):
     """On kitti03_like's first 200 frames the batch beat the course's standard EKF (Cartesian
     landmarks) on each of seeds 1-8 (unaligned ATE 0.05-0.22 m against 0.16-0.63 m; its
@@ -174,6 +175,7 @@ def test_noisy_batch_beats_dead_reckoning_and_the_filter(kitti_short):
 
 # --- command line -----------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_cli_writes_results_that_eval_reads(noisy_file, tmp_path, capsys):
     out = tmp_path / "batch"
     assert main(["smooth", str(noisy_file), "--out", str(out), "--marginals", "poses", "--fix-extrinsic", "none"]) == 0
@@ -197,6 +199,7 @@ def test_eval_copes_without_marginals(noisy, noisy_file, tmp_path, capsys):
     assert "align se3" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_cli_init_from_a_filter_run(noisy_file, tmp_path, capsys):
     run_dir = tmp_path / "run"
     assert main(["run", str(noisy_file), "--out", str(run_dir), "--quiet", "--fix-extrinsic", "none"]) == 0

@@ -62,6 +62,7 @@ def _table_rows(text: str) -> list[str]:
 
 # --- the command on a generated file -----------------------------------------------------
 
+@pytest.mark.slow
 def test_the_table_has_the_rows_asked_for_in_order(bench):
     assert _table_rows(bench["stdout"]) == list(ROWS)
     md = (bench["out"] / "benchmark.md").read_text()
@@ -88,6 +89,7 @@ def _printed_tolerance(text: str) -> float:
     return 0.5 * 10.0 ** -len(text.partition(".")[2]) * (1 + 1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("row", ROWS)
 def test_each_row_equals_visslam_run_then_eval(bench, loop, tmp_path, capsys, row):
     """The same trajectory as ``visslam run`` with the row's flags, and the numbers ``visslam eval
@@ -117,6 +119,7 @@ def test_each_row_equals_visslam_run_then_eval(bench, loop, tmp_path, capsys, ro
     assert float(got["ms_per_frame"]) > 0 and float(got["wall_s"]) >= float(got["run_s"]) > 0
 
 
+@pytest.mark.slow
 def test_the_rows_differ_where_the_estimators_do(bench):
     """Not one number copied across rows: dead reckoning is worse than SLAM on this file, and the
     Cartesian EKF's pose NEES is higher than the default's (docs/consistency.md)."""
@@ -161,6 +164,7 @@ def test_a_generated_file_as_truth_is_refused_in_one_line(loop, tmp_path, capsys
     assert "--truth" in _one_error_line(capsys.readouterr().err) and not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_a_failure_leaves_no_partial_folder_and_an_old_set_untouched(loop, tmp_path, capsys, monkeypatch):
     """A row that fails after others ran, and a write that fails half way, leave nothing new."""
     out = tmp_path / "out"
@@ -286,6 +290,7 @@ def test_the_table_says_dash_where_a_number_does_not_apply():
 
 # --- the real file -----------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_benchmark_on_0027_against_the_kitti_truth(real_data_dir, tmp_path, capsys):
     data, truth = real_data_dir / "0027.npz", real_data_dir / "0027_gt_cam0.tum"
     if not (data.is_file() and truth.is_file()):

@@ -29,6 +29,8 @@ from visslam.errors import one_line
 from visslam.io.npz import load_dataset, save_dataset
 from visslam.io.results import save_tum
 
+pytestmark = pytest.mark.slow  # the walk of every option: hundreds of command runs, minutes in all
+
 ROOT = Path(__file__).resolve().parents[1]
 NASTY = ["", " ", "nan", "inf", "-inf", "-1", "0", "1e400", "1e300", "-1e300", "1e-320", "abc", "1,2",
          "1,2,3,4,5", ",", "1,,2", "0x10", "/dev/null", "/nonexistent/dir/x", "é", "--", "2:1"]

@@ -31,7 +31,7 @@ PIXEL_NOISE_RUNS = 20
 SLAM_RUNS = 20
 BROKEN_JACOBIAN_RUNS = 10
 
-pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
+pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::RuntimeWarning")]  # slow: Monte Carlo studies of the real filter
 
 
 def verdicts(mc, alpha=0.01):

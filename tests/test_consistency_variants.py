@@ -19,7 +19,7 @@ from visslam.filter.config import FilterConfig
 NEAR_FIELD = Path(__file__).resolve().parent / "data" / "mc_near_field.toml"
 RUNS = 60
 
-pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
+pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::RuntimeWarning")]  # slow: Monte Carlo studies of the real filter
 
 
 def checks(variant: str, runs: int = RUNS):

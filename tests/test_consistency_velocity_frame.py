@@ -19,7 +19,7 @@ MC_HILLS = Path(__file__).resolve().parent / "data" / "mc_hills_level.toml"  # 2
 RUNS = 20
 ATE_RATIO = 10.0  # the body model's mean ATE over the level model's, at least
 
-pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
+pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::RuntimeWarning")]  # slow: Monte Carlo studies of the real filter
 
 
 def study(mode: str, velocity_frame: str):

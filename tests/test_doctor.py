@@ -58,6 +58,7 @@ def test_trimmed_kabsch_ignores_outliers():
     assert np.abs(kabsch_trimmed(a, b) - R).max() < 1e-9
 
 
+@pytest.mark.slow
 def test_doctor_cli(real_data_dir, capsys):
     """Verdict, slope and fix on both real files."""
     assert main(["doctor", str(real_data_dir / "03.npz")]) == 0

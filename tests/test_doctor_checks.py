@@ -253,6 +253,7 @@ def test_doctor_cli_prints_one_line_per_check(lever, tmp_path, capsys):
     assert "fix_extrinsic: invert-translation" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_real_files(real_data_dir):
     """What each check says on the course files (docs/doctor.md); 0027.npz's translation is inverted."""
     a = examine(load_dataset(real_data_dir / "0027.npz"))
@@ -276,6 +277,7 @@ PROFILE = [[0, 2, 0], [5, 8, 0], [8, 8, 0.3], [14, 3, 0.3], [18, 3, -0.3], [24, 
            [35, 6, 0.4], [40, 6, 0.4], [44, 12, 0], [50, 4, -0.4], [56, 4, -0.4], [60, 9, 0]]
 
 
+@pytest.mark.slow
 def test_velocity_timing_is_measured_and_leaves_the_lever_arm():
     """Velocities expressed in the body frame 0.1 s earlier (v_file = exp(0.1 w^) v): the fitted
     timing moves by -0.1 s and the translation stays fine."""

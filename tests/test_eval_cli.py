@@ -67,6 +67,7 @@ def test_single_run_verdicts(scale, expected):
         assert verdicts["pose"] == expected
 
 
+@pytest.mark.slow
 def test_eval_cli_prints_table_and_writes_plots(tmp_path, capsys):
     rng = np.random.default_rng(12)
     ds = _truth(rng)
@@ -134,6 +135,7 @@ def test_eval_cli_bad_inputs_are_one_line_exit_2(tmp_path, capsys, case):
     assert err.count("\n") == 1 and needle in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_generate_run_eval_end_to_end(tmp_path, capsys, caplog):
     """generate -> run -> eval works, and a successful run shows the user no warnings (numpy's,
     or matplotlib's logged ones)."""

@@ -16,6 +16,7 @@ def _ate_rows(text: str) -> dict[str, tuple[float, float]]:
     return {a: (float(p), float(r)) for a, p, r in rows}
 
 
+@pytest.mark.slow
 def test_dead_reckoning_on_0027_against_the_kitti_truth(real_data_dir, tmp_path, capsys):
     data, truth = real_data_dir / "0027.npz", real_data_dir / "0027_gt_cam0.tum"
     if not (data.is_file() and truth.is_file()):

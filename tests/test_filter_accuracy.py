@@ -17,6 +17,8 @@ from visslam.filter.noise import from_dataset
 from visslam.filter.predict import dead_reckoning
 from visslam.filter.run import run_filter
 
+pytestmark = pytest.mark.slow  # SLAM on four seeds of kitti03_like, both filters
+
 KITTI03 = Path(__file__).resolve().parents[1] / "scenarios" / "kitti03_like.toml"
 SEEDS = (1, 2, 3, 4)
 N_FRAMES = 400

@@ -10,6 +10,8 @@ from visslam.filter.noise import NoiseConfig
 from visslam.filter.run import run_filter
 from visslam.io.npz import load_dataset
 
+pytestmark = pytest.mark.slow  # the real course files through the filter in every mode
+
 _cache: dict[str, object] = {}
 
 

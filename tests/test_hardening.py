@@ -310,6 +310,7 @@ sys.exit(main(["generate", sys.argv[1], "-o", sys.argv[2], "-q"]))
 """
 
 
+@pytest.mark.slow
 def test_temporaries_of_a_simgen_generate_killed_with_sigkill_are_removed_at_the_next_write(tmp_path):
     """Issue 18: a killed generate's ``.k10.npz.*.tmp`` stayed beside the output after later runs
     (only temporaries over an hour old were removed). The temporary names its writer's pid: the
@@ -408,6 +409,7 @@ def terminate_when(argv: list[str], ready, timeout_s: float = 60.0) -> None:
     assert err.strip().splitlines()[-1].endswith("interrupted")
 
 
+@pytest.mark.slow
 def test_sigterm_during_a_monte_carlo_study_is_one_line_and_writes_nothing(tmp_path):
     """Terminated while its workers start (the worst moment): no worker traceback, exit 130."""
     out = tmp_path / "mc.npz"
@@ -430,6 +432,7 @@ def test_preview_refuses_a_name_that_is_not_png(tmp_path, capsys):
     assert not (tmp_path / "p.jpg").exists()
 
 
+@pytest.mark.slow
 def test_sigterm_during_simgen_render_leaves_only_whole_files(tmp_path):
     """Terminated mid-run: exit 130, one line, no temporaries; the frames written are whole and
     render.json (written last) is absent, so the folder reads as incomplete."""

@@ -5,6 +5,8 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 CHECK = """
 import importlib, pkgutil, sys
 import visslam
@@ -16,6 +18,7 @@ sys.exit(1 if leaked else 0)
 """
 
 
+@pytest.mark.slow
 def test_visslam_never_imports_simgen():
     proc = subprocess.run([sys.executable, "-c", CHECK], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -28,6 +28,7 @@ def test_run_seeds_are_reproducible_and_distinct():
     assert scenario_seed(PREDICT) == 11
 
 
+@pytest.mark.slow
 def test_process_pool_gives_identical_results_to_in_process():
     one = run_montecarlo(PREDICT, 4, "predict", workers=1, progress=False)
     two = run_montecarlo(PREDICT, 4, "predict", workers=2, progress=False)
@@ -55,6 +56,7 @@ def test_map_seed_is_the_scenario_seed_unless_redrawn(monkeypatch):
     assert calls == [(s, None) for s in redrawn.seeds] and redrawn.map_seed is None
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_matches_local_processes():
     pytest.importorskip("dask.distributed")
     local = run_montecarlo(PREDICT, 3, "predict", workers=1, progress=False)
@@ -104,6 +106,7 @@ def test_bad_scenario_seed_names_the_field(tmp_path):
         scenario_seed(p)
 
 
+@pytest.mark.slow
 def test_a_failing_run_in_a_worker_is_one_line_naming_the_field(tmp_path, capsys, monkeypatch):
     """A generator without a validate hook: the scenario fails in the workers, as one line."""
     import simgen.plugin

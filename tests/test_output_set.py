@@ -119,6 +119,7 @@ def test_staging_of_a_dead_writer_is_removed_at_once_and_a_live_writers_kept(tmp
     assert not dead_dir.exists() and live_dir.exists()
 
 
+@pytest.mark.slow
 def test_a_rerun_drops_the_old_runs_eval_plots_and_keeps_user_files(tmp_path, capsys):
     """The names a rerun drops as the old run's products are exactly what eval writes."""
     from simgen.generate import generate

@@ -18,6 +18,8 @@ from visslam.eval.benchmark import RowScore
 from visslam.io.npz import load_dataset, save_dataset
 from visslam.io.results import save_tum
 
+pytestmark = pytest.mark.slow  # twins generated and run against their files
+
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 ROWS = "predict,iekf-inverse_depth,course-ekf"
 

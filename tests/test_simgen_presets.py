@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,8 @@ from simgen.scenario import load_scenario
 from visslam.io.npz import load_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
-REAL = ROOT.parent / "shared" / "data" / "real"
+# as tests/conftest.py's real_data_dir finds it (the sizing tool reads it outside pytest)
+REAL = Path(os.environ.get("VISSLAM_REAL_DATA", ROOT.parent / "shared" / "data" / "real"))
 
 
 def stats(d) -> dict[str, float]:
@@ -33,11 +35,8 @@ def stats(d) -> dict[str, float]:
     }
 
 
-def test_kitti03_like_matches_the_real_03():
-    path = REAL / "03.npz"
-    if not path.is_file():
-        pytest.skip("real 03.npz not available")
-    real = load_dataset(path)
+def test_kitti03_like_matches_the_real_03(real_data_dir):
+    real = load_dataset(real_data_dir / "03.npz")
     synth = generate(load_scenario(ROOT / "scenarios" / "kitti03_like.toml"))
     r, s = stats(real), stats(synth)
     assert s["N"] == r["N"]

@@ -320,6 +320,7 @@ def test_fit_finds_student_tails_and_no_tails_in_a_gaussian():
     assert dof_g == 0.0 or dof_g > 20
 
 
+@pytest.mark.slow
 def test_fit_of_an_iid_file_says_no_drift_and_no_jumps():
     """The default model (i.i.d. Gaussian, no outliers) held against one fitted point per column with
     the true poses: drift ~0, no jumps, white sigma ~ the file's 1 / 0.22 px."""
@@ -332,6 +333,7 @@ def test_fit_of_an_iid_file_says_no_drift_and_no_jumps():
     assert c.white_dof == 0.0 or c.white_dof > 20
 
 
+@pytest.mark.slow
 def test_points_method_on_a_file_with_jumps_finds_them():
     """Companion of the i.i.d. case: the same held against fitted points with jumps on sees them."""
     sc = scenario(n=300, white_sigma_px=0.5, jump_rate_per_frame=0.01)

@@ -96,6 +96,7 @@ def test_a_wrong_twin_is_caught(small, small_twin):
     assert "track_length_mean" in bad and "columns" in bad
 
 
+@pytest.mark.slow
 def test_twin_without_truth_drives_the_dead_reckoning(small):
     tw = build_twin(small, None, seed=0, iterations=2)
     assert tw.poses_source == "dead reckoning"
@@ -194,6 +195,7 @@ def test_cli_twin_missing_file(tmp_path, capsys):
 # ------------------------------------------------------------------ the real 0027.npz
 
 
+@pytest.mark.slow
 def test_twin_of_0027_reproduces_its_statistics_and_quirks(real_data_dir):
     from visslam.diagnostics.doctor import examine
     from visslam.eval.external_truth import pair_truth

@@ -265,6 +265,7 @@ def test_hills_refuse_what_they_cannot_model():
 DOCTOR_SEEDS = (1, 2, 3)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", DOCTOR_SEEDS)
 def test_doctor_finds_level_velocities_on_hills_and_body_ones_too(seed):
     """Level-frame velocities planted on a hilly drive are found, and the same drive written in
@@ -309,6 +310,7 @@ def hills_file(tmp_path_factory):
     return save_dataset(generate(load_scenario(HILLS), seed=1), tmp_path_factory.mktemp("vf") / "hills.npz")
 
 
+@pytest.mark.slow
 def test_run_auto_applies_the_doctors_verdict_and_says_so(hills_file, tmp_path, capsys):
     assert main(["run", str(hills_file), "--mode", "predict", "-q", "-o", str(tmp_path / "auto")]) == 0
     err, out = capsys.readouterr()[::-1]
@@ -327,6 +329,7 @@ def test_run_auto_applies_the_doctors_verdict_and_says_so(hills_file, tmp_path, 
     assert ate_level < 0.5 * ate_body
 
 
+@pytest.mark.slow
 def test_config_file_and_flag_precedence(hills_file, tmp_path, capsys):
     toml = tmp_path / "c.toml"
     toml.write_text('[filter]\nvelocity_frame = "body"\n')
@@ -342,6 +345,7 @@ def test_config_file_and_flag_precedence(hills_file, tmp_path, capsys):
     assert "velocity_frame" in err and "sideways" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_doctor_cli_prints_the_velocity_frame_line(hills_file, capsys):
     assert main(["doctor", str(hills_file)]) == 0
     lines = capsys.readouterr().out.splitlines()
