@@ -27,3 +27,20 @@ def real_data_dir() -> Path:
     if not (REAL_DATA / "03.npz").is_file():
         pytest.skip(f"real course data not found in {REAL_DATA}")
     return REAL_DATA
+
+
+@pytest.fixture(scope="session")
+def real_doctor_report(real_data_dir):
+    """``report(name)``: every doctor check (``examine``, defaults) on a real course file, once per
+    session; test_doctor_checks and test_simgen_twin read the same report of 0027.npz."""
+    from visslam.diagnostics.doctor import examine
+    from visslam.io.npz import load_dataset
+
+    reports = {}
+
+    def report(name: str):
+        if name not in reports:
+            reports[name] = examine(load_dataset(real_data_dir / name))
+        return reports[name]
+
+    return report

@@ -26,6 +26,7 @@ TO_GTSAM = np.r_[3:6, 0:3]
 small = st.floats(-0.5, 0.5, allow_nan=False)
 
 
+@pytest.mark.slow
 @given(st.lists(small, min_size=12, max_size=12), st.lists(st.floats(-10, 10, allow_nan=False), min_size=6,
                                                         max_size=6))
 def test_level_between_jacobians_match_finite_differences(x, u):
@@ -67,6 +68,7 @@ def hills_noiseless():
     return generate(sc, seed=7)
 
 
+@pytest.mark.slow
 def test_noiseless_level_batch_recovers_the_truth(hills_noiseless):
     gt = hills_noiseless.ground_truth
     config = FilterConfig(noise=from_dataset(hills_noiseless), velocity_frame="level")
@@ -75,6 +77,7 @@ def test_noiseless_level_batch_recovers_the_truth(hills_noiseless):
     assert r.info["velocity_frame"] == "level" and r.info["gate_converged"] == "True"
 
 
+@pytest.mark.slow
 def test_level_batch_beats_the_body_model_on_hilly_level_data():
     ds = generate(override(load_scenario(MC_HILLS), trajectory__n_frames=150), seed=3)
     gt = ds.ground_truth

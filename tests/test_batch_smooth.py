@@ -122,6 +122,7 @@ def test_landmark_initialization_is_exact_on_noiseless_data(noiseless):
     assert np.abs(li.m_world[li.initialized] - gt.m_world[li.initialized]).max() < 1e-6
 
 
+@pytest.mark.slow
 def test_noiseless_batch_recovers_the_truth(noiseless):
     gt = noiseless.ground_truth
     r = smooth(noiseless, config_of(noiseless), SmoothOptions(marginals="poses"))
@@ -191,6 +192,7 @@ def test_cli_writes_results_that_eval_reads(noisy_file, tmp_path, capsys):
     assert "mode batch" in ev and "align none" in ev and "pose " in ev
 
 
+@pytest.mark.slow
 def test_eval_copes_without_marginals(noisy, noisy_file, tmp_path, capsys):
     r = smooth(noisy, config_of(noisy), NO_MARGINALS)
     assert np.all(np.isnan(r.pose_covariance))
@@ -236,6 +238,7 @@ def test_missing_gtsam_is_one_line(noisy_file, monkeypatch, capsys):
     assert err.count("\n") == 1 and "pip install '.[batch]'" in err
 
 
+@pytest.mark.slow
 def test_solver_failure_is_one_line(noisy_file, monkeypatch, capsys):
     from visslam.batch import solve as solve_module
 

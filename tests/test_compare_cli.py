@@ -27,12 +27,14 @@ def studies(tmp_path_factory):
     return paths
 
 
+@pytest.mark.slow
 def test_montecarlo_file_round_trip_keeps_the_filter(studies):
     mc = load_montecarlo(studies[1])
     assert mc.n_runs == 3 and mc.mode == "slam" and mc.info["filter"] == "iekf"
     assert mc.pose_nees.shape[:2] == (3, 3) and np.isfinite(mc.pose_nees).all()
 
 
+@pytest.mark.slow
 def test_compare_prints_one_column_per_study_and_plots(studies, tmp_path, capsys):
     png = tmp_path / "cmp.png"
     assert main(["compare", *map(str, studies), "--plot", str(png)]) == 0

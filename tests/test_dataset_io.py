@@ -239,6 +239,7 @@ def test_save_is_atomic_and_keeps_old_file_on_failure(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.npz"]
 
 
+@pytest.mark.slow
 def test_cli_info_bad_file_is_one_line_exit_2(tmp_path):
     path = write(tmp_path / "bad.npz", with_change("b", np.array(-1.0)))
     proc = subprocess.run([sys.executable, "-m", "visslam.cli.main", "info", str(path)],
@@ -271,6 +272,7 @@ def test_real_file_loads(real_data_dir, name):
         assert (s.track_length[1], s.track_length[2]) == (8, 129)
 
 
+@pytest.mark.slow
 def test_real_file_sparse_equals_dense(real_data_dir):
     path = real_data_dir / "03.npz"
     ds = load_dataset(path)
@@ -278,6 +280,7 @@ def test_real_file_sparse_equals_dense(real_data_dir):
         assert np.array_equal(ds.observations.to_dense(), z["features"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["03.npz", "0027.npz"])
 def test_cli_info_on_real_files(real_data_dir, name):
     proc = subprocess.run([sys.executable, "-m", "visslam.cli.main", "info", str(real_data_dir / name)],

@@ -24,11 +24,13 @@ def synthetic():
     return generate(override(load_scenario(SCENARIO), trajectory__n_frames=200), seed=2)
 
 
+@pytest.mark.slow
 def test_real_03_is_mirrored(real_data_dir):
     r = diagnose(load_dataset(real_data_dir / "03.npz"))
     assert r.verdict == "mirrored" and -1.3 < r.slope < -0.5 and r.fix == FIX
 
 
+@pytest.mark.slow
 def test_real_0027_is_fine(real_data_dir):
     r = diagnose(load_dataset(real_data_dir / "0027.npz"))
     assert r.verdict == "fine" and r.slope > 0.5 and r.fix == ""

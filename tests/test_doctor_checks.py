@@ -23,7 +23,6 @@ from visslam.cli.main import main
 from visslam.core import se3
 from visslam.core.stereo import StereoCamera
 from visslam.diagnostics import noise, repeats, scale, translation, twoframe
-from visslam.diagnostics.doctor import examine
 from visslam.diagnostics.fixes import flip_extrinsic, invert_translation
 from visslam.filter.run import resolve_extrinsic
 from visslam.io.dataset import Observations
@@ -65,6 +64,7 @@ def edit_npz(path: Path, **arrays) -> None:
 
 # --- extrinsic translation ------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_right_translation_is_fine(lever):
     r = translation.diagnose(lever)
     assert r.verdict == "fine" and r.fix == ""
@@ -76,6 +76,7 @@ def test_right_translation_is_fine(lever):
     assert np.all(np.abs(r.fitted[ok] - np.array(LEVER_ARM)[ok]) < 4 * r.fitted_sd[ok])
 
 
+@pytest.mark.slow
 def test_inverted_translation_is_found_and_fixed(lever):
     bad = inverted_b(lever)
     r = translation.diagnose(bad)
@@ -87,6 +88,7 @@ def test_inverted_translation_is_found_and_fixed(lever):
     assert np.allclose(fixed.camera.imu_T_cam, lever.camera.imu_T_cam)
 
 
+@pytest.mark.slow
 def test_inverted_translation_in_a_format_a_file(lever, tmp_path):
     """0027.npz's mistake: cam_T_imu carries the camera's position in the IMU frame."""
     path = save_dataset(lever, tmp_path / "a.npz", format="A")
@@ -102,6 +104,7 @@ def test_inverted_translation_in_a_format_a_file(lever, tmp_path):
     assert main(["doctor", str(path)]) == 0
 
 
+@pytest.mark.slow
 def test_mirrored_and_inverted_are_both_fixed_by_auto(lever):
     bad = flip_extrinsic(inverted_b(lever))
     fixed, info = resolve_extrinsic(bad, "auto")
@@ -111,6 +114,7 @@ def test_mirrored_and_inverted_are_both_fixed_by_auto(lever):
     assert name == "flip+invert-translation" and np.allclose(explicit.camera.imu_T_cam, lever.camera.imu_T_cam)
 
 
+@pytest.mark.slow
 def test_translation_off_by_a_metre(lever):
     X = np.array(lever.camera.imu_T_cam)
     X[:3, 3] += [1.0, -1.0, 0.0]
@@ -132,11 +136,13 @@ def test_straight_driving_is_inconclusive():
 
 # --- velocity scale -------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_velocity_scale_fine(lever):
     r = scale.diagnose(lever)
     assert r.verdict == "fine" and abs(r.scale - 1.0) < 3 * r.scale_sd and r.fix == ""
 
 
+@pytest.mark.slow
 def test_velocity_scale_two_percent_is_found(lever):
     fast = dataclasses.replace(lever, linear_velocity_imu=1.02 * lever.linear_velocity_imu)
     r = scale.diagnose(fast)
@@ -242,6 +248,7 @@ def test_two_view_motion_matches_the_truth(lever):
 
 # --- the command and the real files ---------------------------------------------------------------
 
+@pytest.mark.slow
 def test_doctor_cli_prints_one_line_per_check(lever, tmp_path, capsys):
     path = save_dataset(inverted_b(lever), tmp_path / "bad.npz")
     assert main(["doctor", str(path)]) == 0
@@ -254,16 +261,16 @@ def test_doctor_cli_prints_one_line_per_check(lever, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_real_files(real_data_dir):
+def test_real_files(real_doctor_report):
     """What each check says on the course files (docs/doctor.md); 0027.npz's translation is inverted."""
-    a = examine(load_dataset(real_data_dir / "0027.npz"))
+    a = real_doctor_report("0027.npz")
     print("\n".join(a.lines()))
     assert a.rotation.verdict == "fine" and a.translation.verdict == "inverted"
     assert a.translation.chi2_inverted < a.translation.limit < a.translation.chi2_given
     assert a.scale.verdict == "fine"
     assert np.all(np.abs(a.noise.sigma_v - 0.5) < 0.06) and np.all(np.abs(a.noise.sigma_w - 0.05) < 0.006)
     assert a.noise.pixel_drift and a.repeats.frames.size == 91
-    b = examine(load_dataset(real_data_dir / "03.npz"))
+    b = real_doctor_report("03.npz")
     print("\n".join(b.lines()))
     assert b.rotation.verdict == "mirrored" and b.translation.verdict == "fine"
     assert b.scale.verdict == "scaled" and b.scale.ci_high < 0.98

@@ -245,6 +245,7 @@ def run_dir(tmp_path):
     return tmp_path
 
 
+@pytest.mark.slow
 def test_cli_tum_truth_in_the_camera_frame(run_dir, capsys):
     argv = ["eval", str(run_dir / "run"), "--truth", str(run_dir / "truth.tum"), "--truth-frame", "cam",
             "--align", "sim3", "--plots", str(run_dir / "plots")]

@@ -50,6 +50,7 @@ def test_table_sets_files_side_by_side_and_recovers_simgen_noise(files, capsys):
     assert 0.18 < float(rows["vL sigma px (inliers)"][0]) < 0.26  # sigma_vL = 0.22 px
 
 
+@pytest.mark.slow
 def test_plots_and_one_image_with_its_tracks(files, capsys, tmp_path):
     plots = tmp_path / "plots"
     assert main(["features", str(files["tracked"]), str(files["gen"]), "--plots", str(plots),

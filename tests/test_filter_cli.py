@@ -26,6 +26,7 @@ def files(tmp_path_factory):
     return gen, bare, ds
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["predict", "mapping", "slam"])
 def test_run_writes_outputs_and_summary(files, tmp_path, capsys, mode):
     gen, _, ds = files
@@ -41,6 +42,7 @@ def test_run_writes_outputs_and_summary(files, tmp_path, capsys, mode):
     assert (out / "topview.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_run_mapping_with_true_poses_and_overrides(files, tmp_path, capsys):
     gen, _, _ = files
     cfg = tmp_path / "c.toml"
@@ -99,6 +101,7 @@ def test_bad_input_is_one_line_exit_2(files, tmp_path, capsys, args, needle):
     assert not (tmp_path / "never").exists()  # no output folder for a run that cannot start
 
 
+@pytest.mark.slow
 def test_bad_config_leaves_previous_outputs_untouched(files, tmp_path, capsys):
     gen, _, _ = files
     out = tmp_path / "out"
@@ -117,6 +120,7 @@ def test_progress_on_a_non_terminal_is_a_few_plain_lines(files, capsys):
     assert "slam [" not in cap.out and "frames/s" in cap.out  # the summary goes to stdout, the bar to stderr
 
 
+@pytest.mark.slow
 def test_bench_prints_figures(files, capsys):
     gen, _, ds = files
     assert main(["bench", str(gen), "--repeats", "2", "--fix-extrinsic", "none"]) == 0

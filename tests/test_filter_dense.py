@@ -33,6 +33,7 @@ def small():
     return generate(sc, seed=3)
 
 
+@pytest.mark.slow
 def test_marginalizing_filter_equals_dense_reference(small):
     # the dense reference is the standard EKF, which keeps a landmark whatever its gate says
     cfg = FilterConfig(noise=from_dataset(small), variant="ekf", landmark_chart="cartesian", track_policy="keep")
@@ -43,6 +44,7 @@ def test_marginalizing_filter_equals_dense_reference(small):
     assert np.abs(C - r.pose_covariance).max() < 1e-8 * max(1.0, np.abs(C).max())
 
 
+@pytest.mark.slow
 def test_companion_dense_comparison_detects_a_different_filter(small):
     """The comparison is sensitive: a filter with a slightly different V does not match."""
     cfg = FilterConfig(noise=from_dataset(small), variant="ekf", landmark_chart="cartesian")
@@ -52,6 +54,7 @@ def test_companion_dense_comparison_detects_a_different_filter(small):
     assert np.abs(T - r.world_T_imu).max() > 1e-6
 
 
+@pytest.mark.slow
 def test_covariance_symmetric_pd_and_state_is_the_active_set(small):
     flt = SlamFilter(small, FilterConfig(noise=from_dataset(small), track_policy="keep"), initial_pose(small))
     obs = small.observations
@@ -70,6 +73,7 @@ def test_covariance_symmetric_pd_and_state_is_the_active_set(small):
     assert max_active < 0.5 * small.n_landmarks  # cost per frame depends on the active set, not M
 
 
+@pytest.mark.slow
 def test_unobserved_landmark_columns_cost_nothing(small):
     """Ten times more landmark columns that are never observed: identical run, same state sizes."""
     o = small.observations
@@ -103,6 +107,7 @@ def test_augmentation_is_the_linearized_joint_covariance():
     assert np.allclose(augment(P, G_pose, G_z, var), J @ big @ J.T, rtol=1e-12, atol=1e-10)
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n_lm=st.integers(1, 6))
 def test_joint_update_equals_textbook_four_row_update_on_noisy_rows_of_unequal_variance(seed, n_lm):
@@ -143,6 +148,7 @@ def test_joint_update_equals_textbook_four_row_update_on_noisy_rows_of_unequal_v
     assert np.allclose(out.nis, expected_nis, rtol=1e-8)
 
 
+@pytest.mark.slow
 def test_default_filter_equals_its_dense_reference(small):
     """The default filter (invariant pose error, inverse-depth landmarks, marginalizing, fused
     rows, symmetric covariance form) against the same filter written densely over every
@@ -161,6 +167,7 @@ def test_default_filter_equals_its_dense_reference(small):
     assert np.abs(theta[ok] - r.landmark_chart_coordinates[ok]).max() < 1e-8
 
 
+@pytest.mark.slow
 def test_companion_dense_invariant_comparison_detects_a_different_filter(small):
     from visslam.filter.dense_reference import run_dense_invariant_reference
 

@@ -112,6 +112,7 @@ windows = st.tuples(st.integers(0, 2**31 - 1), st.integers(4, 9), st.integers(3,
                     st.floats(0.3, 2.0), st.floats(0.05, 0.5))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["iekf:cartesian", "fej:cartesian", "iekf:inverse_depth", "fej:inverse_depth"])
 @settings(max_examples=25)
 @given(windows)
@@ -122,6 +123,7 @@ def test_consistent_variants_keep_exactly_the_six_unobservable_directions(name, 
     assert np.linalg.norm(O @ N) <= 1e-9 * np.linalg.norm(O) * np.linalg.norm(N)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["ekf:cartesian", "ekf:inverse_depth"])
 @settings(max_examples=25)
 @given(windows)

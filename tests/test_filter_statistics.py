@@ -41,26 +41,30 @@ def position_rmse(result, gt) -> float:
     return float(np.sqrt(np.mean(np.sum((result.positions_xyz - gt.world_T_imu[:, :3, 3]) ** 2, axis=1))))
 
 
-def test_slam_position_error_clearly_below_dead_reckoning(noisy_loop):
-    cfg = FilterConfig(noise=from_dataset(noisy_loop))
-    gt = noisy_loop.ground_truth
-    dr = position_rmse(run_filter(noisy_loop, "predict", cfg), gt)
-    slam = run_filter(noisy_loop, "slam", cfg)
-    assert position_rmse(slam, gt) < 0.5 * dr
+@pytest.fixture(scope="module")
+def dead_reckoning_rmse(noisy_loop) -> float:
+    """The position RMSE of predict with the file's noise, which the SLAM check and its companions share."""
+    return position_rmse(run_filter(noisy_loop, "predict", FilterConfig(noise=from_dataset(noisy_loop))),
+                         noisy_loop.ground_truth)
+
+
+@pytest.mark.slow
+def test_slam_position_error_clearly_below_dead_reckoning(noisy_loop, dead_reckoning_rmse):
+    slam = run_filter(noisy_loop, "slam", FilterConfig(noise=from_dataset(noisy_loop)))
+    assert position_rmse(slam, noisy_loop.ground_truth) < 0.5 * dead_reckoning_rmse
     assert 3.0 < float(np.mean(slam.nis)) < 5.0  # innovations consistent with their covariance (4 dof)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sigma_scale", [0.1, 100.0])
-def test_companion_broken_filters_fail_the_slam_check(noisy_loop, sigma_scale):
+def test_companion_broken_filters_fail_the_slam_check(noisy_loop, dead_reckoning_rmse, sigma_scale):
     """Overconfident vision (sigma_px x 0.1) or vision all but ignored (x 100): the same
     position-error check fails. (x 30 is not enough for the invariant EKF, the default: it
     reaches 0.54 and 0.44 of dead reckoning on seeds 11 and 12; x 100 gives 0.84 and 0.80.)"""
     noise = from_dataset(noisy_loop)
     broken = noise.with_overrides({"sigma_pixel": sigma_scale * np.asarray(noise.sigma_pixel)}, "test")
-    gt = noisy_loop.ground_truth
-    dr = position_rmse(run_filter(noisy_loop, "predict", FilterConfig(noise=noise)), gt)
     slam = run_filter(noisy_loop, "slam", FilterConfig(noise=broken))
-    assert not position_rmse(slam, gt) < 0.5 * dr
+    assert not position_rmse(slam, noisy_loop.ground_truth) < 0.5 * dead_reckoning_rmse
 
 
 def mapping_landmark_nees(ds, pixel_variance_scale: float) -> np.ndarray:

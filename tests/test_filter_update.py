@@ -178,6 +178,7 @@ def round_off_bound(n: int) -> float:
     return -10 * n * EPS
 
 
+@pytest.mark.slow
 def test_joseph_form_stays_positive_semidefinite_to_round_off_under_a_vague_prior_and_precise_pixels():
     bound = round_off_bound(6 + 3 * N_LANDMARKS)
     worst = {seed: min(round_off_sequence(joseph_update, seed)) for seed in ROUND_OFF_SEEDS}
@@ -185,6 +186,7 @@ def test_joseph_form_stays_positive_semidefinite_to_round_off_under_a_vague_prio
     assert not violations, f"lambda_min / lambda_max below {bound:.1e} (seed: ratio) {violations}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("update", [short_form_update, symmetric_update], ids=["short", "symmetric"])
 def test_companion_the_short_form_loses_positive_semidefiniteness_on_the_same_updates(update):
     """The short form, and the default symmetric form ``P - (L^-1 C')'(L^-1 C')`` (which

@@ -53,6 +53,7 @@ def harness_errors(variant, state, dx):
     return xi, variant.landmark_points(true) - variant.landmark_points(state)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_converted_covariance_reproduces_sampled_errors(noisy, name):
     """Sample the variant's own error from its P, map each sample to a true state with the
@@ -82,6 +83,7 @@ def test_converted_covariance_reproduces_sampled_errors(noisy, name):
         assert np.abs(np.cov(wj) - np.eye(3)).max() < 0.12, j
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", [n for n in NAMES if "inverse_depth" in n])
 def test_chart_covariance_reproduces_sampled_chart_errors(noisy, name):
     """The covariance of ``theta(m_true) - theta`` (the harness's 'lm (chart)' NEES), by the same
@@ -99,6 +101,7 @@ def test_chart_covariance_reproduces_sampled_chart_errors(noisy, name):
         assert np.abs(np.cov(w) - np.eye(3)).max() < 0.15, j
 
 
+@pytest.mark.slow
 def test_companion_conversion_check_catches_an_unconverted_invariant_covariance(noisy):
     """Reporting the invariant filter's raw pose block (no adjoint) fails the same check."""
     flt = filter_after(noisy, "iekf", 40)
@@ -110,6 +113,7 @@ def test_companion_conversion_check_catches_an_unconverted_invariant_covariance(
     assert np.abs(np.cov(white) - np.eye(6)).max() > 0.5
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_prediction_applies_the_transition_it_reports(noisy, name):
     """With W = 0, P <- Phi P Phi' with Phi = blockdiag(pose_transition, I); W adds G W G'
@@ -139,6 +143,7 @@ def test_prediction_applies_the_transition_it_reports(noisy, name):
     assert np.allclose(after.world_T_imu, s.world_T_imu @ se3.exp(tau * u))  # mu exp(tau u^) for every variant
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_noiseless_slam_recovers_the_truth(noiseless, name):
     gt = noiseless.ground_truth
@@ -150,6 +155,7 @@ def test_noiseless_slam_recovers_the_truth(noiseless, name):
     assert r.n_rejected.sum() == 0 and r.info["filter"] == name.split(":")[0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_every_variant_keeps_a_positive_definite_covariance_and_counts(noisy, name):
     flt = SlamFilter(noisy, config(noisy, name), initial_pose(noisy))
@@ -165,6 +171,7 @@ def test_every_variant_keeps_a_positive_definite_covariance_and_counts(noisy, na
                           noisy.observations.per_frame_counts())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_joseph_and_symmetric_forms_agree(noisy, name):
     a = run_filter(noisy, "slam", config(noisy, name))
@@ -173,6 +180,7 @@ def test_joseph_and_symmetric_forms_agree(noisy, name):
     assert np.abs(a.pose_covariance - b.pose_covariance).max() < 1e-9 * np.abs(a.pose_covariance).max()
 
 
+@pytest.mark.slow
 def test_variants_differ_on_noisy_data(noisy):
     """The three are different filters (the comparison above is not vacuous)."""
     poses = {n: run_filter(noisy, "slam", config(noisy, n)).world_T_imu for n in NAMES}

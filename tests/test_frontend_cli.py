@@ -79,6 +79,7 @@ def test_output_is_a_complete_course_file(tmp_path, pairs, capsys, fmt):
     assert abs(np.median(d[seen]) - DISPARITY) < 0.1
 
 
+@pytest.mark.slow
 def test_output_runs_through_the_filter(tmp_path, pairs, capsys):
     ds_path, img = make_case(tmp_path, pairs)
     out = tmp_path / "out.npz"
@@ -105,6 +106,7 @@ def test_depth_maps_give_ground_truth_for_the_new_columns(tmp_path, pairs, capsy
     assert np.all(ds.noise.sigma_pixel < 0.1)
 
 
+@pytest.mark.slow
 def test_same_input_gives_identical_arrays(tmp_path, pairs):
     ds_path, img = make_case(tmp_path, pairs, truth=True, depth=True)
     outs = [tmp_path / "a.npz", tmp_path / "b.npz"]
@@ -116,6 +118,7 @@ def test_same_input_gives_identical_arrays(tmp_path, pairs):
             assert np.array_equal(a[k], b[k]), k
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("layout,colour,digits", [(("image_0", "image_1"), False, 6), (("image_2", "image_3"), True, 6),
                                                   (("image_00/data", "image_01/data"), False, 10)])
 def test_kitti_layouts_are_read(tmp_path, pairs, capsys, layout, colour, digits):
@@ -180,6 +183,7 @@ def test_image_size_that_does_not_fit_K_is_refused(tmp_path, capsys):
     assert leftovers(tmp_path) == []
 
 
+@pytest.mark.slow
 def test_off_centre_principal_point_is_a_warning(tmp_path, capsys):
     wide = stereo_sequence((240, 640), seed=3, disparity_px=DISPARITY, step_px=(STEP, 0.0), n_frames=N)
     ds_path, img = make_case(tmp_path, wide)  # cx = 159.5 in a 640 px wide image

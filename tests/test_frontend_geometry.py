@@ -63,6 +63,7 @@ def test_back_check_keeps_true_matches_and_rejects_most_false_ones():
     assert ok_loose.mean() > 0.5 and ok.mean() < 0.25 * ok_loose.mean()
 
 
+@pytest.mark.slow
 def test_sideways_translation_is_tracked_with_subpixel_error():
     step = (1.7, 0.35)
     pairs = stereo_sequence(SHAPE, seed=15, disparity_px=6.5, step_px=step, n_frames=8)

@@ -86,6 +86,7 @@ def test_short_tracks_are_left_out_and_the_rest_renumbered_in_order():
     assert drop_short(obs, 1).n_landmarks == 4
 
 
+@pytest.mark.slow
 def test_pipeline_output_has_no_track_shorter_than_the_minimum():
     pairs = stereo_sequence((240, 320), seed=22, disparity_px=5.0, step_px=(7.0, 1.0), n_frames=8)
     res = track_sequence(pairs, len(pairs))
@@ -112,6 +113,7 @@ def test_feature_stats_of_a_dense_array():
     assert feature_stats(Observations.from_dense(F)).summary() == s.summary()
 
 
+@pytest.mark.slow
 def test_feature_stats_of_the_real_file(real_data_dir):
     """On 03.npz the statistics are those FORMAT.md measured."""
     from visslam.io.npz import load_dataset

@@ -128,6 +128,7 @@ def test_an_unparsable_npy_header_is_one_line(valid, tmp_path, capsys, header):
     one_line_error(capsys, ["info", str(f)], "header.npz", "K")
 
 
+@pytest.mark.slow
 @settings(max_examples=15, deadline=None)
 @given(st.sampled_from(["linear_velocity", "b", "K", "imu_T_cam"]), st.floats(1e150, 1e300))
 def test_absurd_finite_values_never_give_non_finite_results(valid, tmp_path_factory, key, big):
@@ -253,6 +254,7 @@ def test_an_extrinsic_that_is_not_a_rigid_transform_is_one_line_for_info_run_and
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
 def test_eval_takes_the_results_file_as_well_as_its_folder(valid, tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", str(valid), "--out", str(out), "--quiet", "--fix-extrinsic", "none"]) == 0
@@ -262,6 +264,7 @@ def test_eval_takes_the_results_file_as_well_as_its_folder(valid, tmp_path, caps
     assert str(out / "results.npz") in capsys.readouterr().out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key,make", [
     ("world_T_imu", lambda a: a[..., :-1]),                       # one frame fewer than the stamps
     ("world_T_imu", lambda a: np.where(np.arange(a.shape[-1]) == 3, np.nan, a)),
@@ -345,6 +348,7 @@ def test_temporaries_of_a_simgen_generate_killed_with_sigkill_are_removed_at_the
     assert load_dataset(out).timestamps_s.size > 0
 
 
+@pytest.mark.slow
 def test_a_rerun_replaces_the_whole_set(valid, tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", str(valid), "--out", str(out), "--quiet", "--fix-extrinsic", "none"]) == 0
@@ -354,6 +358,7 @@ def test_a_rerun_replaces_the_whole_set(valid, tmp_path, capsys):
     assert stale.stat().st_mtime_ns >= before and (out / "topview.png").exists()
 
 
+@pytest.mark.slow
 def test_spellings_are_one_convention_with_aliases(valid, tmp_path, capsys):
     """-o/--out and -q/--quiet on every command that writes or shows progress; --repeat(s)."""
     from simgen.cli import main as simgen_main

@@ -45,6 +45,7 @@ def _check(est, gt):
     return ours
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_matches_devkit_on_random_trajectories(seed):
     rng = np.random.default_rng(seed)
@@ -52,6 +53,7 @@ def test_matches_devkit_on_random_trajectories(seed):
     _check(_estimate(rng, gt), gt)
 
 
+@pytest.mark.slow
 def test_matches_devkit_on_a_drive_with_a_stop_and_random_poses():
     """A stop (distances stay constant for 100 frames) and, apart, poses drawn at random."""
     rng = np.random.default_rng(7)

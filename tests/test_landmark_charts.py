@@ -54,6 +54,7 @@ def central_difference(f, x: np.ndarray) -> np.ndarray:
 seeds = st.integers(0, 2**31 - 1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", CHARTS)
 @given(seeds)
 def test_observation_jacobians_match_central_differences(name, seed):
@@ -70,6 +71,7 @@ def test_observation_jacobians_match_central_differences(name, seed):
         assert np.allclose(H_pose[j], fd_pose, rtol=1e-5, atol=1e-5 * np.abs(fd_pose).max())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", CHARTS)
 @given(seeds)
 def test_initialization_jacobians_match_central_differences(name, seed):
@@ -91,6 +93,7 @@ def test_initialization_jacobians_match_central_differences(name, seed):
     assert np.allclose(G_z, fd_z, rtol=1e-5, atol=1e-6 * np.abs(fd_z).max())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", CHARTS)
 @given(seeds)
 def test_point_motion_and_transform_jacobians(name, seed):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import scipy.linalg
 from hypothesis import given
 from hypothesis import strategies as st
@@ -46,6 +47,7 @@ def test_so3_log_exp_bijective(u):
     assert np.allclose(so3.log(so3.exp(w)), w, atol=1e-8)
 
 
+@pytest.mark.slow
 @given(twists())
 def test_exp_matches_expm(u):
     assert np.allclose(se3.exp(u), scipy.linalg.expm(se3.hat(u)), atol=1e-10)
@@ -68,6 +70,7 @@ def test_curlyhat_is_lie_bracket(a, b):
     assert np.allclose(se3.hat(se3.curlyhat(a) @ b), A @ B - B @ A, atol=1e-9)
 
 
+@pytest.mark.slow
 @given(twists(), st.floats(1e-3, 0.5))
 def test_transition_matches_expm_of_curlyhat(u, tau):
     expected = scipy.linalg.expm(-tau * se3.curlyhat(u))

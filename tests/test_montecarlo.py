@@ -70,6 +70,7 @@ def test_missing_generator_is_a_clear_error(monkeypatch):
         run_montecarlo(PREDICT, 2, "predict", workers=1, progress=False)
 
 
+@pytest.mark.slow
 def test_cli_writes_npz_plots_and_table(tmp_path, capsys):
     out = tmp_path / "mc.npz"
     code = main(["montecarlo", str(PREDICT), "--runs", "3", "--mode", "predict", "--workers", "1",
@@ -139,6 +140,7 @@ def test_missing_dask_is_one_line(monkeypatch, tmp_path, capsys):
     assert not (tmp_path / "x.npz").exists()
 
 
+@pytest.mark.slow
 def test_failing_run_on_dask_is_one_line_without_worker_log(tmp_path, capfd):
     pytest.importorskip("dask.distributed")
     bad = tmp_path / "bad.toml"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import scipy.linalg
 from hypothesis import given
 from hypothesis import strategies as st
@@ -25,6 +26,7 @@ def random_element(K: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     return T, rng.normal(scale=10.0, size=(K, 3))
 
 
+@pytest.mark.slow
 @given(tangents)
 def test_exp_equals_matrix_exponential(t):
     K, seed, scale = t
@@ -40,6 +42,7 @@ def test_pose_part_of_exp_is_se3_exp(t):
     assert np.allclose(sek3.exp(xi)[0], se3.exp(xi[:6]), atol=1e-12)
 
 
+@pytest.mark.slow
 @given(tangents)
 def test_retract_left_is_the_group_product(t):
     K, seed, scale = t

@@ -143,12 +143,14 @@ def test_an_output_that_is_a_directory_fails_before_any_work(small, tmp_path, ca
     assert err.count("\n") == 1 and "is a directory" in err and "%" not in err
 
 
+@pytest.mark.slow
 def test_preview_draws_a_png(small, tmp_path):
     out = tmp_path / "view.png"
     assert main(["preview", str(small), "-o", str(out)]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_preview_shows_trajectory_landmarks_buildings_and_observation_density():
     import matplotlib.pyplot as plt
     from matplotlib.collections import PolyCollection

@@ -56,6 +56,7 @@ DEFAULT_SHA256 = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["loop_small", "kitti03_like"])
 def test_default_files_are_byte_identical(name, tmp_path):
     sc = load_scenario(SCENARIOS / f"{name}.toml")
@@ -165,6 +166,7 @@ def fitted_offset(ds):
     return float(np.sum(du[1:-1] * r[1:-1]) / np.sum(du[1:-1] ** 2))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("offset", [0.05, -0.05])
 def test_time_offset_twists_are_the_model_twists_of_the_shifted_times(offset, tmp_path):
     """Noiseless helix: column k carries the model pose at t_k + offset to that at t_(k+1) + offset, and the
@@ -204,11 +206,13 @@ def timing_none():
     return doctor_timing()
 
 
+@pytest.mark.slow
 def test_doctor_timing_says_zero_without_an_offset(timing_none):
     r = timing_none
     assert np.isfinite(r.delta_s) and abs(r.delta_s) < 3 * r.delta_sd  # measured 0.021 +- 0.018
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("d", [0.05, -0.05])
 def test_doctor_timing_recovers_the_velocity_direction_offset(timing_none, d):
     """Measured +0.070 for +0.05 and -0.030 for -0.05 (sd ~0.018 s): within 3 sd of d. The discriminating
@@ -220,6 +224,7 @@ def test_doctor_timing_recovers_the_velocity_direction_offset(timing_none, d):
     assert r.verdict == "fine"
 
 
+@pytest.mark.slow
 def test_doctor_timing_does_not_see_a_clock_offset(timing_none):
     """A clock offset shifts the whole twist; a car's body velocity stays forward, so the doctor's timing
     (a rotation of the velocity's direction) stays where it was: 0.019 against 0.021 s, and the paired

@@ -105,6 +105,7 @@ def world_of(scenario):
     return T, build_world(scenario, T, rng["map"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["urban_canyon", "kitti03_like"])
 def test_blockwise_generation_equals_one_block(name):
     # occlusion (urban_canyon), far scenery and the per-frame cap (kitti03_like)

@@ -35,6 +35,7 @@ def stats(d) -> dict[str, float]:
     }
 
 
+@pytest.mark.slow
 def test_kitti03_like_matches_the_real_03(real_data_dir):
     real = load_dataset(real_data_dir / "03.npz")
     synth = generate(load_scenario(ROOT / "scenarios" / "kitti03_like.toml"))
@@ -60,6 +61,7 @@ def test_kitti03_like_matches_the_real_03(real_data_dir):
     )
 
 
+@pytest.mark.slow
 def test_kitti10_like_is_sized_like_the_real_10():
     d = generate(load_scenario(ROOT / "scenarios" / "kitti10_like.toml"))
     assert d.n_frames == 3026

@@ -33,6 +33,7 @@ def plain():
     return drive()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fmt", ["A", "B"])
 def test_inverted_translation_is_stored_as_the_course_files_do(plain, fmt, tmp_path):
     bad = drive(fmt, camera__invert_stored_translation=True)
@@ -57,6 +58,7 @@ def test_inverted_translation_is_stored_as_the_course_files_do(plain, fmt, tmp_p
     np.testing.assert_allclose(fixed.camera.imu_T_cam, true, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_offset_translation_is_found_off(plain):
     off = drive(camera__stored_translation_offset_m=[1.0, -1.0, 0.0])
     np.testing.assert_allclose(off.camera.imu_T_cam[:3, 3], plain.camera.imu_T_cam[:3, 3] + [1.0, -1.0, 0.0])
@@ -64,6 +66,7 @@ def test_offset_translation_is_found_off(plain):
     assert translation.diagnose(off).verdict == "off"
 
 
+@pytest.mark.slow
 def test_velocity_scale_is_stored_and_found(plain, tmp_path):
     fast = drive(imu__velocity_scale=1.02)
     gt = fast.ground_truth
@@ -78,6 +81,7 @@ def test_velocity_scale_is_stored_and_found(plain, tmp_path):
     assert r.verdict == "scaled" and abs(r.scale - 1.02) < 3 * r.scale_sd
 
 
+@pytest.mark.slow
 def test_companion_without_quirks_no_truth_keys_and_no_alarm(plain, tmp_path):
     path = save_dataset(plain, tmp_path / "p.npz")
     with np.load(path, allow_pickle=False) as z:

@@ -201,6 +201,7 @@ def test_the_right_image_is_the_left_shifted_by_a_subpixel_disparity(seed):
         assert abs(dy) < 0.15
 
 
+@pytest.mark.slow
 def test_the_triangle_intersector_fallback_renders_the_same(capsys):
     cam = rig()
     world_T_cam = pose(np.random.default_rng(2)) @ cam.imu_T_cam
@@ -251,6 +252,7 @@ def test_the_poses_are_generates_ground_truth():
         np.testing.assert_allclose(setup.world_T_cam, d.ground_truth.world_T_imu @ true_rig.imu_T_cam)
 
 
+@pytest.mark.slow
 def test_surface_landmarks_of_generate_lie_on_the_rendered_surfaces():
     """generate's mesh-surface landmarks that frame k sees have the rendered depth at their
     observed pixel (noise-free dataset): same world, same poses, same projection."""
@@ -302,6 +304,7 @@ def test_render_writes_exactly_the_range_and_the_manifest(small, tmp_path, capsy
     assert "frames 3:6 of 12" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_images_are_deterministic_and_noise_follows_the_seed(small, tmp_path):
     def files(name, *extra):
         out = tmp_path / name
@@ -410,6 +413,7 @@ def test_every_preset_scene_renders_something(tmp_path):
         assert (depth > 0).mean() > 0.2, p.name
 
 
+@pytest.mark.slow
 def test_a_kitti_sized_canyon_frame_has_plenty_of_corners():
     s = load_scenario(PRESET)
     assert (s.camera.width_px, s.camera.height_px) == (1241, 376)
@@ -504,6 +508,7 @@ def test_a_user_mesh_is_rendered_where_it_stands(tmp_path):
     assert sky.sum() > 100 and np.all(depth[sky] == 0)
 
 
+@pytest.mark.slow
 def test_klt_tracks_follow_the_true_motion_to_a_tenth_of_a_pixel():
     """Corners tracked by pyramidal Lucas-Kanade from frame k to k + 1 of the KITTI-sized
     canyon land where depth and the ground-truth poses send them: the images are consistent

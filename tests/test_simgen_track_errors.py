@@ -70,6 +70,7 @@ def test_defaults_are_byte_identical_to_the_files_before_the_model(name, fmt, tm
         assert not {"gt_features", "gt_jumped"} & set(z.files)
 
 
+@pytest.mark.slow
 def test_explicit_zero_model_is_off_and_the_stream_comes_after_the_old_ones(tmp_path):
     sc = load_scenario(SCEN / "loop_small.toml")
     zero = override(sc, track_errors__white_sigma_px=0.0, track_errors__drift_step_px=0.0,
@@ -83,6 +84,7 @@ def test_explicit_zero_model_is_off_and_the_stream_comes_after_the_old_ones(tmp_
     assert STREAMS.index("track_errors") > STREAMS.index("render_texture")  # render's children 7, 8 kept
 
 
+@pytest.mark.slow
 def test_same_seed_same_file_and_another_seed_another(tmp_path):
     sc = scenario("loop_small", white_sigma_px=0.5, drift_step_px=0.2, jump_rate_per_frame=0.01)
     a = save_dataset(generate(sc, seed=4), tmp_path / "a.npz", layout="sparse")
@@ -104,6 +106,7 @@ def test_the_model_changes_only_the_pixels():
 # ------------------------------------------------------------------ truth keys
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("layout", ["dense", "sparse"])
 def test_true_pixels_and_jump_flags_round_trip(layout, tmp_path):
     d = generate(scenario("loop_small", drift_step_px=0.2, jump_rate_per_frame=0.02))
@@ -157,6 +160,7 @@ def test_bad_dense_truth_keys_are_refused_naming_the_key(key, value, message, tm
 # ------------------------------------------------------------------ each component, from the truth
 
 
+@pytest.mark.slow
 def test_random_walk_drift_starts_at_zero_and_its_variance_grows_with_age():
     """drift_step 0.3 px/frame, drift_ar 1: Var e(a) = 0.09 a, steps of std 0.3, lag-1 autocorrelation
     of e high. Companion: the same numbers for an i.i.d. white part of the same size say 'no drift'."""
@@ -174,6 +178,7 @@ def test_random_walk_drift_starts_at_zero_and_its_variance_grows_with_age():
     assert np.corrcoef(e[old, 0], e[old + 1, 0])[0, 1] > 0.8
 
 
+@pytest.mark.slow
 def test_ar1_drift_levels_off_at_its_stationary_spread():
     """drift_ar 0.8: Var e(a) -> 0.09 / (1 - 0.64) = 0.25 and the lag-1 autocorrelation of e at age >= 15
     is 0.8; a random walk (the wrong model) has neither."""
@@ -197,6 +202,7 @@ def test_ar1_recursion_matches_a_loop():
     np.testing.assert_allclose(segment_cumsum(np.ones(7), age), [1, 2, 3, 4, 1, 2, 1])
 
 
+@pytest.mark.slow
 def test_student_t_white_part_has_its_tails():
     """white_dof 5: each channel's excess kurtosis is 6 / (5 - 4) = 6 (sample values near it with
     65000 draws: the estimator of a dof-5 t is noisy, checked to > 3); a Gaussian white part has ~0."""
@@ -208,6 +214,7 @@ def test_student_t_white_part_has_its_tails():
     assert np.median(np.abs(e[:, 0])) == pytest.approx(0.5 * stats.t.ppf(0.75, 5), rel=0.03)
 
 
+@pytest.mark.slow
 def test_jump_hazard_grows_with_age_as_declared():
     """rate 0.01, growth 1: h(a) = 0.01 a. Measured from gt_jumped (the first jumped row of a track
     is where it jumped); per age with >= 2000 observations at risk. Companion: growth 0 is flat."""
@@ -226,6 +233,7 @@ def test_jump_hazard_grows_with_age_as_declared():
     assert flat[6] < 0.02 < h[6]
 
 
+@pytest.mark.slow
 def test_a_jump_is_a_step_kept_for_the_rest_of_the_track():
     """Left steps at jumps are >= jump_min_px long, mean jump_min + jump_scale; uR moves with uL up to
     the disparity change, vR with vL exactly; after the jump the offset stays (no drift, no white)."""
@@ -242,6 +250,7 @@ def test_a_jump_is_a_step_kept_for_the_rest_of_the_track():
     assert np.all(jumped[i + 1][jumped[i]])  # once jumped, stays jumped
 
 
+@pytest.mark.slow
 def test_left_right_correlation_as_declared():
     """lr_correlation [0.6, 0.98] for the white part and the drift steps; 0 gives none."""
     e, age, _ = errors_by_track(generate(scenario(white_sigma_px=0.5, drift_step_px=0.3,
@@ -283,6 +292,7 @@ def known_fit():
     return fit_track_errors(d, d.ground_truth.world_T_imu)
 
 
+@pytest.mark.slow
 def test_fit_recovers_the_parameters_of_a_generated_file(known_fit):
     """kitti03_like (1010 frames, 65000 observations) with known parameters, fitted from the
     stored true pixels. Measured: white 0.49-0.50 / 0.39, step 0.30 / 0.20, ar 0.93, rho 0.70 / 0.95,
@@ -303,6 +313,7 @@ def test_fit_recovers_the_parameters_of_a_generated_file(known_fit):
     assert parsed.track_errors == c  # a valid [track_errors] section (what simgen twin writes)
 
 
+@pytest.mark.slow
 def test_fit_of_a_random_walk_says_ar_one_and_of_ar_says_below():
     rw = generate(scenario(n=500, drift_step_px=0.3, white_sigma_px=0.3))
     ar = generate(scenario(n=500, drift_step_px=0.3, white_sigma_px=0.3, drift_ar=0.7))
@@ -310,6 +321,7 @@ def test_fit_of_a_random_walk_says_ar_one_and_of_ar_says_below():
     assert fit_track_errors(ar, None).drift_ar < 0.8
 
 
+@pytest.mark.slow
 def test_fit_finds_student_tails_and_no_tails_in_a_gaussian():
     t3 = generate(scenario(n=500, white_sigma_px=0.5, white_dof=3.0))
     g = generate(scenario(n=500, white_sigma_px=0.5))

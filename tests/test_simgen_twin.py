@@ -63,6 +63,7 @@ def small_twin(small):
     return build_twin(small, imu_truth(small), seed=0, iterations=4)
 
 
+@pytest.mark.slow
 def test_twin_of_a_generated_file_reproduces_its_statistics(small, small_twin):
     twin = generate(small_twin.scenario, format=small_twin.scenario.output.format)
     assert off_by_more(statistics(small), statistics(twin)) == {}
@@ -164,6 +165,7 @@ def test_scenario_text_round_trips_every_preset():
 # ------------------------------------------------------------------ command line
 
 
+@pytest.mark.slow
 def test_cli_twin_writes_a_scenario_that_generates(small, tmp_path, capsys):
     src = tmp_path / "f.npz"
     save_dataset(small, src, format="A")
@@ -196,14 +198,14 @@ def test_cli_twin_missing_file(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_twin_of_0027_reproduces_its_statistics_and_quirks(real_data_dir):
+def test_twin_of_0027_reproduces_its_statistics_and_quirks(real_data_dir, real_doctor_report):
     from visslam.diagnostics.doctor import examine
     from visslam.eval.external_truth import pair_truth
     from visslam.io.trajectory_files import read_pose_file
 
     real = load_dataset(real_data_dir / "0027.npz")
     truth = pair_truth(read_pose_file(real_data_dir / "0027_gt_cam0.tum"), real.timestamps_s, body="cam")
-    report = examine(real)
+    report = real_doctor_report("0027.npz")  # examine(real), shared with test_doctor_checks
     tw = build_twin(real, truth, seed=0, report=report)
     twin = generate(tw.scenario, format=tw.scenario.output.format)
     assert off_by_more(statistics(real), statistics(twin)) == {}

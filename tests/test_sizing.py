@@ -44,6 +44,7 @@ def test_one_sided_margins_are_relative_to_the_bound():
     assert margin(share, "inside")[0] == pytest.approx(1.0)  # a share of 1 cannot cross its upper end
 
 
+@pytest.mark.slow
 def test_every_row_names_an_existing_test():
     defined = {m for f in TESTS.glob("test_*.py") for m in re.findall(r"^def (test_\w+)\(", f.read_text(), re.MULTILINE)}
     names = {case.test for group in sizing_main.GROUPS for case in group()}

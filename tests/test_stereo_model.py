@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -48,6 +49,7 @@ def test_dpi_dq(q):
     assert np.allclose(stereo.dpi_dq(q), central_difference(stereo.pi, q), atol=1e-6)
 
 
+@pytest.mark.slow
 @given(pose_twists, cam_points)
 def test_observation_jacobian_pose(u, m_cam):
     mu = se3.exp(u)
@@ -84,6 +86,7 @@ def test_triangulation_jacobian(m_cam):
     assert np.allclose(tri.J_cam, numeric, rtol=1e-6, atol=1e-6)
 
 
+@pytest.mark.slow
 @given(pose_twists, cam_points)
 def test_triangulate_world_jacobians(u, m_cam):
     mu = se3.exp(u)

@@ -71,6 +71,7 @@ def test_policy_counts_consecutive_rejections():
     assert not keep.after_update(ids, np.zeros(3, bool)).any() and keep.n_split == 0
 
 
+@pytest.mark.slow
 def test_keep_and_split_agree_when_the_gate_rejects_nothing(noisy):
     kw = dict(gate_probability=1.0)  # no gate: nothing rejected, nothing split
     a, b = slam(noisy, noisy, track_policy="keep", **kw), slam(noisy, noisy, track_policy="split", **kw)
@@ -79,6 +80,7 @@ def test_keep_and_split_agree_when_the_gate_rejects_nothing(noisy):
     np.testing.assert_array_equal(a.m_world, b.m_world)
 
 
+@pytest.mark.slow
 def test_split_recovers_columns_that_change_feature(noisy):
     joined, joins = join_tracks(noisy)
     assert joins > 40
@@ -94,6 +96,7 @@ def test_split_recovers_columns_that_change_feature(noisy):
     assert n_split(clean) < 0.1 * n_split(split)
 
 
+@pytest.mark.slow
 def test_split_state_holds_one_landmark_per_active_column(noisy):
     from visslam.filter.run import initial_pose
     from visslam.filter.slam import SlamFilter, last_observed_frame
@@ -111,6 +114,7 @@ def test_split_state_holds_one_landmark_per_active_column(noisy):
     assert flt.track_policy.n_split > 0
 
 
+@pytest.mark.slow
 def test_map_holds_the_landmark_with_most_updates(noisy):
     joined, _ = join_tracks(noisy)
     r = slam(joined, noisy, track_policy="split", split_after=1)

@@ -23,6 +23,7 @@ def gen(tmp_path_factory):
     return save_dataset(generate(override(load_scenario(SCENARIO), trajectory__n_frames=60), seed=4), d / "gen.npz")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["ekf", "fej", "iekf"])
 def test_run_and_eval_name_the_filter(gen, tmp_path, capsys, name):
     out = tmp_path / name
@@ -38,11 +39,13 @@ def test_run_and_eval_name_the_filter(gen, tmp_path, capsys, name):
     assert f"mode slam, filter {name}," in out and "lm (chart)" in out
 
 
+@pytest.mark.slow
 def test_default_filter_is_the_invariant_ekf(gen, tmp_path, capsys):
     assert main(["run", str(gen), "--out", str(tmp_path / "d"), "--fix-extrinsic", "none", "--quiet"]) == 0
     assert load_result(tmp_path / "d" / "results.npz").info["filter"] == "iekf"
 
 
+@pytest.mark.slow
 def test_config_file_chooses_the_filter_and_the_flag_wins(gen, tmp_path, capsys):
     cfg = tmp_path / "c.toml"
     cfg.write_text('[filter]\nvariant = "fej"\ncovariance_update = "joseph"\n')
@@ -73,6 +76,7 @@ def test_no_note_when_no_filter_was_asked_for(gen, capsys):
     assert "no effect" not in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_outlier_initialized_landmarks_are_the_ones_born_of_a_flagged_observation(tmp_path):
     """eval's 'lm clean' row leaves out exactly the landmarks whose initializing observation the
     ground truth flags as an outlier (checked against a plain loop over the observations)."""

@@ -171,6 +171,7 @@ def covariance_mismatch(samples, P) -> float:
     return float(np.abs((C - P) / np.outer(s, s)).max())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_level_prediction_covariance_reproduces_sampled_errors(hills, name):
     """Every variant's predicted covariance (its own error, converted to the harness's) is the
@@ -185,6 +186,7 @@ def test_level_prediction_covariance_reproduces_sampled_errors(hills, name):
         assert covariance_mismatch(e[:, j], P_lm[j]) < 0.15, j
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["ekf", "iekf:inverse_depth"])
 def test_companion_prediction_without_the_tilt_jacobian_fails_the_check(hills, name):
     """The same check with U left out (the body-frame covariance beside a level mean): caught."""
@@ -195,6 +197,7 @@ def test_companion_prediction_without_the_tilt_jacobian_fails_the_check(hills, n
     assert covariance_mismatch(xi, P_pose) > 0.3  # twice the bound the model passes (1.0 ekf, 0.4 iekf)
 
 
+@pytest.mark.slow
 def test_slam_level_on_noiseless_level_data_stays_on_the_truth(hills_noiseless):
     gt = hills_noiseless.ground_truth
     for name in ("ekf", "iekf:inverse_depth"):
@@ -277,6 +280,7 @@ def test_doctor_finds_level_velocities_on_hills_and_body_ones_too(seed):
     assert bd.verdict == "body" and bd.slope_low < 0.0 < bd.slope_high, bd.summary()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", DOCTOR_SEEDS)
 def test_doctor_cannot_tell_on_a_flat_drive(seed):
     """Level velocities on flat ground look like body ones: never a false "level"."""
@@ -292,6 +296,7 @@ def test_doctor_needs_data():
     assert r.verdict == "inconclusive" and "too little data" in r.reason and "nan" not in r.describe()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["0027.npz", "03.npz"])
 def test_doctor_on_the_real_files_is_not_a_false_level(real_data_dir, name):
     """Both real drives are flat for the attitudes at hand: the check says it cannot tell (their
@@ -352,6 +357,7 @@ def test_doctor_cli_prints_the_velocity_frame_line(hills_file, capsys):
     assert any(ln.startswith("velocity frame: level (") and "--velocity-frame level" in ln for ln in lines)
 
 
+@pytest.mark.slow
 @given(angles, tilts, angles, st.floats(-20.0, 20.0, allow_nan=False), st.floats(-1.0, 1.0, allow_nan=False))
 def test_step_error_is_the_first_order_motion_of_a_tilted_pose(yaw, pitch, roll, speed, yaw_rate):
     """One level step from ``mu exp(d^)`` lands at ``mu' exp(((Ad(exp(-tau u)) + D) d)^)`` to

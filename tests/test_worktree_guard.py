@@ -45,6 +45,7 @@ def inner_session(repo: Path, body: str) -> subprocess.CompletedProcess:
                           cwd=repo, env=env, capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_a_suite_writing_only_under_tmp_path_and_ignored_folders_passes(repo):
     r = inner_session(repo, "import os\n"
                             "def test_clean(tmp_path):\n"
@@ -56,6 +57,7 @@ def test_a_suite_writing_only_under_tmp_path_and_ignored_folders_passes(repo):
     assert (repo / ".pytest_cache").is_dir()  # pytest's own cache does not trip it
 
 
+@pytest.mark.slow
 def test_a_stray_file_or_a_rewritten_file_fails_the_session_and_is_named(repo):
     r = inner_session(repo, "def test_passes_but_writes_into_the_checkout():\n"
                             "    open('stray.png', 'w').write('x')\n"
