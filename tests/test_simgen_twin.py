@@ -73,6 +73,7 @@ def test_twin_of_a_generated_file_reproduces_its_statistics(small, small_twin):
                                atol=1e-4)
 
 
+@pytest.mark.slow
 def test_twin_stores_the_extrinsic_as_the_file_does(small, small_twin):
     cam = small_twin.scenario.camera
     assert cam.invert_stored_translation and not cam.mirror_stored_extrinsic
@@ -83,12 +84,14 @@ def test_twin_stores_the_extrinsic_as_the_file_does(small, small_twin):
     np.testing.assert_allclose(twin.camera.K, small.camera.K, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_twin_measures_the_imu_noise_against_the_truth(small_twin):
     imu = small_twin.scenario.imu
     np.testing.assert_allclose(imu.noise_sigma_v, 0.3, rtol=0.15)  # 160 samples: ~6 % standard error
     np.testing.assert_allclose(imu.noise_sigma_w, 0.03, rtol=0.15)
 
 
+@pytest.mark.slow
 def test_a_wrong_twin_is_caught(small, small_twin):
     """Companion: the same check flags a twin whose tracks drop out three times as often."""
     tr = small_twin.scenario.tracks
@@ -175,6 +178,7 @@ def test_cli_twin_writes_a_scenario_that_generates(small, tmp_path, capsys):
     assert load_scenario(out).trajectory.kind == "poses"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("extra, message", [
     (["--truth-frame", "cam"], "--truth-frame cam: needs --truth"),
     (["--truth", "missing.tum"], "missing.tum"),
