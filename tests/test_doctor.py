@@ -24,11 +24,13 @@ def synthetic():
     return generate(override(load_scenario(SCENARIO), trajectory__n_frames=200), seed=2)
 
 
+@pytest.mark.slow
 def test_real_03_is_mirrored(real_data_dir):
     r = diagnose(load_dataset(real_data_dir / "03.npz"))
     assert r.verdict == "mirrored" and -1.3 < r.slope < -0.5 and r.fix == FIX
 
 
+@pytest.mark.slow
 def test_real_0027_is_fine(real_data_dir):
     r = diagnose(load_dataset(real_data_dir / "0027.npz"))
     assert r.verdict == "fine" and r.slope > 0.5 and r.fix == ""
@@ -58,6 +60,7 @@ def test_trimmed_kabsch_ignores_outliers():
     assert np.abs(kabsch_trimmed(a, b) - R).max() < 1e-9
 
 
+@pytest.mark.slow
 def test_doctor_cli(real_data_dir, capsys):
     """Verdict, slope and fix on both real files."""
     assert main(["doctor", str(real_data_dir / "03.npz")]) == 0

@@ -128,6 +128,7 @@ def test_an_unparsable_npy_header_is_one_line(valid, tmp_path, capsys, header):
     one_line_error(capsys, ["info", str(f)], "header.npz", "K")
 
 
+@pytest.mark.slow
 @settings(max_examples=15, deadline=None)
 @given(st.sampled_from(["linear_velocity", "b", "K", "imu_T_cam"]), st.floats(1e150, 1e300))
 def test_absurd_finite_values_never_give_non_finite_results(valid, tmp_path_factory, key, big):
@@ -213,6 +214,47 @@ def test_preview_of_a_scenario_without_observations_writes_a_png(tmp_path):
     assert (tmp_path / "p.png").stat().st_size > 1000
 
 
+def _lever_arm_extrinsic(valid: Path) -> np.ndarray:
+    """The file's ``imu_T_cam`` with a KITTI-like lever arm (a zero translation transposes into a
+    rigid transform, a rotation of its own)."""
+    X = members(valid)["imu_T_cam"].copy()
+    X[:3, 3] = [1.58, 0.0, 0.65]
+    return X
+
+
+NOT_RIGID = {
+    "transposed": lambda X: X.T.copy(),  # [[R', 0], [t', 1]]
+    "bottom row [t, 1]": lambda X: np.vstack([X[:3], np.append(X[:3, 3], 1.0)]),
+    "not orthonormal": lambda X: X @ np.diag([1.0 + 1e-4, 1.0, 1.0, 1.0]),
+}
+
+
+@pytest.mark.parametrize("fmt", ["B", "A"])
+@pytest.mark.parametrize("defect", NOT_RIGID)
+def test_an_extrinsic_that_is_not_a_rigid_transform_is_one_line_for_info_run_and_doctor(
+        valid, tmp_path, capsys, fmt, defect):
+    """Issue 18: a transposed extrinsic (bottom row ``[t, 1]``) must be refused by every command
+    that reads the file, in both formats (A stores ``cam_T_imu``), and ``run`` writes nothing."""
+    from visslam.core import se3
+
+    arrays = members(valid)
+    X = _lever_arm_extrinsic(valid)
+    key = "imu_T_cam" if fmt == "B" else "cam_T_imu"
+    stored = X if fmt == "B" else se3.inverse(X)
+    del arrays["imu_T_cam"]
+    if fmt == "A":
+        arrays["rotational_velocity"] = arrays.pop("angular_velocity")
+    good, bad = tmp_path / "good.npz", tmp_path / "bad.npz"
+    np.savez(good, **arrays, **{key: stored})
+    assert load_dataset(good).format == fmt  # the file is valid but for the defect
+    np.savez(bad, **arrays, **{key: NOT_RIGID[defect](stored)})
+    run = ["run", str(bad), "--out", str(tmp_path / "run"), "-q"]
+    for argv in (["info", str(bad)], ["doctor", str(bad)], run):
+        one_line_error(capsys, argv, "bad.npz", f"'{key}'", "rigid")
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.slow
 def test_eval_takes_the_results_file_as_well_as_its_folder(valid, tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", str(valid), "--out", str(out), "--quiet", "--fix-extrinsic", "none"]) == 0
@@ -222,6 +264,7 @@ def test_eval_takes_the_results_file_as_well_as_its_folder(valid, tmp_path, caps
     assert str(out / "results.npz") in capsys.readouterr().out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key,make", [
     ("world_T_imu", lambda a: a[..., :-1]),                       # one frame fewer than the stamps
     ("world_T_imu", lambda a: np.where(np.arange(a.shape[-1]) == 3, np.nan, a)),
@@ -257,6 +300,55 @@ def test_stale_temporaries_of_a_killed_writer_are_removed_on_the_next_write(tmp_
     assert target.read_bytes() == b"new" and not old.exists() and fresh.exists()
 
 
+# A simgen generate that stops with its output whole in the temporary, before the rename (where a
+# SIGKILL leaves the biggest temporary): prints "ready", then waits to be killed.
+_HANGING_GENERATE = """
+import os, sys, time
+def hang(fd):
+    print("ready", flush=True)
+    time.sleep(600)
+os.fsync = hang
+from simgen.cli import main
+sys.exit(main(["generate", sys.argv[1], "-o", sys.argv[2], "-q"]))
+"""
+
+
+@pytest.mark.slow
+def test_temporaries_of_a_simgen_generate_killed_with_sigkill_are_removed_at_the_next_write(tmp_path):
+    """Issue 18: a killed generate's ``.k10.npz.*.tmp`` stayed beside the output after later runs
+    (only temporaries over an hour old were removed). The temporary names its writer's pid: the
+    next write removes a dead writer's at once and keeps a live writer's (its companion here)."""
+    import subprocess
+    import sys
+
+    from simgen.cli import main as simgen_main
+
+    out = tmp_path / "k10.npz"
+    scenario = Path(__file__).resolve().parent / "data" / "mc_predict.toml"
+
+    def hanging_generate() -> subprocess.Popen:
+        proc = subprocess.Popen([sys.executable, "-c", _HANGING_GENERATE, str(scenario), str(out)],
+                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        assert proc.stdout.readline().strip() == "ready"
+        return proc
+
+    live = hanging_generate()  # started first: the killed one's start keeps the live one's temporary
+    try:
+        killed = hanging_generate()
+        killed.kill()
+        killed.wait()
+        temps = {p.name: p.stat().st_size for p in tmp_path.glob(".k10.npz.*.tmp")}
+        assert len(temps) == 2 and min(temps.values()) > 0, temps
+        assert simgen_main(["generate", str(scenario), "-o", str(out), "-q"]) == 0
+        left = [p.name for p in tmp_path.glob(".k10.npz.*.tmp")]
+        assert len(left) == 1 and f"-{live.pid}." in left[0], (left, killed.pid, live.pid)
+    finally:
+        live.kill()
+        live.wait()
+    assert load_dataset(out).timestamps_s.size > 0
+
+
+@pytest.mark.slow
 def test_a_rerun_replaces_the_whole_set(valid, tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", str(valid), "--out", str(out), "--quiet", "--fix-extrinsic", "none"]) == 0
@@ -266,6 +358,7 @@ def test_a_rerun_replaces_the_whole_set(valid, tmp_path, capsys):
     assert stale.stat().st_mtime_ns >= before and (out / "topview.png").exists()
 
 
+@pytest.mark.slow
 def test_spellings_are_one_convention_with_aliases(valid, tmp_path, capsys):
     """-o/--out and -q/--quiet on every command that writes or shows progress; --repeat(s)."""
     from simgen.cli import main as simgen_main
@@ -321,6 +414,7 @@ def terminate_when(argv: list[str], ready, timeout_s: float = 60.0) -> None:
     assert err.strip().splitlines()[-1].endswith("interrupted")
 
 
+@pytest.mark.slow
 def test_sigterm_during_a_monte_carlo_study_is_one_line_and_writes_nothing(tmp_path):
     """Terminated while its workers start (the worst moment): no worker traceback, exit 130."""
     out = tmp_path / "mc.npz"
@@ -343,6 +437,7 @@ def test_preview_refuses_a_name_that_is_not_png(tmp_path, capsys):
     assert not (tmp_path / "p.jpg").exists()
 
 
+@pytest.mark.slow
 def test_sigterm_during_simgen_render_leaves_only_whole_files(tmp_path):
     """Terminated mid-run: exit 130, one line, no temporaries; the frames written are whole and
     render.json (written last) is absent, so the folder reads as incomplete."""

@@ -63,6 +63,7 @@ def small_twin(small):
     return build_twin(small, imu_truth(small), seed=0, iterations=4)
 
 
+@pytest.mark.slow
 def test_twin_of_a_generated_file_reproduces_its_statistics(small, small_twin):
     twin = generate(small_twin.scenario, format=small_twin.scenario.output.format)
     assert off_by_more(statistics(small), statistics(twin)) == {}
@@ -72,6 +73,7 @@ def test_twin_of_a_generated_file_reproduces_its_statistics(small, small_twin):
                                atol=1e-4)
 
 
+@pytest.mark.slow
 def test_twin_stores_the_extrinsic_as_the_file_does(small, small_twin):
     cam = small_twin.scenario.camera
     assert cam.invert_stored_translation and not cam.mirror_stored_extrinsic
@@ -82,12 +84,14 @@ def test_twin_stores_the_extrinsic_as_the_file_does(small, small_twin):
     np.testing.assert_allclose(twin.camera.K, small.camera.K, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_twin_measures_the_imu_noise_against_the_truth(small_twin):
     imu = small_twin.scenario.imu
     np.testing.assert_allclose(imu.noise_sigma_v, 0.3, rtol=0.15)  # 160 samples: ~6 % standard error
     np.testing.assert_allclose(imu.noise_sigma_w, 0.03, rtol=0.15)
 
 
+@pytest.mark.slow
 def test_a_wrong_twin_is_caught(small, small_twin):
     """Companion: the same check flags a twin whose tracks drop out three times as often."""
     tr = small_twin.scenario.tracks
@@ -96,6 +100,7 @@ def test_a_wrong_twin_is_caught(small, small_twin):
     assert "track_length_mean" in bad and "columns" in bad
 
 
+@pytest.mark.slow
 def test_twin_without_truth_drives_the_dead_reckoning(small):
     tw = build_twin(small, None, seed=0, iterations=2)
     assert tw.poses_source == "dead reckoning"
@@ -163,6 +168,7 @@ def test_scenario_text_round_trips_every_preset():
 # ------------------------------------------------------------------ command line
 
 
+@pytest.mark.slow
 def test_cli_twin_writes_a_scenario_that_generates(small, tmp_path, capsys):
     src = tmp_path / "f.npz"
     save_dataset(small, src, format="A")
@@ -172,6 +178,7 @@ def test_cli_twin_writes_a_scenario_that_generates(small, tmp_path, capsys):
     assert load_scenario(out).trajectory.kind == "poses"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("extra, message", [
     (["--truth-frame", "cam"], "--truth-frame cam: needs --truth"),
     (["--truth", "missing.tum"], "missing.tum"),
@@ -194,14 +201,15 @@ def test_cli_twin_missing_file(tmp_path, capsys):
 # ------------------------------------------------------------------ the real 0027.npz
 
 
-def test_twin_of_0027_reproduces_its_statistics_and_quirks(real_data_dir):
+@pytest.mark.slow
+def test_twin_of_0027_reproduces_its_statistics_and_quirks(real_data_dir, real_doctor_report):
     from visslam.diagnostics.doctor import examine
     from visslam.eval.external_truth import pair_truth
     from visslam.io.trajectory_files import read_pose_file
 
     real = load_dataset(real_data_dir / "0027.npz")
     truth = pair_truth(read_pose_file(real_data_dir / "0027_gt_cam0.tum"), real.timestamps_s, body="cam")
-    report = examine(real)
+    report = real_doctor_report("0027.npz")  # examine(real), shared with test_doctor_checks
     tw = build_twin(real, truth, seed=0, report=report)
     twin = generate(tw.scenario, format=tw.scenario.output.format)
     assert off_by_more(statistics(real), statistics(twin)) == {}
