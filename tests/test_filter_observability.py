@@ -101,8 +101,8 @@ def analytic_nullspace(name: str, s0: JointState, var) -> np.ndarray:
     if name == "iekf:inverse_depth":  # landmark errors carried by the pose error: [I; 0]
         N[:6] = np.eye(6)
         return N
-    T_lin = s0.world_T_imu if s0.world_T_imu_lin is None else s0.world_T_imu_lin
-    m_lin = s0.m_world if s0.m_lin is None else s0.m_lin
+    T_lin = s0.pose_data.get("world_T_imu_lin", s0.world_T_imu)  # fej's linearization points
+    m_lin = s0.landmark_data.get("m_lin", s0.m_world)
     N[:6] = se3.adjoint(se3.inverse(T_lin))  # body-frame image of world [t; phi]
     N[6:] = var.chart.motion_jacobian(m_lin, s0.anchors).reshape(-1, 6)  # how a world motion moves theta
     return N

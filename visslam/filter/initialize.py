@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visslam.core.stereo import StereoCamera, triangulate_world
+from visslam.filter.layout import LANDMARK_DIM, POSE, POSE_DIM
 
 
 def triangulate_new(
@@ -49,14 +50,15 @@ def augment(
     (n + 3L, n + 3L) new array
     """
     n, L = P.shape[0], G_pose.shape[0]
-    G = G_pose.reshape(3 * L, 6)
-    B = G @ P[:6]  # P_mx = G_pose P_px (3L, n)
-    out = np.empty((n + 3 * L, n + 3 * L))
+    d = LANDMARK_DIM
+    G = G_pose.reshape(d * L, POSE_DIM)
+    B = G @ P[POSE]  # P_mx = G_pose P_px (3L, n)
+    out = np.empty((n + d * L, n + d * L))
     out[:n, :n] = P
     out[n:, :n] = B
     out[:n, n:] = B.T
-    P_mm = B[:, :6] @ G.T  # G_pose P_pp G_pose' (3L, 3L), landmarks correlated through the pose
+    P_mm = B[:, POSE] @ G.T  # G_pose P_pp G_pose' (3L, 3L), landmarks correlated through the pose
     idx = np.arange(L)
-    P_mm.reshape(L, 3, L, 3)[idx, :, idx, :] += triangulation_covariance(G_z, pixel_variance)  # + G_z V G_z'
+    P_mm.reshape(L, d, L, d)[idx, :, idx, :] += triangulation_covariance(G_z, pixel_variance)  # + G_z V G_z'
     out[n:, n:] = 0.5 * (P_mm + P_mm.T)
     return out

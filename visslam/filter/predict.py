@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visslam.core import se3
+from visslam.filter.layout import POSE
 
 
 def predict_mean(mu: NDArray[np.float64], u: NDArray[np.float64], tau: float) -> NDArray[np.float64]:
@@ -27,25 +28,25 @@ def predict_joint_covariance(
 
     Parameters
     ----------
-    P : (6 + 3L, 6 + 3L)
+    P : (n, n), laid out as :class:`visslam.filter.layout.Layout`
     u : (6,) twist, tau : step (s), W : (6, 6) process noise
 
     Returns
     -------
-    (6 + 3L, 6 + 3L) new array
+    (n, n) new array
     """
     return propagate_pose_rows(P, se3.transition(u, tau), W)
 
 
 def propagate_pose_rows(P: NDArray[np.float64], F: NDArray[np.float64], W: NDArray[np.float64]) -> NDArray[np.float64]:
     """``P_pp <- F P_pp F' + W``, ``P_pl <- F P_pl`` (new array) for any pose transition F (6, 6);
-    P (6 + 3L, 6 + 3L), W (6, 6)."""
+    P (n, n) with the pose block first, W (6, 6)."""
     out = P.copy()
-    FP = F @ P[:6]  # (6, n): F P_pp and F P_pl
-    out[:6] = FP
-    out[:, :6] = FP.T
-    out[:6, :6] = FP[:, :6] @ F.T + W  # P_pp = F P_pp F' + W
-    out[:6, :6] = 0.5 * (out[:6, :6] + out[:6, :6].T)
+    FP = F @ P[POSE]  # (6, n): F P_pp and F P_pl
+    out[POSE] = FP
+    out[:, POSE] = FP.T
+    out[POSE, POSE] = FP[:, POSE] @ F.T + W  # P_pp = F P_pp F' + W
+    out[POSE, POSE] = 0.5 * (out[POSE, POSE] + out[POSE, POSE].T)
     return out
 
 
@@ -133,9 +134,9 @@ def propagate_twist_error(P: NDArray[np.float64], F: NDArray[np.float64], G: NDA
     (n, n) new array
     """
     K = G @ U  # Phi = E + K S with E = blockdiag(F, I)
-    C = P[:, :6].copy()
-    C[:6] = F @ P[:6, :6]  # E P S'
+    C = P[:, POSE].copy()
+    C[POSE] = F @ P[POSE, POSE]  # E P S'
     KC = K @ C.T
     out = propagate_pose_rows(P, F, np.zeros((6, 6)))  # E P E'
-    out += KC + KC.T + K @ P[:6, :6] @ K.T + G @ W @ G.T
+    out += KC + KC.T + K @ P[POSE, POSE] @ K.T + G @ W @ G.T
     return 0.5 * (out + out.T)

@@ -5,15 +5,26 @@ observed again cannot influence the pose, so the poses are exactly those of a fi
 keeps every landmark forever; only the active set costs anything per frame.
 
 What the covariance ``P`` means (which error it is the covariance of) is the filter
-variant's business (:mod:`visslam.filter.variants`); the state only stores it.
+variant's business (:mod:`visslam.filter.variants`); the state only stores it, laid out as
+:class:`visslam.filter.layout.Layout` says. Data a variant or chart keeps per landmark (a
+chart's anchors, first estimates) or beside the pose (a linearization point) rides along in
+two mappings the state carries without knowing their meaning.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from types import MappingProxyType
 
 import numpy as np
 from numpy.typing import NDArray
+
+from visslam.filter.layout import Layout
+
+
+def _frozen(d: Mapping[str, NDArray] | None) -> Mapping[str, NDArray]:
+    return MappingProxyType(dict(d or {}))
 
 
 @dataclass(frozen=True)
@@ -26,20 +37,23 @@ class JointState:
     ids : (A,) int64 landmark columns of the active landmarks, in state order
     m_world : (A, 3) their means, in the landmark chart's coordinates (world points for the
         Cartesian chart; see :mod:`visslam.filter.charts`)
-    P : (6 + 3A, 6 + 3A) joint covariance of the variant's error, pose block first
-    world_T_imu_lin : (4, 4) or None, the pose a variant linearizes at when that is not the
-        mean (first-estimate Jacobians)
-    m_lin : (A, 3) or None, the landmarks' first estimates (``fej``'s linearization points)
-    anchors : (A, 4, 4) or None, the chart's constant per-landmark frames
+    P : (n, n) joint covariance of the variant's error, laid out as :attr:`layout`
+    landmark_data : name -> (A, ...) per-landmark data in state order, kept and dropped with
+        the landmarks (e.g. the chart's ``"anchors"`` (A, 4, 4), ``fej``'s ``"m_lin"`` (A, 3))
+    pose_data : name -> array, data beside the pose that a variant owns (e.g. ``fej``'s
+        linearization pose ``"world_T_imu_lin"`` (4, 4))
     """
 
     world_T_imu: NDArray[np.float64]
     ids: NDArray[np.int64]
     m_world: NDArray[np.float64]
     P: NDArray[np.float64]
-    world_T_imu_lin: NDArray[np.float64] | None = None
-    m_lin: NDArray[np.float64] | None = None
-    anchors: NDArray[np.float64] | None = None
+    landmark_data: Mapping[str, NDArray] = field(default_factory=dict)
+    pose_data: Mapping[str, NDArray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "landmark_data", _frozen(self.landmark_data))
+        object.__setattr__(self, "pose_data", _frozen(self.pose_data))
 
     @classmethod
     def initial(cls, world_T_imu: NDArray[np.float64], P_pose: NDArray[np.float64]) -> JointState:
@@ -50,37 +64,40 @@ class JointState:
     def n_active(self) -> int:
         return int(self.ids.shape[0])
 
+    @property
+    def layout(self) -> Layout:
+        return Layout(self.n_active)
+
+    @property
+    def anchors(self) -> NDArray[np.float64] | None:
+        """(A, 4, 4) the landmark chart's constant frames, or None for a chart without."""
+        return self.landmark_data.get("anchors")
+
     def landmark_blocks(self) -> NDArray[np.float64]:
         """(A, 3, 3) diagonal landmark blocks of ``P``."""
-        idx = np.arange(self.n_active)
-        return self.P[6:, 6:].reshape(self.n_active, 3, self.n_active, 3)[idx, :, idx, :]
+        return self.layout.landmarks.diagonal_blocks(self.P)
 
     def with_mean(self, world_T_imu: NDArray, m_world: NDArray, P: NDArray) -> JointState:
-        """The same landmarks with a new mean and covariance (linearization points kept)."""
-        return JointState(world_T_imu, self.ids, m_world, P, self.world_T_imu_lin, self.m_lin, self.anchors)
+        """The same landmarks with a new mean and covariance (landmark and pose data kept)."""
+        return replace(self, world_T_imu=world_T_imu, m_world=m_world, P=P)
 
     def keep(self, mask: NDArray[np.bool_]) -> JointState:
         """Marginalize out the active landmarks where ``mask`` is False (drop rows and columns)."""
         if np.all(mask):
             return self
         slots = np.flatnonzero(mask)
-        idx = np.concatenate([np.arange(6), (6 + 3 * slots[:, None] + np.arange(3)).ravel()])
-        return JointState(self.world_T_imu, self.ids[slots], self.m_world[slots], self.P[np.ix_(idx, idx)],
-                          self.world_T_imu_lin, None if self.m_lin is None else self.m_lin[slots],
-                          None if self.anchors is None else self.anchors[slots])
+        _, idx = self.layout.keep_landmarks(slots)
+        return replace(self, ids=self.ids[slots], m_world=self.m_world[slots], P=self.P[np.ix_(idx, idx)],
+                       landmark_data={k: v[slots] for k, v in self.landmark_data.items()})
 
     def append(self, ids: NDArray[np.int64], m_world: NDArray[np.float64], P: NDArray[np.float64],
-               m_lin: NDArray[np.float64] | None = None, anchors: NDArray[np.float64] | None = None) -> JointState:
-        """Add new landmarks at the end; ``P`` is the already augmented covariance."""
-        lin = None
-        if self.m_lin is not None or m_lin is not None:
-            new = m_world if m_lin is None else m_lin
-            old = self.m_world if self.m_lin is None else self.m_lin
-            lin = new if self.n_active == 0 else np.concatenate([old, new])
-        anc = None
-        if anchors is not None:
-            anc = anchors if self.anchors is None or self.n_active == 0 else np.concatenate([self.anchors, anchors])
-        elif self.anchors is not None:
-            raise ValueError("landmarks of an anchored chart need anchors")
-        return JointState(self.world_T_imu, np.concatenate([self.ids, ids]), np.concatenate([self.m_world, m_world]),
-                          P, self.world_T_imu_lin, lin, anc)
+               landmark_data: Mapping[str, NDArray] | None = None) -> JointState:
+        """Add new landmarks at the end; ``P`` is the already augmented covariance and
+        ``landmark_data`` (name -> (L, ...)) their data: the same names as the state's (any
+        names when the state has no landmarks yet)."""
+        new = dict(landmark_data or {})
+        if self.n_active and set(new) != set(self.landmark_data):
+            raise ValueError(f"new landmarks carry {sorted(new)}, the state's carry {sorted(self.landmark_data)}")
+        data = {k: v if self.n_active == 0 else np.concatenate([self.landmark_data[k], v]) for k, v in new.items()}
+        return replace(self, ids=np.concatenate([self.ids, ids]), m_world=np.concatenate([self.m_world, m_world]),
+                       P=P, landmark_data=data)

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from visslam.core import se3
 from visslam.core.stereo import StereoCamera, camera_points, observation_jacobians
+from visslam.filter.layout import POSE, POSE_DIM, Layout
 
 
 def usable(z: NDArray[np.float64], min_disparity_px: float) -> NDArray[np.bool_]:
@@ -134,6 +135,7 @@ def gated_joint_update(
     nis_row: NDArray[np.float64],
     gate_threshold: float,
     covariance_form: str = "symmetric",
+    layout: Layout | None = None,
 ) -> tuple[NDArray | None, NDArray, UpdateOutcome]:
     """The gated, batched Kalman update of a joint state ``[pose (6); landmarks (3A)]``.
 
@@ -153,12 +155,13 @@ def gated_joint_update(
 
     Parameters
     ----------
-    P : (n, n) joint covariance, n = 6 + 3A
+    P : (n, n) joint covariance, laid out as ``layout``
     r : (L, 3) innovations, H_pose : (L, 3, 6), H_lm : (L, 3, 3)
     slots : (L,) distinct landmark positions in the state
     var3 : (3,) variances of the rows, nis_row : (L,) the row-difference NIS part
     gate_threshold : 4-dof NIS bound
     covariance_form : "symmetric" or "joseph"
+    layout : the state's blocks (default: the pose and landmarks that fill ``P``)
 
     Returns
     -------
@@ -166,14 +169,15 @@ def gated_joint_update(
     P : (n, n) new array (the input when dx is None), UpdateOutcome
     """
     n, L = P.shape[0], slots.shape[0]
-    cols = 6 + 3 * slots[:, None] + np.arange(3)  # (L, 3) state columns of each landmark
-    d = 3  # rows per observation
+    layout = Layout.filling(n) if layout is None else layout
+    cols = layout.landmark_columns(slots)  # (L, 3) state columns of each landmark
+    d, p = 3, POSE_DIM  # rows per observation, pose columns
 
     # C = P H' (n, 3L), block-wise: pose columns plus each landmark's own 3 columns
-    C = P[:, :6] @ H_pose.reshape(d * L, 6).T
+    C = P[:, POSE] @ H_pose.reshape(d * L, p).T
     C += np.matmul(np.swapaxes(P[:, cols], 0, 1), np.swapaxes(H_lm, 1, 2)).transpose(1, 0, 2).reshape(n, d * L)
     # S = H P H' + V (3L, 3L)
-    S = H_pose.reshape(d * L, 6) @ C[:6]
+    S = H_pose.reshape(d * L, p) @ C[POSE]
     S += np.matmul(H_lm, C[cols.ravel()].reshape(L, 3, d * L)).reshape(d * L, d * L)
     S[np.diag_indices(d * L)] += np.tile(var3, L)
 
@@ -205,7 +209,7 @@ def gated_joint_update(
         La = a.size
         K = scipy.linalg.solve_triangular(L_S, B, lower=True, trans="T", check_finite=False).T  # K = C S^-1
         KH = np.zeros((n, n))
-        KH[:, :6] = K @ H_pose[a].reshape(d * La, 6)
+        KH[:, POSE] = K @ H_pose[a].reshape(d * La, p)
         KH[:, cols[a].ravel()] = np.matmul(K.reshape(n, La, d).transpose(1, 0, 2), H_lm[a]).transpose(1, 0, 2).reshape(n, 3 * La)
         A = np.negative(KH, out=KH)
         A[np.diag_indices(n)] += 1.0  # A = I - K H, in place
@@ -229,7 +233,7 @@ def _stays_positive_definite(P: NDArray[np.float64], cols: NDArray[np.int64]) ->
         return False
     blocks = P[cols[:, :, None], cols[:, None, :]]  # (La, 3, 3)
     try:
-        np.linalg.cholesky(P[:6, :6])
+        np.linalg.cholesky(P[POSE, POSE])
         np.linalg.cholesky(blocks)
     except np.linalg.LinAlgError:
         return False
@@ -257,7 +261,7 @@ def joint_update(
     camera : StereoCamera
     mu : (4, 4) pose mean
     m_world : (A, 3) active landmark means
-    P : (6 + 3A, 6 + 3A) joint covariance
+    P : (n, n) joint covariance ``[pose; landmarks]``
     slots : (L,) distinct indices into the active landmarks, one per observation
     z : (L, 4) observations
     pixel_variance : (4,) diagonal of V
@@ -266,15 +270,17 @@ def joint_update(
 
     Returns
     -------
-    mu : (4, 4), m_world : (A, 3), P : (6 + 3A, 6 + 3A) new arrays, and an UpdateOutcome
+    mu : (4, 4), m_world : (A, 3), P : (n, n) new arrays, and an UpdateOutcome
     """
     z_hat, H4_pose, H4_lm = observation_jacobians(camera, mu, m_world[slots])
     r, H_pose, H_lm, var3, nis_row = fused_innovation(z, z_hat, H4_pose, H4_lm, pixel_variance)
-    dx, P_new, out = gated_joint_update(P, r, H_pose, H_lm, slots, var3, nis_row, gate_threshold, covariance_form)
+    layout = Layout(m_world.shape[0])
+    dx, P_new, out = gated_joint_update(P, r, H_pose, H_lm, slots, var3, nis_row, gate_threshold, covariance_form,
+                                        layout)
     if dx is None:
         return mu, m_world, P, out
-    mu_new = mu @ se3.exp(dx[:6])  # mu = mu exp((K r)^)
-    m_new = m_world + dx[6:].reshape(-1, 3)  # landmarks are additive
+    mu_new = mu @ se3.exp(dx[POSE])  # mu = mu exp((K r)^)
+    m_new = m_world + dx[layout.landmarks.slice].reshape(-1, 3)  # landmarks are additive
     return mu_new, m_new, P_new, out
 
 

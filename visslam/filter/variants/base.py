@@ -18,6 +18,7 @@ from visslam.core import se3
 from visslam.core.stereo import StereoCamera
 from visslam.filter import update as _update
 from visslam.filter.initialize import augment
+from visslam.filter.layout import POSE
 from visslam.filter.state import JointState
 from visslam.filter.velocity_frame import TwistJacobian
 
@@ -64,20 +65,20 @@ class SlamVariant(ABC):
 
     @abstractmethod
     def correct(self, state: JointState, dx: NDArray[np.float64], P: NDArray[np.float64]) -> JointState:
-        """Apply the correction ``dx`` (6 + 3A,) to the mean, with the new covariance P."""
+        """Apply the correction ``dx`` (n,) (laid out as ``state.layout``) to the mean, with the new covariance P."""
 
     @abstractmethod
     def initialization_jacobians(
         self, camera: StereoCamera, state: JointState, z: NDArray[np.float64], min_disparity_px: float
-    ) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray | None, NDArray | None]:
+    ) -> tuple[NDArray, NDArray, NDArray, NDArray, dict[str, NDArray]]:
         """Initialize L new landmarks from the current pose.
 
         Returns
         -------
         m_world : (L, 3) means (chart coordinates), G_pose : (L, 3, 6) new landmark error w.r.t.
-        the pose error, G_z : (L, 3, 4) w.r.t. the observation, valid : (L,) bool, m_lin : (L, 3)
-        linearization points to store (None when the variant keeps none), anchors : (L, 4, 4)
-        or None (the chart's)
+        the pose error, G_z : (L, 3, 4) w.r.t. the observation, valid : (L,) bool,
+        landmark_data : name -> (L, ...) their data for ``JointState.landmark_data`` (the
+        chart's anchors, a variant's linearization points)
         """
 
     @abstractmethod
@@ -115,7 +116,7 @@ class SlamVariant(ABC):
         z_hat, H4_pose, H4_lm = self.observation_model(camera, state, slots)
         r, H_pose, H_lm, var3, nis_row = _update.fused_innovation(z, z_hat, H4_pose, H4_lm, pixel_variance)
         dx, P, out = _update.gated_joint_update(state.P, r, H_pose, H_lm, slots, var3, nis_row,
-                                                gate_threshold, covariance_form)
+                                                gate_threshold, covariance_form, state.layout)
         if dx is None:
             return state, out
         return self.correct(state, dx, P), out
@@ -126,12 +127,11 @@ class SlamVariant(ABC):
     ) -> tuple[JointState, NDArray[np.bool_]]:
         """Append the landmarks ``ids`` (L,) triangulated from z (L, 4); returns the state and
         which of them were valid (the others are not added)."""
-        m, G_pose, G_z, valid, m_lin, anchors = self.initialization_jacobians(camera, state, z, min_disparity_px)
+        m, G_pose, G_z, valid, data = self.initialization_jacobians(camera, state, z, min_disparity_px)
         if not np.any(valid):
             return state, valid
         P = augment(state.P, G_pose[valid], G_z[valid], pixel_variance)
-        return state.append(ids[valid], m[valid], P, None if m_lin is None else m_lin[valid],
-                            None if anchors is None else anchors[valid]), valid
+        return state.append(ids[valid], m[valid], P, {k: v[valid] for k, v in data.items()}), valid
 
     def marginalize(self, state: JointState, keep: NDArray[np.bool_]) -> JointState:
         """Drop the landmarks where ``keep`` is False (marginalizing a Gaussian in any chart)."""

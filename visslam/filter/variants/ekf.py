@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from visslam.core import se3
 from visslam.core.stereo import StereoCamera
 from visslam.filter.charts import LandmarkChart, get_chart
+from visslam.filter.layout import POSE, POSE_DIM
 from visslam.filter.predict import predict_joint_covariance, predict_mean, propagate_twist_error
 from visslam.filter.state import JointState
 from visslam.filter.velocity_frame import TwistJacobian
@@ -46,13 +47,14 @@ class StandardEKF(SlamVariant):
         return self.chart.observation(camera, state.world_T_imu, state.m_world[slots], _take(state.anchors, slots))
 
     def correct(self, state: JointState, dx: NDArray, P: NDArray) -> JointState:
-        mu = state.world_T_imu @ se3.exp(dx[:6])  # mu = mu exp((K r)^)
-        return state.with_mean(mu, state.m_world + dx[6:].reshape(-1, 3), P)  # landmarks additive
+        mu = state.world_T_imu @ se3.exp(dx[POSE])  # mu = mu exp((K r)^)
+        dm = dx[state.layout.landmarks.slice].reshape(-1, 3)
+        return state.with_mean(mu, state.m_world + dm, P)  # landmarks additive
 
     def initialization_jacobians(self, camera: StereoCamera, state: JointState, z: NDArray, min_disparity_px: float):
         anchors = self.chart.anchors_for(camera, state.world_T_imu, z.shape[0])
         m, G_pose, G_z, valid = self.chart.initialize(camera, state.world_T_imu, z, min_disparity_px, anchors)
-        return m, G_pose, G_z, valid, None, anchors
+        return m, G_pose, G_z, valid, chart_data(anchors)
 
     def in_front(self, camera: StereoCamera, state: JointState, slots: NDArray, min_depth_m: float) -> NDArray:
         return self.chart.in_front(camera, state.world_T_imu, state.m_world[slots], _take(state.anchors, slots),
@@ -62,7 +64,7 @@ class StandardEKF(SlamVariant):
         return self.chart.points(state.m_world, state.anchors)
 
     def pose_covariance(self, state: JointState) -> NDArray:
-        return state.P[:6, :6].copy()
+        return state.P[POSE, POSE].copy()
 
     def landmark_covariances(self, state: JointState) -> NDArray:
         J = self.chart.point_jacobian(state.m_world, state.anchors)  # e_m = dm/dtheta e_theta
@@ -71,9 +73,14 @@ class StandardEKF(SlamVariant):
 
 def pose_rows(n: int) -> NDArray:
     """(n, 6) ``[I; 0]``: a body twist error moves the right-perturbation pose error alone."""
-    G = np.zeros((n, 6))
-    G[:6] = np.eye(6)
+    G = np.zeros((n, POSE_DIM))
+    G[POSE] = np.eye(POSE_DIM)
     return G
+
+
+def chart_data(anchors: NDArray | None) -> dict[str, NDArray]:
+    """The landmark data a chart keeps: its anchors (L, 4, 4), if it has any."""
+    return {} if anchors is None else {"anchors": anchors}
 
 
 def _take(a: NDArray | None, idx: NDArray) -> NDArray | None:

@@ -34,10 +34,13 @@ from visslam.errors import ConfigError
 from visslam.filter import update as _update
 from visslam.filter.predict import predict_mean, propagate_twist_error
 from visslam.filter.initialize import triangulate_new
+from visslam.filter.layout import POSE
 from visslam.filter.state import JointState
 from visslam.filter.variants.base import (SlamVariant, invariant_twist_jacobian, right_perturbation_covariance,
                                           sqrt_psd)
 from visslam.filter.velocity_frame import TwistJacobian
+
+PHI = slice(3, 6)  # the rotation error's columns in the pose block [rho; phi]
 
 
 class RightInvariantEKF(SlamVariant):
@@ -78,7 +81,7 @@ class RightInvariantEKF(SlamVariant):
         m, _, G_z, valid = triangulate_new(camera, state.world_T_imu, z, min_disparity_px)
         G_pose = np.zeros((m.shape[0], 3, 6))
         G_pose[:, :, :3] = np.eye(3)  # rho_m = rho - R dc/dz n
-        return m, G_pose, G_z, valid, None, None
+        return m, G_pose, G_z, valid, {}
 
     def in_front(self, camera: StereoCamera, state: JointState, slots: NDArray, min_depth_m: float) -> NDArray:
         return _update.in_front(camera, state.world_T_imu, state.m_world[slots], min_depth_m)
@@ -87,16 +90,16 @@ class RightInvariantEKF(SlamVariant):
         return state.m_world.copy()
 
     def pose_covariance(self, state: JointState) -> NDArray:
-        return right_perturbation_covariance(state.world_T_imu, state.P[:6, :6])  # Ad(mu^-1) P_pp Ad(mu^-1)'
+        return right_perturbation_covariance(state.world_T_imu, state.P[POSE, POSE])  # Ad(mu^-1) P_pp Ad(mu^-1)'
 
     def landmark_covariances(self, state: JointState) -> NDArray:
         A = state.n_active
         if A == 0:
             return np.zeros((0, 3, 3))
-        P = state.P
+        P, lm = state.P, state.layout.landmarks
         Mh = so3.hat(state.m_world)  # (A, 3, 3)
-        P_ff = P[3:6, 3:6]
-        P_fj = P[3:6, 6:].reshape(3, A, 3).transpose(1, 0, 2)  # (A, 3, 3): cov(phi, rho_j)
+        P_ff = P[PHI, PHI]
+        P_fj = P[PHI, lm.slice].reshape(3, A, 3).transpose(1, 0, 2)  # (A, 3, 3): cov(phi, rho_j)
         X = Mh @ P_fj  # m^ P_phi,j
         # J P J' with J = [-m^, I] over (phi, rho_j); m^' = -m^
         cov = state.landmark_blocks() - X - np.swapaxes(X, 1, 2) - Mh @ P_ff @ Mh

@@ -31,8 +31,10 @@ from numpy.typing import NDArray
 from visslam.core import se3, so3
 from visslam.core.stereo import StereoCamera
 from visslam.filter.charts import LandmarkChart, get_chart
+from visslam.filter.layout import POSE, POSE_DIM
 from visslam.filter.predict import predict_mean, propagate_twist_error
 from visslam.filter.state import JointState
+from visslam.filter.variants.ekf import chart_data
 from visslam.filter.variants.base import (SlamVariant, invariant_twist_jacobian, right_perturbation_covariance,
                                           sqrt_psd)
 from visslam.filter.velocity_frame import TwistJacobian
@@ -49,11 +51,11 @@ class InvariantPoseEKF(SlamVariant):
     def noise_jacobian(self, world_T_imu: NDArray, state: JointState) -> NDArray:
         """(n, 6) how the body twist noise w moves every error coordinate."""
         A = se3.adjoint(world_T_imu)
-        G = np.empty((state.P.shape[0], 6))
-        G[:6] = A
+        G = np.empty((state.P.shape[0], POSE_DIM))
+        G[POSE] = A
         if state.n_active:
             M = self.chart.motion_jacobian(state.m_world, state.anchors)  # (A, 3, 6)
-            G[6:] = -(M @ A).reshape(-1, 6)
+            G[state.layout.landmarks.slice] = -(M @ A).reshape(-1, POSE_DIM)
         return G
 
     def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray,
@@ -77,15 +79,16 @@ class InvariantPoseEKF(SlamVariant):
         return z_hat, np.zeros_like(H_body), H_lm  # y does not depend on the pose error
 
     def correct(self, state: JointState, dx: NDArray, P: NDArray) -> JointState:
-        E = se3.exp(dx[:6])
+        E = se3.exp(dx[POSE])
         mu = E @ state.world_T_imu  # T = exp((K r)^) T
-        theta = self.chart.transform(state.m_world + dx[6:].reshape(-1, 3), state.anchors, E)  # landmarks move along
+        de = dx[state.layout.landmarks.slice].reshape(-1, 3)
+        theta = self.chart.transform(state.m_world + de, state.anchors, E)  # landmarks move along
         return state.with_mean(mu, theta, P)
 
     def initialization_jacobians(self, camera: StereoCamera, state: JointState, z: NDArray, min_disparity_px: float):
         anchors = self.chart.anchors_for(camera, state.world_T_imu, z.shape[0])
         theta, G_body, G_z, valid = self.chart.initialize(camera, state.world_T_imu, z, min_disparity_px, anchors)
-        return theta, np.zeros_like(G_body), G_z, valid, None, anchors  # relative to the pose: no cross-covariance
+        return theta, np.zeros_like(G_body), G_z, valid, chart_data(anchors)  # relative to the pose: no cross-covariance
 
     def in_front(self, camera: StereoCamera, state: JointState, slots: NDArray, min_depth_m: float) -> NDArray:
         return self.chart.in_front(camera, state.world_T_imu, state.m_world[slots], state.anchors[slots], min_depth_m)
@@ -94,7 +97,7 @@ class InvariantPoseEKF(SlamVariant):
         return self.chart.points(state.m_world, state.anchors)
 
     def pose_covariance(self, state: JointState) -> NDArray:
-        return right_perturbation_covariance(state.world_T_imu, state.P[:6, :6])
+        return right_perturbation_covariance(state.world_T_imu, state.P[POSE, POSE])
 
     def landmark_covariances(self, state: JointState) -> NDArray:
         n_a = state.n_active
@@ -106,9 +109,9 @@ class InvariantPoseEKF(SlamVariant):
         Mx[:, :, :3] = np.eye(3)
         Mx[:, :, 3:] = -so3.hat(m)  # e_m = [I, -m^] xi + J e
         P = state.P
-        P_xe = P[:6, 6:].reshape(6, n_a, 3).transpose(1, 0, 2)  # (A, 6, 3)
+        P_xe = state.layout.landmarks.cross(P, state.layout.pose)  # (A, 6, 3)
         X = Mx @ P_xe @ np.swapaxes(J, 1, 2)
-        cov = Mx @ P[:6, :6] @ np.swapaxes(Mx, 1, 2) + X + np.swapaxes(X, 1, 2) + J @ state.landmark_blocks() @ np.swapaxes(J, 1, 2)
+        cov = Mx @ P[POSE, POSE] @ np.swapaxes(Mx, 1, 2) + X + np.swapaxes(X, 1, 2) + J @ state.landmark_blocks() @ np.swapaxes(J, 1, 2)
         return 0.5 * (cov + np.swapaxes(cov, 1, 2))
 
     def landmark_chart_covariances(self, state: JointState) -> NDArray:
@@ -117,7 +120,7 @@ class InvariantPoseEKF(SlamVariant):
             return np.zeros((0, 3, 3))
         Mj = self.chart.motion_jacobian(state.m_world, state.anchors)  # theta(m_true) = theta + e + Mj xi
         P = state.P
-        P_xe = P[:6, 6:].reshape(6, n_a, 3).transpose(1, 0, 2)
+        P_xe = state.layout.landmarks.cross(P, state.layout.pose)  # (A, 6, 3)
         X = Mj @ P_xe
-        cov = Mj @ P[:6, :6] @ np.swapaxes(Mj, 1, 2) + X + np.swapaxes(X, 1, 2) + state.landmark_blocks()
+        cov = Mj @ P[POSE, POSE] @ np.swapaxes(Mj, 1, 2) + X + np.swapaxes(X, 1, 2) + state.landmark_blocks()
         return 0.5 * (cov + np.swapaxes(cov, 1, 2))

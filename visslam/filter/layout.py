@@ -1,0 +1,126 @@
+"""Where each block of the joint error state lives: the state ``Layout`` of typed blocks.
+
+The error state of every estimator here is a stack of typed blocks (the idea of OpenVINS'
+``Type``), each with a start column and a size::
+
+    [ pose (6) | clones (6 per clone) | landmarks (3 per landmark) ]
+
+- ``pose``: the current IMU pose error, always first (columns 0..5), in the variant's chart;
+- ``clones``: a sliding window of past pose errors (MSCKF-type estimators; none today);
+- ``landmarks``: the active landmarks, appended at the end when initialized (state
+  augmentation) and dropped when their track ends (marginalization), so the block that
+  changes most often is the last.
+
+Code that indexes the covariance asks the layout for columns; no module spells out
+``6 + 3 * slot``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+from numpy.typing import NDArray
+
+POSE_DIM = 6  # [rho or v; phi]: translation then rotation, twist order
+CLONE_DIM = 6
+LANDMARK_DIM = 3
+POSE = slice(0, POSE_DIM)  # the pose block's columns in every layout
+
+
+class BlockKind(Enum):
+    """The kinds of state blocks."""
+
+    POSE = "pose"
+    CLONES = "clones"
+    LANDMARKS = "landmarks"
+
+
+@dataclass(frozen=True)
+class Block:
+    """A block of ``count`` items of ``dim`` columns each, starting at column ``start``."""
+
+    kind: BlockKind
+    start: int
+    count: int
+    dim: int
+
+    @property
+    def size(self) -> int:
+        return self.count * self.dim
+
+    @property
+    def stop(self) -> int:
+        return self.start + self.size
+
+    @property
+    def slice(self) -> slice:
+        return slice(self.start, self.stop)
+
+    def columns(self, items: NDArray[np.int64]) -> NDArray[np.int64]:
+        """(L, dim) state columns of the items (L,) (positions within the block)."""
+        return self.start + self.dim * np.asarray(items, dtype=np.int64)[:, None] + np.arange(self.dim)
+
+    def diagonal_blocks(self, P: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(count, dim, dim) the items' own blocks of ``P`` (views of a copy)."""
+        idx = np.arange(self.count)
+        return P[self.slice, self.slice].reshape(self.count, self.dim, self.count, self.dim)[idx, :, idx, :]
+
+    def cross(self, P: NDArray[np.float64], other: Block) -> NDArray[np.float64]:
+        """(count, other.size, dim) each item's columns against the block ``other``:
+        ``P[other, item]`` per item."""
+        return P[other.slice, self.slice].reshape(other.size, self.count, self.dim).transpose(1, 0, 2)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The blocks of a joint error state ``[pose | clones | landmarks]``.
+
+    Attributes
+    ----------
+    n_landmarks : A, active landmarks (3 columns each)
+    n_clones : C, pose clones of a sliding window (6 columns each)
+    """
+
+    n_landmarks: int
+    n_clones: int = 0
+
+    @classmethod
+    def filling(cls, n: int) -> Layout:
+        """The layout of pose and landmarks (no clones) of an (n, n) covariance."""
+        n_landmarks, rest = divmod(n - POSE_DIM, LANDMARK_DIM)
+        if rest or n_landmarks < 0:
+            raise ValueError(f"a {n}-dimensional state is not a pose and landmarks")
+        return cls(n_landmarks)
+
+    @property
+    def pose(self) -> Block:
+        return Block(BlockKind.POSE, 0, 1, POSE_DIM)
+
+    @property
+    def clones(self) -> Block:
+        return Block(BlockKind.CLONES, POSE_DIM, self.n_clones, CLONE_DIM)
+
+    @property
+    def landmarks(self) -> Block:
+        return Block(BlockKind.LANDMARKS, self.clones.stop, self.n_landmarks, LANDMARK_DIM)
+
+    @property
+    def size(self) -> int:
+        """n, the dimension of the error state."""
+        return self.landmarks.stop
+
+    def landmark_columns(self, slots: NDArray[np.int64]) -> NDArray[np.int64]:
+        """(L, 3) columns of the landmarks at ``slots`` (positions in the landmark block)."""
+        return self.landmarks.columns(slots)
+
+    def keep_landmarks(self, slots: NDArray[np.int64]) -> tuple[Layout, NDArray[np.int64]]:
+        """The layout with only the landmarks ``slots`` (in that order) and the state columns
+        (n',) to keep: marginalizing the others is dropping their rows and columns."""
+        head = np.arange(self.landmarks.start)
+        return Layout(len(slots), self.n_clones), np.concatenate([head, self.landmark_columns(slots).ravel()])
+
+    def with_landmarks(self, n_new: int) -> Layout:
+        """The layout after appending ``n_new`` landmarks at the end."""
+        return Layout(self.n_landmarks + n_new, self.n_clones)
