@@ -1,8 +1,9 @@
 """Stereo EKF updates: batched innovations, per-landmark chi-square gate, covariance forms.
 
 Two updates share the gate: the joint update of pose + active landmarks (SLAM; every filter
-variant calls :func:`gated_joint_update` with its own Jacobians) and the independent 3x3
-landmark updates with the pose held fixed (mapping). Mapping uses the Joseph form
+variant hands :func:`gated_update` its :class:`~visslam.filter.measurement.MeasurementPrediction`,
+and :func:`kalman_update` is the only covariance algebra of the joint state) and the independent
+3x3 landmark updates with the pose held fixed (mapping). Mapping uses the Joseph form
 ``P = (I - K H) P (I - K H)' + K V K'`` because it stays symmetric positive semi-definite under
 round-off and for any gain, which the short form ``(I - K H) P`` does not; the joint update
 offers it as an option beside the cheaper symmetric Cholesky form.
@@ -18,7 +19,8 @@ from numpy.typing import NDArray
 
 from visslam.core import se3
 from visslam.core.stereo import StereoCamera, camera_points, observation_jacobians
-from visslam.filter.layout import POSE, POSE_DIM, Layout
+from visslam.filter.layout import POSE, Layout
+from visslam.filter.measurement import MeasurementPrediction, StereoMeasurement
 
 
 def usable(z: NDArray[np.float64], min_disparity_px: float) -> NDArray[np.bool_]:
@@ -61,33 +63,6 @@ def gate(r: NDArray[np.float64], S_blocks: NDArray[np.float64], threshold: float
     return nis, nis <= threshold
 
 
-def fuse_rows(z: NDArray[np.float64], pixel_variance: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
-    """Replace ``vL`` and ``vR`` by their precision-weighted mean: an exact reduction.
-
-    On a rectified rig rows 2 and 4 of ``M`` are equal, so ``vL`` and ``vR`` measure the same
-    quantity with independent noise; their weighted mean is a sufficient statistic and the
-    difference ``vL - vR`` is pure noise, independent of the state. The EKF update with the
-    3 rows ``[uL, v, uR]`` therefore equals the 4-row update exactly (it is 0.4x the cost of
-    the Cholesky factor and 0.6x the solve), and the 4-dof NIS is the 3-row NIS plus
-    ``(vL - vR)^2 / (var_vL + var_vR)``.
-
-    Parameters
-    ----------
-    z : (L, 4) observations, pixel_variance : (4,) diagonal of V
-
-    Returns
-    -------
-    z3 : (L, 3) ``[uL, v, uR]``, var3 : (3,) their variances, nis_row : (L,) the
-    row-difference part of the NIS
-    """
-    w_l, w_r = 1.0 / pixel_variance[1], 1.0 / pixel_variance[3]
-    v = (w_l * z[:, 1] + w_r * z[:, 3]) / (w_l + w_r)
-    z3 = np.column_stack([z[:, 0], v, z[:, 2]])
-    var3 = np.array([pixel_variance[0], 1.0 / (w_l + w_r), pixel_variance[2]])
-    nis_row = (z[:, 1] - z[:, 3]) ** 2 / (pixel_variance[1] + pixel_variance[3])
-    return z3, var3, nis_row
-
-
 @dataclass(frozen=True)
 class UpdateOutcome:
     """Bookkeeping of one frame's update.
@@ -105,49 +80,62 @@ class UpdateOutcome:
 COVARIANCE_FORMS = ("symmetric", "joseph")
 
 
-def fused_innovation(
-    z: NDArray[np.float64], z_hat: NDArray[np.float64], H_pose: NDArray[np.float64], H_lm: NDArray[np.float64],
-    pixel_variance: NDArray[np.float64],
-) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
-    """Innovations and Jacobians of ``[uL, v, uR]`` after fusing the rows (see :func:`fuse_rows`).
+@dataclass(frozen=True)
+class InnovationCovariance:
+    """``C = P H'`` (n, dL) and ``S = H P H' + R`` (dL, dL) of L observations of d rows each."""
+
+    C: NDArray[np.float64]
+    S: NDArray[np.float64]
+    d: int
+
+    def blocks(self) -> NDArray[np.float64]:
+        """(L, d, d) each observation's own (marginal) block of S."""
+        L = self.S.shape[0] // self.d
+        return self.S.reshape(L, self.d, L, self.d)[np.arange(L), :, np.arange(L), :]
+
+    def take(self, a: NDArray[np.int64]) -> InnovationCovariance:
+        """The observations ``a`` (indices) only (self when that is all of them)."""
+        if a.size * self.d == self.S.shape[0]:
+            return self
+        rows = (self.d * a[:, None] + np.arange(self.d)).ravel()
+        return InnovationCovariance(self.C[:, rows], self.S[np.ix_(rows, rows)], self.d)
+
+
+def innovation_covariance(P: NDArray[np.float64], pred: MeasurementPrediction) -> InnovationCovariance:
+    """``C = P H'`` and ``S = H P H' + R``, block-wise: ``H`` touches the shared columns and each
+    observation's own columns only, so no dense H is formed.
 
     Parameters
     ----------
-    z, z_hat : (L, 4) observed and predicted ``[uL, vL, uR, vR]``
-    H_pose : (L, 4, 6), H_lm : (L, 4, 3) Jacobians of z_hat; rows vL and vR are identical
-    pixel_variance : (4,)
-
-    Returns
-    -------
-    r : (L, 3), H_pose : (L, 3, 6), H_lm : (L, 3, 3), var3 : (3,), nis_row : (L,)
+    P : (n, n) joint covariance, pred : the measurement prediction of L observations
     """
-    z3, var3, nis_row = fuse_rows(z, pixel_variance)
-    return z3 - z_hat[:, :3], H_pose[:, :3], H_lm[:, :3], var3, nis_row
+    n, L, d = P.shape[0], pred.n_obs, pred.rows
+    k = pred.shared.stop - pred.shared.start
+    Hs = pred.H_shared.reshape(d * L, k)
+    C = P[:, pred.shared] @ Hs.T  # C = P H' (n, dL): shared columns plus each observation's own
+    if pred.H_own is not None:
+        q = pred.own_cols.shape[1]
+        C += np.matmul(np.swapaxes(P[:, pred.own_cols], 0, 1),
+                       np.swapaxes(pred.H_own, 1, 2)).transpose(1, 0, 2).reshape(n, d * L)
+    S = Hs @ C[pred.shared]  # S = H P H' + R (dL, dL)
+    if pred.H_own is not None:
+        S += np.matmul(pred.H_own, C[pred.own_cols.ravel()].reshape(L, q, d * L)).reshape(d * L, d * L)
+    S[np.diag_indices(d * L)] += pred.R.ravel()
+    return InnovationCovariance(C, S, d)
 
 
-def gated_joint_update(
-    P: NDArray[np.float64],
-    r: NDArray[np.float64],
-    H_pose: NDArray[np.float64],
-    H_lm: NDArray[np.float64],
-    slots: NDArray[np.int64],
-    var3: NDArray[np.float64],
-    nis_row: NDArray[np.float64],
-    gate_threshold: float,
-    covariance_form: str = "symmetric",
-    layout: Layout | None = None,
-) -> tuple[NDArray | None, NDArray, UpdateOutcome]:
-    """The gated, batched Kalman update of a joint state ``[pose (6); landmarks (3A)]``.
+def kalman_update(
+    P: NDArray[np.float64], pred: MeasurementPrediction, r: NDArray[np.float64], form: str = "symmetric",
+    innovation: InnovationCovariance | None = None,
+) -> tuple[NDArray, NDArray] | None:
+    """The Kalman update of a joint covariance: the filters' only covariance algebra.
 
-    ``H`` is block sparse (each 3-row block touches the pose and one landmark), so ``C = P H'``
-    and ``S = H P H' + V`` are formed block-wise. Each landmark is gated on its 4-dof NIS (the
-    fused 3-row part plus ``nis_row``); the accepted ones form one update.
-
-    Two covariance forms, equal in exact arithmetic:
+    ``K = C S^-1``, ``dx = K r`` with ``C = P H'``, ``S = H P H' + R`` and one of two covariance
+    forms, equal in exact arithmetic:
 
     - "symmetric": ``P - (L^-1 C')' (L^-1 C')`` with ``S = L L'`` (Cholesky): symmetric by
       construction and about a quarter of the flops of Joseph (no dense n x n products);
-    - "joseph": ``(I - K H) P (I - K H)' + K V K'``, which stays positive semi-definite under
+    - "joseph": ``(I - K H) P (I - K H)' + K R K'``, which stays positive semi-definite under
       round-off for any gain; the reference form. The symmetric form subtracts, like the short
       form ``(I - K H) P``, and loses positive semi-definiteness (about -1e-10 relative) when
       the covariance spans ~15 orders of magnitude (tests/test_filter_update.py); the filter's
@@ -155,86 +143,94 @@ def gated_joint_update(
 
     Parameters
     ----------
-    P : (n, n) joint covariance, laid out as ``layout``
-    r : (L, 3) innovations, H_pose : (L, 3, 6), H_lm : (L, 3, 3)
-    slots : (L,) distinct landmark positions in the state
-    var3 : (3,) variances of the rows, nis_row : (L,) the row-difference NIS part
-    gate_threshold : 4-dof NIS bound
-    covariance_form : "symmetric" or "joseph"
-    layout : the state's blocks (default: the pose and landmarks that fill ``P``)
+    P : (n, n) joint covariance
+    pred : MeasurementPrediction of L observations (d rows each, noise ``pred.R`` per observation)
+    r : (L, d) innovations
+    form : "symmetric" or "joseph"
+    innovation : ``innovation_covariance(P, pred)`` if already formed (its S is overwritten)
 
     Returns
     -------
-    dx : (n,) correction ``K r`` (None when nothing was accepted or the update failed),
+    (dx (n,), P (n, n) new array), or None when the update is numerically impossible
+    (indefinite S, non-finite result, an updated block no longer positive definite)
+    """
+    inn = innovation_covariance(P, pred) if innovation is None else innovation
+    n, L, d = P.shape[0], pred.n_obs, pred.rows
+    try:  # S = L L'; S is ours to overwrite
+        L_S = scipy.linalg.cholesky(inn.S, lower=True, overwrite_a=True, check_finite=False)
+    except (np.linalg.LinAlgError, ValueError):  # numerically indefinite S: skip the update
+        return None
+    if not np.all(np.isfinite(L_S)):
+        return None
+    B = scipy.linalg.solve_triangular(L_S, inn.C.T, lower=True, check_finite=False)  # B = L^-1 C' (dL, n)
+    dx = B.T @ scipy.linalg.solve_triangular(L_S, r.ravel(), lower=True, check_finite=False)  # K r = C S^-1 r
+
+    if form == "symmetric":
+        P_new = P - B.T @ B  # P = P - K S K' = P - (L^-1 C')' (L^-1 C')
+    elif form == "joseph":
+        K = scipy.linalg.solve_triangular(L_S, B, lower=True, trans="T", check_finite=False).T  # K = C S^-1
+        KH = np.zeros((n, n))
+        k = pred.shared.stop - pred.shared.start
+        KH[:, pred.shared] = K @ pred.H_shared.reshape(d * L, k)
+        if pred.H_own is not None:
+            q = pred.own_cols.shape[1]
+            KH[:, pred.own_cols.ravel()] = np.matmul(K.reshape(n, L, d).transpose(1, 0, 2),
+                                                     pred.H_own).transpose(1, 0, 2).reshape(n, q * L)
+        A = np.negative(KH, out=KH)
+        A[np.diag_indices(n)] += 1.0  # A = I - K H, in place
+        K_w = K * np.sqrt(pred.R.ravel())  # K R^(1/2): K R K' = K_w K_w' (a symmetric product)
+        P_new = (A @ P) @ A.T + K_w @ K_w.T  # P = (I-KH) P (I-KH)' + K R K' (Joseph)
+    else:
+        raise ValueError(f"covariance_form must be one of {COVARIANCE_FORMS}, got {form!r}")
+    P_new = 0.5 * (P_new + P_new.T)
+
+    if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(P_new))):  # never let NaN/Inf in
+        return None
+    if not _stays_positive_definite(P_new, pred):  # an indefinite update (round-off, absurd data): refuse it
+        return None
+    return dx, P_new
+
+
+def gated_update(
+    P: NDArray[np.float64], pred: MeasurementPrediction, r: NDArray[np.float64], nis_offset: NDArray[np.float64],
+    gate_threshold: float, covariance_form: str = "symmetric",
+) -> tuple[NDArray | None, NDArray, UpdateOutcome]:
+    """Gate each observation on its NIS, then one batched :func:`kalman_update` of the accepted.
+
+    Parameters
+    ----------
+    P : (n, n), pred : MeasurementPrediction of L observations, r : (L, d) innovations
+    nis_offset : (L,) NIS of the rows the measurement model set aside (added to each NIS)
+    gate_threshold : NIS bound, covariance_form : "symmetric" or "joseph"
+
+    Returns
+    -------
+    dx : (n,) correction (None when nothing was accepted or the update failed),
     P : (n, n) new array (the input when dx is None), UpdateOutcome
     """
-    n, L = P.shape[0], slots.shape[0]
-    layout = Layout.filling(n) if layout is None else layout
-    cols = layout.landmark_columns(slots)  # (L, 3) state columns of each landmark
-    d, p = 3, POSE_DIM  # rows per observation, pose columns
-
-    # C = P H' (n, 3L), block-wise: pose columns plus each landmark's own 3 columns
-    C = P[:, POSE] @ H_pose.reshape(d * L, p).T
-    C += np.matmul(np.swapaxes(P[:, cols], 0, 1), np.swapaxes(H_lm, 1, 2)).transpose(1, 0, 2).reshape(n, d * L)
-    # S = H P H' + V (3L, 3L)
-    S = H_pose.reshape(d * L, p) @ C[POSE]
-    S += np.matmul(H_lm, C[cols.ravel()].reshape(L, 3, d * L)).reshape(d * L, d * L)
-    S[np.diag_indices(d * L)] += np.tile(var3, L)
-
-    blocks = S.reshape(L, d, L, d)[np.arange(L), :, np.arange(L), :]  # (L, 3, 3)
-    nis3, _ = gate(r, blocks, np.inf)
-    nis = nis3 + nis_row  # the 4-dof NIS of [uL, vL, uR, vR]: fused part + row-difference part
+    inn = innovation_covariance(P, pred)
+    nis_d, _ = gate(r, inn.blocks(), np.inf)
+    nis = nis_d + nis_offset  # e.g. the 4-dof NIS of [uL, vL, uR, vR]: fused part + row-difference part
     accept = np.isfinite(nis) & (nis <= gate_threshold)
     a = np.flatnonzero(accept)
     if a.size == 0:
         return None, P, UpdateOutcome(accept, nis)
-    if a.size == L:  # the usual case: no copies
-        S_a, C_a = S, C
-    else:
-        rows = (d * a[:, None] + np.arange(d)).ravel()
-        S_a, C_a = S[np.ix_(rows, rows)], C[:, rows]
-    rejected = UpdateOutcome(np.zeros(L, bool), nis)
-    try:  # S = L L'; S_a is ours to overwrite
-        L_S = scipy.linalg.cholesky(S_a, lower=True, overwrite_a=True, check_finite=False)
-    except (np.linalg.LinAlgError, ValueError):  # numerically indefinite S: skip the update
-        return None, P, rejected
-    if not np.all(np.isfinite(L_S)):
-        return None, P, rejected
-    B = scipy.linalg.solve_triangular(L_S, C_a.T, lower=True, check_finite=False)  # B = L^-1 C' (3La, n)
-    dx = B.T @ scipy.linalg.solve_triangular(L_S, r[a].ravel(), lower=True, check_finite=False)  # K r = C S^-1 r
-
-    if covariance_form == "symmetric":
-        P_new = P - B.T @ B  # P = P - K S K' = P - (L^-1 C')' (L^-1 C')
-    elif covariance_form == "joseph":
-        La = a.size
-        K = scipy.linalg.solve_triangular(L_S, B, lower=True, trans="T", check_finite=False).T  # K = C S^-1
-        KH = np.zeros((n, n))
-        KH[:, POSE] = K @ H_pose[a].reshape(d * La, p)
-        KH[:, cols[a].ravel()] = np.matmul(K.reshape(n, La, d).transpose(1, 0, 2), H_lm[a]).transpose(1, 0, 2).reshape(n, 3 * La)
-        A = np.negative(KH, out=KH)
-        A[np.diag_indices(n)] += 1.0  # A = I - K H, in place
-        K_w = K * np.sqrt(np.tile(var3, La))  # K V^(1/2): K V K' = K_w K_w' (a symmetric product)
-        P_new = (A @ P) @ A.T + K_w @ K_w.T  # P = (I-KH) P (I-KH)' + K V K' (Joseph)
-    else:
-        raise ValueError(f"covariance_form must be one of {COVARIANCE_FORMS}, got {covariance_form!r}")
-    P_new = 0.5 * (P_new + P_new.T)
-
-    if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(P_new))):  # never let NaN/Inf in
-        return None, P, rejected
-    if not _stays_positive_definite(P_new, cols[a]):  # an indefinite update (round-off, absurd data): refuse it
-        return None, P, rejected
-    return dx, P_new, UpdateOutcome(accept, nis)
+    step = kalman_update(P, pred.take(a), r[a], covariance_form, inn.take(a))
+    if step is None:
+        return None, P, UpdateOutcome(np.zeros(pred.n_obs, bool), nis)
+    return step[0], step[1], UpdateOutcome(accept, nis)
 
 
-def _stays_positive_definite(P: NDArray[np.float64], cols: NDArray[np.int64]) -> bool:
+def _stays_positive_definite(P: NDArray[np.float64], pred: MeasurementPrediction) -> bool:
     """Cheap necessary checks on an updated covariance: a positive diagonal, and positive
-    definite pose block and blocks of the landmarks just updated (cols (La, 3))."""
+    definite shared block and own blocks of the observations just used."""
     if not np.all(np.diagonal(P) > 0):
         return False
-    blocks = P[cols[:, :, None], cols[:, None, :]]  # (La, 3, 3)
     try:
-        np.linalg.cholesky(P[POSE, POSE])
-        np.linalg.cholesky(blocks)
+        np.linalg.cholesky(P[pred.shared, pred.shared])
+        if pred.own_cols is not None:
+            cols = pred.own_cols
+            np.linalg.cholesky(P[cols[:, :, None], cols[:, None, :]])  # (L, q, q)
     except np.linalg.LinAlgError:
         return False
     return True
@@ -254,7 +250,7 @@ def joint_update(
     """One batched update of the standard EKF's joint state ``[pose; landmarks]`` with L observations.
 
     Jacobians at the current means, right-perturbation pose error; the vL and vR rows are
-    fused first (exact, see :func:`fuse_rows`); see :func:`gated_joint_update`.
+    fused first (exact, see :func:`visslam.filter.measurement.fuse_rows`); see :func:`gated_update`.
 
     Parameters
     ----------
@@ -272,11 +268,11 @@ def joint_update(
     -------
     mu : (4, 4), m_world : (A, 3), P : (n, n) new arrays, and an UpdateOutcome
     """
-    z_hat, H4_pose, H4_lm = observation_jacobians(camera, mu, m_world[slots])
-    r, H_pose, H_lm, var3, nis_row = fused_innovation(z, z_hat, H4_pose, H4_lm, pixel_variance)
     layout = Layout(m_world.shape[0])
-    dx, P_new, out = gated_joint_update(P, r, H_pose, H_lm, slots, var3, nis_row, gate_threshold, covariance_form,
-                                        layout)
+    model = StereoMeasurement(pixel_variance)
+    pred = model.prediction(*observation_jacobians(camera, mu, m_world[slots]), layout, slots)
+    r, nis_row = model.residual(z, pred)
+    dx, P_new, out = gated_update(P, pred, r, nis_row, gate_threshold, covariance_form)
     if dx is None:
         return mu, m_world, P, out
     mu_new = mu @ se3.exp(dx[POSE])  # mu = mu exp((K r)^)

@@ -3,8 +3,9 @@
 A variant owns the meaning of the error (its chart): how the covariance propagates, which
 Jacobians the update uses, how a correction is applied to the mean, how a new landmark's
 covariance is attached, and how its covariance converts to the harness's convention. The
-frame loop (:class:`visslam.filter.slam.SlamFilter`), the gate and the covariance algebra
-(:func:`visslam.filter.update.gated_joint_update`) are shared.
+frame loop (:class:`visslam.filter.slam.SlamFilter`), the measurement model
+(:class:`visslam.filter.measurement.StereoMeasurement`), the gate and the covariance algebra
+(:func:`visslam.filter.update.kalman_update`) are shared.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from visslam.core import se3
 from visslam.core.stereo import StereoCamera
 from visslam.filter import update as _update
 from visslam.filter.initialize import augment
-from visslam.filter.layout import POSE
+from visslam.filter.measurement import MeasurementPrediction, StereoMeasurement
 from visslam.filter.state import JointState
 from visslam.filter.velocity_frame import TwistJacobian
 
@@ -112,14 +113,21 @@ class SlamVariant(ABC):
         self, camera: StereoCamera, state: JointState, slots: NDArray[np.int64], z: NDArray[np.float64],
         pixel_variance: NDArray[np.float64], gate_threshold: float, covariance_form: str,
     ) -> tuple[JointState, _update.UpdateOutcome]:
-        """One gated, batched update with the observations z (L, 4) of the landmarks at ``slots``."""
-        z_hat, H4_pose, H4_lm = self.observation_model(camera, state, slots)
-        r, H_pose, H_lm, var3, nis_row = _update.fused_innovation(z, z_hat, H4_pose, H4_lm, pixel_variance)
-        dx, P, out = _update.gated_joint_update(state.P, r, H_pose, H_lm, slots, var3, nis_row,
-                                                gate_threshold, covariance_form, state.layout)
+        """One gated, batched update with the observations z (L, 4) of the landmarks at ``slots``;
+        ``pixel_variance`` (4,) shared, or (L, 4) per observation."""
+        model = StereoMeasurement(pixel_variance)
+        pred = self.measurement_prediction(camera, state, slots, model)
+        r, nis_row = model.residual(z, pred)
+        dx, P, out = _update.gated_update(state.P, pred, r, nis_row, gate_threshold, covariance_form)
         if dx is None:
             return state, out
         return self.correct(state, dx, P), out
+
+    def measurement_prediction(self, camera: StereoCamera, state: JointState, slots: NDArray[np.int64],
+                               model: StereoMeasurement) -> MeasurementPrediction:
+        """The measurement model's prediction of the landmarks at ``slots`` (L,) with this
+        variant's Jacobians (:meth:`observation_model`)."""
+        return model.prediction(*self.observation_model(camera, state, slots), state.layout, slots)
 
     def initialize(
         self, camera: StereoCamera, state: JointState, ids: NDArray[np.int64], z: NDArray[np.float64],
