@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 
 from visslam.core import se3
 from visslam.core.stereo import StereoCamera, observe
+from visslam.filter.gate import ChiSquareGate
 from visslam.filter.state import JointState
 from visslam.filter.variants import get_variant
 
@@ -80,7 +81,7 @@ def linearized_system(name: str, seed: int, n_frames: int, n_landmarks: int, sig
             H[4 * j:4 * j + 4, :6] = H_pose[j] @ Phi
             H[4 * j:4 * j + 4, 6 + 3 * j:9 + 3 * j] = H_lm[j]
         rows.append(H)
-        s, _ = var.update(cam, s, slots, z[k], V, np.inf, "symmetric")
+        s, _ = var.update(cam, s, slots, z[k], V, ChiSquareGate(np.inf), "symmetric")
     return np.vstack(rows), s0, var
 
 

@@ -7,10 +7,9 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Literal
 
-from scipy.special import chdtri  # chi-square quantile without importing scipy.stats (~1 s)
-
 from visslam.errors import ConfigError
 from visslam.filter import track_policy
+from visslam.filter.gate import ChiSquareGate
 from visslam.filter.noise import NoiseConfig, noise_overrides_from_toml, read_toml
 from visslam.filter.track_policy import DEFAULT_SPLIT_AFTER, DEFAULT_TRACK_POLICY
 
@@ -105,10 +104,14 @@ class FilterConfig:
             raise ConfigError(f"initial_pose_sigma must be in [0, 1000], got {self.initial_pose_sigma}")
 
     @property
+    def gate(self) -> ChiSquareGate:
+        """The per-landmark gate: chi-square (4 dof, the stereo observation's rows) at ``gate_probability``."""
+        return ChiSquareGate.from_probability(self.gate_probability, dof=4)
+
+    @property
     def gate_threshold(self) -> float:
         """NIS threshold: the chi-square (4 dof) quantile at ``gate_probability`` (inf at 1)."""
-        # chi2.ppf(g, 4) = chdtri(4, 1 - g), the upper-tail inverse
-        return float(chdtri(4, 1.0 - self.gate_probability)) if self.gate_probability < 1.0 else float("inf")
+        return self.gate.threshold
 
     def with_options(self, options: Mapping[str, Any], source: str) -> FilterConfig:
         """A copy with top-level options replaced, naming ``source`` on unknown fields."""

@@ -27,7 +27,7 @@ class MappingFilter:
         self.initialized = np.zeros(M, bool)
         self.counts = FrameCounts(dataset.n_frames)
         self._v = config.noise.pixel_variance
-        self._gate = config.gate_threshold
+        self._gate = config.gate
 
     def step(self, k: int) -> None:
         """Process frame k: update the landmarks already mapped, then triangulate the new ones."""

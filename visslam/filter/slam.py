@@ -108,7 +108,7 @@ class SlamFilter:
         self._mapped_updates = np.full(M, -1, np.int64)  # accepted updates of each column's mapped landmark
         self._twists, self._tau = dataset.twists_imu, dataset.tau_s
         self._v = config.noise.pixel_variance
-        self._gate = config.gate_threshold
+        self._gate = config.gate
 
     def _set_state(self, state: JointState) -> None:
         self._slot[self.state.ids] = -1

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from visslam.core import se3
 from visslam.core.stereo import StereoCamera, camera_points, observation_jacobians
+from visslam.filter.gate import IDENTITY_WEIGHTS, ChiSquareGate, Gate, RobustWeights, mahalanobis
 from visslam.filter.layout import POSE, Layout
 from visslam.filter.measurement import MeasurementPrediction, StereoMeasurement
 
@@ -32,35 +33,6 @@ def in_front(camera: StereoCamera, mu: NDArray, m_world: NDArray, min_depth_m: f
     """(L,) landmarks whose predicted depth in the left camera exceeds ``min_depth_m``."""
     q = camera_points(camera, mu, m_world)
     return np.isfinite(q[:, 2]) & (q[:, 2] > min_depth_m)
-
-
-def gate(r: NDArray[np.float64], S_blocks: NDArray[np.float64], threshold: float) -> tuple[NDArray, NDArray]:
-    """Per-landmark Mahalanobis gate.
-
-    Parameters
-    ----------
-    r : (L, 4) innovations
-    S_blocks : (L, 4, 4) each landmark's innovation covariance (marginal block)
-    threshold : NIS bound (chi-square 4 dof quantile)
-
-    Returns
-    -------
-    nis : (L,) ``r' S^-1 r`` (inf where not computable)
-    accept : (L,) bool
-    """
-    nis = np.full(r.shape[0], np.inf)
-    if r.shape[0]:
-        try:
-            sol = np.linalg.solve(S_blocks, r[..., None])[..., 0]
-            nis = np.einsum("li,li->l", r, sol)
-        except np.linalg.LinAlgError:  # a singular block: gate each block on its own
-            for i in range(r.shape[0]):
-                try:
-                    nis[i] = r[i] @ np.linalg.solve(S_blocks[i], r[i])
-                except np.linalg.LinAlgError:
-                    pass
-    nis = np.where(np.isfinite(nis) & (nis >= 0), nis, np.inf)
-    return nis, nis <= threshold
 
 
 @dataclass(frozen=True)
@@ -193,15 +165,18 @@ def kalman_update(
 
 def gated_update(
     P: NDArray[np.float64], pred: MeasurementPrediction, r: NDArray[np.float64], nis_offset: NDArray[np.float64],
-    gate_threshold: float, covariance_form: str = "symmetric",
+    gate: Gate, covariance_form: str = "symmetric", robust: RobustWeights = IDENTITY_WEIGHTS,
 ) -> tuple[NDArray | None, NDArray, UpdateOutcome]:
-    """Gate each observation on its NIS, then one batched :func:`kalman_update` of the accepted.
+    """Gate each observation on its NIS, weight the accepted ones, then one batched
+    :func:`kalman_update` of them.
 
     Parameters
     ----------
     P : (n, n), pred : MeasurementPrediction of L observations, r : (L, d) innovations
-    nis_offset : (L,) NIS of the rows the measurement model set aside (added to each NIS)
-    gate_threshold : NIS bound, covariance_form : "symmetric" or "joseph"
+    nis_offset : (L,) NIS of the rows the measurement model set aside (added to each NIS; the
+        NIS then has ``d`` + those rows' degrees of freedom)
+    gate : the Gate on the NIS, covariance_form : "symmetric" or "joseph"
+    robust : RobustWeights of the accepted observations (identity: their noise as predicted)
 
     Returns
     -------
@@ -209,13 +184,17 @@ def gated_update(
     P : (n, n) new array (the input when dx is None), UpdateOutcome
     """
     inn = innovation_covariance(P, pred)
-    nis_d, _ = gate(r, inn.blocks(), np.inf)
-    nis = nis_d + nis_offset  # e.g. the 4-dof NIS of [uL, vL, uR, vR]: fused part + row-difference part
-    accept = np.isfinite(nis) & (nis <= gate_threshold)
+    nis = mahalanobis(r, inn.blocks()) + nis_offset  # e.g. the 4-dof NIS of [uL, vL, uR, vR]: fused + row difference
+    accept = gate.accept(nis)
     a = np.flatnonzero(accept)
     if a.size == 0:
         return None, P, UpdateOutcome(accept, nis)
-    step = kalman_update(P, pred.take(a), r[a], covariance_form, inn.take(a))
+    pred_a, inn_a = pred.take(a), inn.take(a)
+    w = robust.weights(nis[a], pred.rows)
+    if w is not None:  # R_i / w_i: S changes, C does not
+        pred_a = pred_a.with_noise(pred_a.R / np.asarray(w, dtype=np.float64)[:, None])
+        inn_a = innovation_covariance(P, pred_a)
+    step = kalman_update(P, pred_a, r[a], covariance_form, inn_a)
     if step is None:
         return None, P, UpdateOutcome(np.zeros(pred.n_obs, bool), nis)
     return step[0], step[1], UpdateOutcome(accept, nis)
@@ -261,7 +240,7 @@ def joint_update(
     slots : (L,) distinct indices into the active landmarks, one per observation
     z : (L, 4) observations
     pixel_variance : (4,) diagonal of V
-    gate_threshold : NIS bound of the per-landmark gate
+    gate_threshold : NIS bound of the per-landmark gate (a chi-square quantile)
     covariance_form : "symmetric" (default) or "joseph"
 
     Returns
@@ -272,7 +251,7 @@ def joint_update(
     model = StereoMeasurement(pixel_variance)
     pred = model.prediction(*observation_jacobians(camera, mu, m_world[slots]), layout, slots)
     r, nis_row = model.residual(z, pred)
-    dx, P_new, out = gated_update(P, pred, r, nis_row, gate_threshold, covariance_form)
+    dx, P_new, out = gated_update(P, pred, r, nis_row, ChiSquareGate(gate_threshold), covariance_form)
     if dx is None:
         return mu, m_world, P, out
     mu_new = mu @ se3.exp(dx[POSE])  # mu = mu exp((K r)^)
@@ -301,7 +280,7 @@ def landmark_update(
     Sigma: NDArray[np.float64],
     z: NDArray[np.float64],
     pixel_variance: NDArray[np.float64],
-    gate_threshold: float,
+    gate: Gate | float,
 ) -> tuple[NDArray, NDArray, UpdateOutcome]:
     """Independent EKF updates of L landmarks seen from a known pose (mapping), batched.
 
@@ -309,7 +288,7 @@ def landmark_update(
     ----------
     mu : (4, 4) pose (held fixed)
     m_world : (L, 3) landmark means, Sigma : (L, 3, 3) their covariances
-    z : (L, 4) observations, pixel_variance : (4,), gate_threshold : NIS bound
+    z : (L, 4) observations, pixel_variance : (4,), gate : the Gate (a float: a chi-square gate's bound)
 
     Returns
     -------
@@ -319,7 +298,9 @@ def landmark_update(
     r = z - z_hat
     HS = H @ Sigma  # (L, 4, 3)
     S = HS @ np.swapaxes(H, 1, 2) + np.diag(pixel_variance)  # S = H Sigma H' + V
-    nis, accept = gate(r, S, gate_threshold)
+    gate = ChiSquareGate(gate) if not isinstance(gate, Gate) else gate
+    nis = mahalanobis(r, S)
+    accept = gate.accept(nis)
     K = np.swapaxes(_solve_blocks(S, HS), 1, 2)  # K = Sigma H' S^-1 (L, 3, 4); NaN where S is singular
     A = np.eye(3) - K @ H
     Sigma_new = A @ Sigma @ np.swapaxes(A, 1, 2) + (K * pixel_variance) @ np.swapaxes(K, 1, 2)  # Joseph form

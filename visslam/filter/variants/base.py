@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from visslam.core import se3
 from visslam.core.stereo import StereoCamera
 from visslam.filter import update as _update
+from visslam.filter.gate import IDENTITY_WEIGHTS, Gate, RobustWeights
 from visslam.filter.initialize import augment
 from visslam.filter.measurement import MeasurementPrediction, StereoMeasurement
 from visslam.filter.state import JointState
@@ -111,14 +112,15 @@ class SlamVariant(ABC):
 
     def update(
         self, camera: StereoCamera, state: JointState, slots: NDArray[np.int64], z: NDArray[np.float64],
-        pixel_variance: NDArray[np.float64], gate_threshold: float, covariance_form: str,
+        pixel_variance: NDArray[np.float64], gate: Gate, covariance_form: str,
+        robust: RobustWeights = IDENTITY_WEIGHTS,
     ) -> tuple[JointState, _update.UpdateOutcome]:
         """One gated, batched update with the observations z (L, 4) of the landmarks at ``slots``;
         ``pixel_variance`` (4,) shared, or (L, 4) per observation."""
         model = StereoMeasurement(pixel_variance)
         pred = self.measurement_prediction(camera, state, slots, model)
         r, nis_row = model.residual(z, pred)
-        dx, P, out = _update.gated_update(state.P, pred, r, nis_row, gate_threshold, covariance_form)
+        dx, P, out = _update.gated_update(state.P, pred, r, nis_row, gate, covariance_form, robust)
         if dx is None:
             return state, out
         return self.correct(state, dx, P), out
