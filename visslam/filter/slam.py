@@ -1,19 +1,19 @@
 """The joint VI-SLAM EKF over the pose and the active landmarks, stepped frame by frame.
 
-Per frame k: predict with twist k-1; marginalize landmarks whose track ended (the data
-says when: a column's last observed frame); update with the observations of landmarks in
-the state (one batched, gated update); then initialize the newly seen landmarks from the
-updated pose. The observation that initializes a landmark is not used as an update. The
-track policy (:mod:`visslam.filter.track_policy`) may end a landmark whose observations keep
-failing the gate and start a new one of the same column from the last of them.
+Per frame k: predict with twist k-1, then the variant's frame policy
+(:mod:`visslam.filter.frame_policy`; for EKF-SLAM: marginalize landmarks whose track ended,
+update with the landmarks in the state, initialize the newly seen ones). The track policy
+(:mod:`visslam.filter.track_policy`) may end a landmark whose observations keep failing the
+gate and start a new one of the same column from the last of them.
 
 Landmarks have internal ids: a column's first landmark has the column's index, landmarks
 started by the track policy get ids from M on; the map (``m_world`` ...) stays per column and
 holds, of a column's landmarks, the one with the most accepted updates.
 
 The loop is the same for every filter variant; the variant (a component, chosen by
-``config.variant`` or passed in) does the predict, update, initialize and marginalize steps
-and converts its covariance to the harness's convention.
+``config.variant`` or passed in) does the predict, update, initialize and marginalize steps,
+names its frame policy and converts its covariance to the harness's convention; this class
+keeps the bookkeeping (landmark ids, the map, the counters) the frame policy works through.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from visslam.filter import velocity_frame
 from visslam.filter.config import FilterConfig
 from visslam.filter.state import JointState
 from visslam.filter.track_policy import TrackPolicy
-from visslam.filter.update import usable
+from visslam.filter.update import UpdateOutcome
 from visslam.filter.variants import SlamVariant, get_variant
 from visslam.io.dataset import Dataset
 
@@ -76,6 +76,7 @@ class SlamFilter:
     init_frame : (M,) frame whose observation initialized the column's mapped landmark (-1: none)
     counts : FrameCounts
     variant : the SlamVariant component
+    frame_policy : the variant's FramePolicy (its per-frame rule)
     track_policy : the TrackPolicy component
     """
 
@@ -84,6 +85,7 @@ class SlamFilter:
         self.ds, self.cfg = dataset, config
         velocity_frame.check(config.velocity_frame)  # "auto" is resolved by run_filter, not here
         self.variant = get_variant(config.variant, config.landmark_chart) if variant is None else variant
+        self.frame_policy = self.variant.frame_policy()
         M = dataset.n_landmarks
         self.state = self.variant.start(JointState.initial(world_T_imu0, config.initial_pose_sigma**2 * np.eye(6)))
         self.m_world = np.full((M, 3), np.nan)
@@ -163,56 +165,77 @@ class SlamFilter:
         return self.variant.pose_covariance(self.state)
 
     def step(self, k: int) -> None:
-        """Process frame k (prediction from frame k-1 first when k > 0)."""
-        cfg, s, var = self.cfg, self.state, self.variant
+        """Process frame k: the prediction from frame k-1 first when k > 0, then the variant's
+        frame policy (:mod:`visslam.filter.frame_policy`)."""
         if k > 0:
+            cfg, s = self.cfg, self.state
             u, tau, mu = self._twists[k - 1], float(self._tau[k - 1]), s.world_T_imu
             frame = cfg.velocity_frame  # the body twist at the current mean (the measured one in "body")
-            s = var.predict(s, velocity_frame.body_twist(frame, mu, u), tau,
-                            velocity_frame.body_noise(frame, mu, cfg.noise.process_noise(tau)),
-                            velocity_frame.jacobian_function(frame, u, tau))
-            self.state = s
-        ended = self._last[s.ids] < k
-        if np.any(ended):
-            self._store(ended)
-            self._set_state(var.marginalize(s, ~ended))
-            s = self.state
+            self.state = self.variant.predict(s, velocity_frame.body_twist(frame, mu, u), tau,
+                                              velocity_frame.body_noise(frame, mu, cfg.noise.process_noise(tau)),
+                                              velocity_frame.jacobian_function(frame, u, tau))
+        self.frame_policy.process(self, k)
 
-        lm, z = self.ds.observations.at_frame(k)
-        ok = usable(z, cfg.min_disparity_px)
-        slot = self._slot[self._lid[lm]]
-        upd = np.flatnonzero(ok & (slot >= 0))
-        front = var.in_front(self.ds.camera, s, slot[upd], cfg.min_depth_m) if upd.size else np.zeros(0, bool)
-        upd = upd[front]
-        self.counts.n_skipped[k] = int(np.count_nonzero(~ok) + np.count_nonzero(~front))
+    # --- the operations a frame policy uses (visslam.filter.frame_policy.FrameContext) -----
+    def observations(self, k: int) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """Frame k's landmark columns (L,) and observations (L, 4)."""
+        return self.ds.observations.at_frame(k)
 
-        if upd.size:
-            s, out = var.update(self.ds.camera, s, slot[upd], z[upd], self._v, self._gate, cfg.covariance_update)
-            self.state = s
-            self.counts.n_updates[k] = int(np.count_nonzero(out.accepted))
-            self.counts.n_rejected[k] = upd.size - self.counts.n_updates[k]
-            self.counts.record_nis(k, lm[upd][out.accepted], out.nis[out.accepted])
-            self._n_accepted[self._lid[lm[upd][out.accepted]]] += 1
-            split = self.track_policy.after_update(self._lid[lm[upd]], out.accepted)
-            if np.any(split):  # their last observation initializes the new landmark: counted there
-                self._split(lm[upd][split])
-                self.counts.n_rejected[k] -= int(np.count_nonzero(split))
-                self.counts.n_split[k] = int(np.count_nonzero(split))
-                slot = self._slot[self._lid[lm]]  # the split columns are out of the state now
+    def ended(self, k: int) -> NDArray[np.bool_]:
+        """(A,) active landmarks whose track ended before frame k."""
+        return self._last[self.state.ids] < k
 
-        ids = self._lid[lm]
-        known = self._started[ids]
-        # seen again after its track was marginalized: impossible with the last-frame rule, but counted
-        self.counts.n_skipped[k] += int(np.count_nonzero(ok & (slot < 0) & known))
-        new = np.flatnonzero(ok & (slot < 0) & ~known)
-        if new.size:
-            s_new, valid = var.initialize(self.ds.camera, self.state, ids[new], z[new], self._v, cfg.min_disparity_px)
-            self.counts.n_skipped[k] += int(np.count_nonzero(~valid))
-            self._set_state(s_new)
-            self._started[ids[new[valid]]] = True
-            self._start_frame[ids[new[valid]]] = k
-            self.initialized[lm[new[valid]]] = True
-            self.counts.n_initialized[k] = int(np.count_nonzero(valid))
+    def marginalize(self, ended: NDArray[np.bool_]) -> None:
+        """Store the active landmarks where ``ended`` (A,) into the map and drop them from the state."""
+        self._store(ended)
+        self._set_state(self.variant.marginalize(self.state, ~ended))
+
+    def slots(self, columns: NDArray[np.int64]) -> NDArray[np.int64]:
+        """(L,) state positions of the columns' current landmarks (-1: not in the state)."""
+        return self._slot[self._lid[columns]]
+
+    def ids(self, columns: NDArray[np.int64]) -> NDArray[np.int64]:
+        """(L,) internal ids of the columns' current landmarks."""
+        return self._lid[columns]
+
+    def started(self, ids: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """(L,) landmark ids that were initialized (in the state or marginalized)."""
+        return self._started[ids]
+
+    def update(self, k: int, columns: NDArray[np.int64], slots: NDArray[np.int64],
+               z: NDArray[np.float64]) -> UpdateOutcome:
+        """The variant's gated update with observations z (L, 4) of the landmarks at ``slots``
+        (of ``columns``), counted for frame k."""
+        c = self.counts
+        self.state, out = self.variant.update(self.ds.camera, self.state, slots, z, self._v, self._gate,
+                                              self.cfg.covariance_update)
+        c.n_updates[k] = int(np.count_nonzero(out.accepted))
+        c.n_rejected[k] = slots.size - c.n_updates[k]
+        c.record_nis(k, columns[out.accepted], out.nis[out.accepted])
+        self._n_accepted[self._lid[columns[out.accepted]]] += 1
+        return out
+
+    def split(self, k: int, columns: NDArray[np.int64], accepted: NDArray[np.bool_]) -> bool:
+        """Ask the track policy about the update of ``columns`` (L,); split the columns it names
+        (their last observation initializes the new landmark: counted there). True if any."""
+        split = self.track_policy.after_update(self._lid[columns], accepted)
+        if not np.any(split):
+            return False
+        self._split(columns[split])
+        self.counts.n_rejected[k] -= int(np.count_nonzero(split))
+        self.counts.n_split[k] = int(np.count_nonzero(split))
+        return True
+
+    def initialize(self, k: int, columns: NDArray[np.int64], z: NDArray[np.float64]) -> None:
+        """Initialize the columns' current landmarks from z (L, 4) at frame k (the valid ones)."""
+        ids = self._lid[columns]
+        s_new, valid = self.variant.initialize(self.ds.camera, self.state, ids, z, self._v, self.cfg.min_disparity_px)
+        self.counts.n_skipped[k] += int(np.count_nonzero(~valid))
+        self._set_state(s_new)
+        self._started[ids[valid]] = True
+        self._start_frame[ids[valid]] = k
+        self.initialized[columns[valid]] = True
+        self.counts.n_initialized[k] = int(np.count_nonzero(valid))
 
     def finish(self) -> None:
         """Store the landmarks still active at the end into the map."""

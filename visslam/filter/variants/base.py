@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from visslam.core import se3
 from visslam.core.stereo import StereoCamera
 from visslam.filter import update as _update
+from visslam.filter.frame_policy import EkfSlamFrame, FramePolicy
 from visslam.filter.gate import IDENTITY_WEIGHTS, Gate, RobustWeights
 from visslam.filter.initialize import augment
 from visslam.filter.measurement import MeasurementPrediction, StereoMeasurement
@@ -106,6 +107,10 @@ class SlamVariant(ABC):
         return state.landmark_blocks().copy()
 
     # --- shared ------------------------------------------------------------------------
+    def frame_policy(self) -> FramePolicy:
+        """The per-frame rule of this estimator (EKF-SLAM for the landmark-state variants)."""
+        return EkfSlamFrame()
+
     def start(self, state: JointState) -> JointState:
         """Prepare the initial state (variants with linearization points set them here)."""
         return state
