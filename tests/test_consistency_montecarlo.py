@@ -8,12 +8,13 @@ deterministic. Small scenarios under tests/data keep the whole file at a few sec
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-import visslam.filter.update as filter_update
+from visslam.core.stereo import observation_jacobians
 from visslam.eval.montecarlo import consistency_checks, run_montecarlo
 from visslam.filter.config import FilterConfig
 
@@ -122,39 +123,36 @@ def test_companion_the_same_slam_with_all_noise_x0_01_is_consistent():
     assert (v["pose"], v["position"], v["rotation"]) == ("consistent",) * 3
 
 
-def pose_block_sign_error(original, block):
-    """``observation_jacobians`` with one block of dz/dxi of the wrong sign (the bug)."""
-    def broken(camera, mu, m_world):
-        z_hat, H_pose, H_lm = original(camera, mu, m_world)
-        H_pose = H_pose.copy()
-        H_pose[..., block] *= -1.0
-        return z_hat, H_pose, H_lm
-    return broken
+@dataclass(frozen=True)
+class SignError:
+    """A stereo measurement model with the wrong sign (the bug) in one block of dz/dxi
+    (``pose_block``) or in dz/dm (``landmark``); passed to the filter as its
+    ``observation_jacobians`` (a module-level class: picklable for worker processes)."""
 
+    pose_block: slice | None = None
+    landmark: bool = False
 
-def landmark_sign_error(original):
-    """``observation_jacobians`` with dz/dm of the wrong sign (the bug)."""
-    def broken(camera, mu, m_world):
-        z_hat, H_pose, H_lm = original(camera, mu, m_world)
-        return z_hat, H_pose, -H_lm
-    return broken
+    def __call__(self, camera, mu, m_world):
+        z_hat, H_pose, H_lm = observation_jacobians(camera, mu, m_world)
+        if self.pose_block is not None:
+            H_pose = H_pose.copy()
+            H_pose[..., self.pose_block] *= -1.0
+        return z_hat, H_pose, -H_lm if self.landmark else H_lm
 
 
 POSE_BLOCKS = {"rotation": slice(3, 6), "translation": slice(0, 3)}
 
 
 @pytest.mark.parametrize("block", POSE_BLOCKS)
-def test_sign_error_in_a_pose_jacobian_block_is_caught(monkeypatch, block):
-    broken = pose_block_sign_error(filter_update.observation_jacobians, POSE_BLOCKS[block])
-    monkeypatch.setattr(filter_update, "observation_jacobians", broken)
-    v = verdicts(study(NEAR_FIELD, "slam", BROKEN_JACOBIAN_RUNS, FilterConfig(variant="ekf", landmark_chart="cartesian")))  # the EKF uses H_pose as patched
+def test_sign_error_in_a_pose_jacobian_block_is_caught(block):
+    config = FilterConfig(variant="ekf", landmark_chart="cartesian", observation_jacobians=SignError(POSE_BLOCKS[block]))
+    v = verdicts(study(NEAR_FIELD, "slam", BROKEN_JACOBIAN_RUNS, config))  # the EKF uses H_pose as given
     assert v["pose"] == "optimistic" and v["nis"] == "optimistic"
 
 
-def test_sign_error_in_the_landmark_jacobian_is_caught_in_mapping(monkeypatch):
-    broken = landmark_sign_error(filter_update.observation_jacobians)
-    monkeypatch.setattr(filter_update, "observation_jacobians", broken)
-    v = verdicts(study(NEAR_FIELD, "mapping", BROKEN_JACOBIAN_RUNS, FilterConfig(poses="truth")))
+def test_sign_error_in_the_landmark_jacobian_is_caught_in_mapping():
+    config = FilterConfig(poses="truth", observation_jacobians=SignError(landmark=True))
+    v = verdicts(study(NEAR_FIELD, "mapping", BROKEN_JACOBIAN_RUNS, config))
     assert v["landmark"] == "optimistic"
 
 

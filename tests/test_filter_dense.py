@@ -15,12 +15,12 @@ from simgen.generate import generate
 from simgen.scenario import load_scenario, override
 from visslam.core import se3, stereo
 from visslam.filter.config import FilterConfig
-from visslam.filter.dense_reference import run_dense_reference
+from tests.dense_reference import run_dense_reference
 from visslam.filter.initialize import augment
 from visslam.filter.noise import from_dataset
 from visslam.filter.run import initial_pose, run_filter
 from visslam.filter.slam import SlamFilter, last_observed_frame
-from visslam.filter.update import joint_update
+from tests.dense_reference import joint_update
 from visslam.io.dataset import Observations
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "loop_small.toml"
@@ -148,7 +148,7 @@ def test_default_filter_equals_its_dense_reference(small):
     rows, symmetric covariance form) against the same filter written densely over every
     landmark with 4-row updates in Joseph form. The references keep one landmark per column, so
     the track policy is ``keep`` here (its ``split`` bookkeeping: tests/test_track_policy.py)."""
-    from visslam.filter.dense_reference import run_dense_invariant_reference
+    from tests.dense_reference import run_dense_invariant_reference
 
     cfg = FilterConfig(noise=from_dataset(small), track_policy="keep")
     assert (cfg.variant, cfg.landmark_chart) == ("iekf", "inverse_depth")
@@ -162,7 +162,7 @@ def test_default_filter_equals_its_dense_reference(small):
 
 
 def test_companion_dense_invariant_comparison_detects_a_different_filter(small):
-    from visslam.filter.dense_reference import run_dense_invariant_reference
+    from tests.dense_reference import run_dense_invariant_reference
 
     cfg = FilterConfig(noise=from_dataset(small))
     noise = cfg.noise.with_overrides({"sigma_pixel": 1.01 * np.asarray(cfg.noise.sigma_pixel)}, "test")

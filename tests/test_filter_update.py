@@ -11,7 +11,8 @@ from scipy.stats import chi2
 from visslam.core import se3, stereo
 from visslam.core.stereo import StereoCamera
 from visslam.filter.measurement import fuse_rows
-from visslam.filter.update import joint_update, landmark_update
+from tests.dense_reference import joint_update
+from visslam.filter.update import landmark_update
 
 GATE = float(chi2.ppf(0.999, 4))  # the default gate (gate_probability 0.999)
 EPS = np.finfo(np.float64).eps

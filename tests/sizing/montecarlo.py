@@ -16,14 +16,11 @@ WORKERS = 1  # for the studies that need no monkeypatch (a patch lives in this p
 def study(path: str, mode: str, runs: int, poses: str, w_scale: float, v_scale: float, bug: str | None,
           variant: str = "ekf", velocity_frame: str = "body"):
     """The verdicts ``{quantity: ConsistencyCheck}`` of one study, ``bug`` naming a broken Jacobian."""
-    import visslam.filter.update as filter_update
     from tests import test_consistency_montecarlo as T
     from visslam.eval.montecarlo import consistency_checks, run_montecarlo
     from visslam.filter.config import FilterConfig
 
-    original = filter_update.observation_jacobians
-    broken = {None: lambda f: f, "landmark": T.landmark_sign_error,
-              **{b: functools.partial(T.pose_block_sign_error, block=s) for b, s in T.POSE_BLOCKS.items()}}
+    models = {"landmark": T.SignError(landmark=True), **{b: T.SignError(s) for b, s in T.POSE_BLOCKS.items()}}
     from visslam.filter.variants.iekf import RightInvariantEKF
 
     def iekf_sign(self, camera, state, slots, _original=RightInvariantEKF.observation_model):
@@ -32,10 +29,11 @@ def study(path: str, mode: str, runs: int, poses: str, w_scale: float, v_scale: 
 
     patch_iekf = mock.patch.object(RightInvariantEKF, "observation_model", iekf_sign) if bug == "iekf_pose" \
         else mock.patch.object(RightInvariantEKF, "observation_model", RightInvariantEKF.observation_model)
-    with mock.patch.object(filter_update, "observation_jacobians", broken.get(bug, broken[None])(original)), patch_iekf:
+    with patch_iekf:
         v, _, chart = variant.partition(":")
         mc = run_montecarlo(path, runs, mode, FilterConfig(poses=poses, variant=v, landmark_chart=chart or "cartesian",
-                                                           velocity_frame=velocity_frame),
+                                                           velocity_frame=velocity_frame,
+                                                           observation_jacobians=models.get(bug)),
                             workers=WORKERS if bug is None else 1,
                             progress=False, w_scale=w_scale, v_scale=v_scale)
     return {c.quantity: c for c in consistency_checks(mc)} | {"_ate": float(np.mean(mc.ate_position_m))}

@@ -9,6 +9,7 @@ Points ``(..., 3)``, homogeneous points ``(..., 4)``, observations ``(..., 4)``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -102,6 +103,11 @@ def observe(camera: StereoCamera, world_T_imu: ArrayLike, m_world: ArrayLike) ->
     """
     q = camera_points(camera, world_T_imu, m_world)
     return np.einsum("ij,...j->...i", camera.M, pi(q))
+
+
+# The type of :func:`observation_jacobians`: (camera, world_T_imu, m_world) -> (z, H_pose, H_landmark),
+# a measurement model that a filter component takes as a parameter (a different one is passed in).
+ObservationJacobians = Callable[["StereoCamera", ArrayLike, ArrayLike], tuple[NDArray, NDArray, NDArray]]
 
 
 def observation_jacobians(

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Literal
 
+from visslam.core.stereo import ObservationJacobians
 from visslam.errors import ConfigError
 from visslam.filter import track_policy
 from visslam.filter.gate import ChiSquareGate
@@ -16,6 +17,7 @@ from visslam.filter.track_policy import DEFAULT_SPLIT_AFTER, DEFAULT_TRACK_POLIC
 PoseSource = Literal["deadreckoning", "truth"]
 ExtrinsicFix = Literal["none", "flip", "invert-translation", "flip+invert-translation", "auto"]
 EXTRINSIC_FIXES: tuple[str, ...] = ("auto", "none", "flip", "invert-translation", "flip+invert-translation")
+CODE_ONLY = frozenset({"noise", "observation_jacobians"})  # fields no options table sets (noise: its own table)
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,12 @@ class FilterConfig:
         "level" (heading-only, KITTI's OXTS ``vf, vl, vu``) or "auto" (the velocity-frame doctor
         decides, "body" when it cannot tell); see :mod:`visslam.filter.velocity_frame`, resolved
         by :func:`visslam.filter.run.run_filter`
+    observation_jacobians : None (:func:`visslam.core.stereo.observation_jacobians`) or another
+        stereo measurement function with Jacobians, ``(camera, world_T_imu, m_world) -> (z_hat,
+        H_pose, H_m)``, used by the Cartesian chart's filters and by mapping: a model passed in
+        from code (e.g. a deliberately broken one, to show the consistency harness catches it);
+        not an option of files or the command line. Picklable (a module-level function or
+        class) when runs go to worker processes.
     """
 
     noise: NoiseConfig = field(default_factory=NoiseConfig)
@@ -66,6 +74,7 @@ class FilterConfig:
     track_policy: str = DEFAULT_TRACK_POLICY
     split_after: int = DEFAULT_SPLIT_AFTER
     velocity_frame: str = "body"
+    observation_jacobians: ObservationJacobians | None = None
 
     def __post_init__(self) -> None:
         for name in ("gate_probability", "min_disparity_px", "min_depth_m", "initial_pose_sigma"):
@@ -100,6 +109,8 @@ class FilterConfig:
 
         if not isinstance(self.velocity_frame, str) or self.velocity_frame not in CHOICES:
             raise ConfigError(f"velocity_frame must be one of {', '.join(CHOICES)}, got {self.velocity_frame!r}")
+        if self.observation_jacobians is not None and not callable(self.observation_jacobians):
+            raise ConfigError(f"observation_jacobians must be callable, got {self.observation_jacobians!r}")
         if not 0.0 <= self.initial_pose_sigma <= 1e3:  # m and rad; beyond, its square overflows nothing useful
             raise ConfigError(f"initial_pose_sigma must be in [0, 1000], got {self.initial_pose_sigma}")
 
@@ -117,7 +128,7 @@ class FilterConfig:
         """A copy with top-level options replaced, naming ``source`` on unknown fields."""
         if not options:
             return self
-        known = {f.name for f in fields(self)} - {"noise"}
+        known = {f.name for f in fields(self)} - CODE_ONLY
         unknown = set(options) - known
         if unknown:
             import difflib

@@ -42,7 +42,7 @@ class MappingFilter:
         if upd.size:
             j = lm[upd]
             m, Sigma, out = landmark_update(self.ds.camera, mu, self.m_world[j], self.landmark_covariance[j],
-                                            z[upd], self._v, self._gate)
+                                            z[upd], self._v, self._gate, cfg.observation_jacobians)
             self.m_world[j], self.landmark_covariance[j] = m, Sigma
             self.counts.n_updates[k] = int(np.count_nonzero(out.accepted))
             self.counts.n_rejected[k] = upd.size - self.counts.n_updates[k]

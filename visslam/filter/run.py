@@ -123,6 +123,9 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
             "fix_extrinsic_s": f"{t_frame - t_fix:.3f}",
             "velocity_frame": frame_info, "velocity_frame_used": frame,
             "velocity_frame_s": f"{t_start - t_frame:.3f}"}
+    if config.observation_jacobians is not None:  # a model passed in from code: say which
+        info["observation_jacobians"] = getattr(config.observation_jacobians, "__qualname__",
+                                                type(config.observation_jacobians).__qualname__)
 
     if mode == "predict" or (mode == "mapping" and config.poses == "deadreckoning"):
         poses = dead_reckoning(mu0, twists, tau, frame)

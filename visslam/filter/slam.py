@@ -84,7 +84,8 @@ class SlamFilter:
                  variant: SlamVariant | None = None) -> None:
         self.ds, self.cfg = dataset, config
         velocity_frame.check(config.velocity_frame)  # "auto" is resolved by run_filter, not here
-        self.variant = get_variant(config.variant, config.landmark_chart) if variant is None else variant
+        self.variant = (get_variant(config.variant, config.landmark_chart, config.observation_jacobians)
+                        if variant is None else variant)
         self.frame_policy = self.variant.frame_policy()
         M = dataset.n_landmarks
         self.state = self.variant.start(JointState.initial(world_T_imu0, config.initial_pose_sigma**2 * np.eye(6)))

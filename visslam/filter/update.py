@@ -17,11 +17,9 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from visslam.core import se3
-from visslam.core.stereo import StereoCamera, camera_points, observation_jacobians
+from visslam.core.stereo import ObservationJacobians, StereoCamera, camera_points, observation_jacobians
 from visslam.filter.gate import IDENTITY_WEIGHTS, ChiSquareGate, Gate, RobustWeights, mahalanobis
-from visslam.filter.layout import POSE, Layout
-from visslam.filter.measurement import MeasurementPrediction, StereoMeasurement
+from visslam.filter.measurement import MeasurementPrediction
 
 
 def usable(z: NDArray[np.float64], min_disparity_px: float) -> NDArray[np.bool_]:
@@ -215,50 +213,6 @@ def _stays_positive_definite(P: NDArray[np.float64], pred: MeasurementPrediction
     return True
 
 
-def joint_update(
-    camera: StereoCamera,
-    mu: NDArray[np.float64],
-    m_world: NDArray[np.float64],
-    P: NDArray[np.float64],
-    slots: NDArray[np.int64],
-    z: NDArray[np.float64],
-    pixel_variance: NDArray[np.float64],
-    gate_threshold: float,
-    covariance_form: str = "symmetric",
-) -> tuple[NDArray, NDArray, NDArray, UpdateOutcome]:
-    """One batched update of the standard EKF's joint state ``[pose; landmarks]`` with L observations.
-
-    Jacobians at the current means, right-perturbation pose error; the vL and vR rows are
-    fused first (exact, see :func:`visslam.filter.measurement.fuse_rows`); see :func:`gated_update`.
-
-    Parameters
-    ----------
-    camera : StereoCamera
-    mu : (4, 4) pose mean
-    m_world : (A, 3) active landmark means
-    P : (n, n) joint covariance ``[pose; landmarks]``
-    slots : (L,) distinct indices into the active landmarks, one per observation
-    z : (L, 4) observations
-    pixel_variance : (4,) diagonal of V
-    gate_threshold : NIS bound of the per-landmark gate (a chi-square quantile)
-    covariance_form : "symmetric" (default) or "joseph"
-
-    Returns
-    -------
-    mu : (4, 4), m_world : (A, 3), P : (n, n) new arrays, and an UpdateOutcome
-    """
-    layout = Layout(m_world.shape[0])
-    model = StereoMeasurement(pixel_variance)
-    pred = model.prediction(*observation_jacobians(camera, mu, m_world[slots]), layout, slots)
-    r, nis_row = model.residual(z, pred)
-    dx, P_new, out = gated_update(P, pred, r, nis_row, ChiSquareGate(gate_threshold), covariance_form)
-    if dx is None:
-        return mu, m_world, P, out
-    mu_new = mu @ se3.exp(dx[POSE])  # mu = mu exp((K r)^)
-    m_new = m_world + dx[layout.landmarks.slice].reshape(-1, 3)  # landmarks are additive
-    return mu_new, m_new, P_new, out
-
-
 def _solve_blocks(S: NDArray, B: NDArray) -> NDArray:
     """``S^-1 B`` for a stack of blocks, NaN for the blocks whose S is singular (rejected later)."""
     try:
@@ -281,6 +235,7 @@ def landmark_update(
     z: NDArray[np.float64],
     pixel_variance: NDArray[np.float64],
     gate: Gate | float,
+    jacobians: ObservationJacobians | None = None,
 ) -> tuple[NDArray, NDArray, UpdateOutcome]:
     """Independent EKF updates of L landmarks seen from a known pose (mapping), batched.
 
@@ -289,12 +244,13 @@ def landmark_update(
     mu : (4, 4) pose (held fixed)
     m_world : (L, 3) landmark means, Sigma : (L, 3, 3) their covariances
     z : (L, 4) observations, pixel_variance : (4,), gate : the Gate (a float: a chi-square gate's bound)
+    jacobians : the stereo measurement function (default :func:`visslam.core.stereo.observation_jacobians`)
 
     Returns
     -------
     m_world : (L, 3), Sigma : (L, 3, 3) new arrays (unchanged where rejected), UpdateOutcome
     """
-    z_hat, _, H = observation_jacobians(camera, mu, m_world)
+    z_hat, _, H = (observation_jacobians if jacobians is None else jacobians)(camera, mu, m_world)
     r = z - z_hat
     HS = H @ Sigma  # (L, 4, 3)
     S = HS @ np.swapaxes(H, 1, 2) + np.diag(pixel_variance)  # S = H Sigma H' + V

@@ -17,6 +17,7 @@ elements, so ``iekf`` uses the Cartesian chart only.
 
 from __future__ import annotations
 
+from visslam.core.stereo import ObservationJacobians
 from visslam.errors import ConfigError
 from visslam.filter.charts.base import LandmarkChart
 from visslam.filter.charts.cartesian import CartesianChart
@@ -26,12 +27,19 @@ CHARTS: dict[str, type[LandmarkChart]] = {"cartesian": CartesianChart, "inverse_
 DEFAULT_CHART = "inverse_depth"
 
 
-def get_chart(name: str) -> LandmarkChart:
-    """A landmark chart component by name ("cartesian", "inverse_depth")."""
+def get_chart(name: str, jacobians: ObservationJacobians | None = None) -> LandmarkChart:
+    """A landmark chart component by name ("cartesian", "inverse_depth"); ``jacobians`` replaces
+    the stereo measurement function of a chart that predicts world points (Cartesian)."""
     try:
-        return CHARTS[name]()
+        cls = CHARTS[name]
     except (KeyError, TypeError):
         raise ConfigError(f"landmark chart must be one of {', '.join(CHARTS)}, got {name!r}") from None
+    if jacobians is None:
+        return cls()
+    if cls is not CartesianChart:
+        raise ConfigError(f"the {name} chart predicts homogeneous points: observation_jacobians applies to the "
+                          "cartesian chart only")
+    return cls(jacobians)
 
 
 __all__ = ["CHARTS", "DEFAULT_CHART", "LandmarkChart", "get_chart"]

@@ -6,16 +6,26 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visslam.core import so3
-from visslam.core.stereo import StereoCamera
+from visslam.core.stereo import ObservationJacobians, StereoCamera, observation_jacobians
 from visslam.filter import update as _update
 from visslam.filter.charts.base import LandmarkChart
 from visslam.filter.initialize import triangulate_new
 
 
 class CartesianChart(LandmarkChart):
-    """``m = theta``: stereo triangulation, linearized (skewed and biased at low disparity)."""
+    """``m = theta``: stereo triangulation, linearized (skewed and biased at low disparity).
+
+    Parameters
+    ----------
+    jacobians : the stereo measurement function with its Jacobians,
+        ``(camera, world_T_imu, m_world) -> (z_hat, H_pose, H_m)`` (default
+        :func:`visslam.core.stereo.observation_jacobians`); another model is passed in here
+    """
 
     name = "cartesian"
+
+    def __init__(self, jacobians: ObservationJacobians | None = None) -> None:
+        self.jacobians = observation_jacobians if jacobians is None else jacobians
 
     def anchors_for(self, camera: StereoCamera, world_T_imu: NDArray, n: int) -> None:
         return None
@@ -24,8 +34,7 @@ class CartesianChart(LandmarkChart):
         return triangulate_new(camera, world_T_imu, z, min_disparity_px)
 
     def observation(self, camera, world_T_imu, theta, anchors=None):
-        # through the update module: the one place a test patches the Jacobians of every variant
-        return _update.observation_jacobians(camera, world_T_imu, theta)
+        return self.jacobians(camera, world_T_imu, theta)
 
     def in_front(self, camera, world_T_imu, theta, anchors, min_depth_m):
         return _update.in_front(camera, world_T_imu, theta, min_depth_m)

@@ -16,6 +16,7 @@ mapping modes are the same for every variant: they differ only in SLAM.
 
 from __future__ import annotations
 
+from visslam.core.stereo import ObservationJacobians
 from visslam.errors import ConfigError
 from visslam.filter.charts import DEFAULT_CHART
 from visslam.filter.variants.base import SlamVariant
@@ -28,16 +29,17 @@ VARIANTS: dict[str, type[SlamVariant]] = {"ekf": StandardEKF, "fej": FirstEstima
 DEFAULT_VARIANT = "iekf"
 
 
-def get_variant(name: str, chart: str = DEFAULT_CHART) -> SlamVariant:
+def get_variant(name: str, chart: str = DEFAULT_CHART, jacobians: ObservationJacobians | None = None) -> SlamVariant:
     """A new variant component by name ("ekf", "fej", "iekf") with a landmark chart by name
-    (see :mod:`visslam.filter.charts`; ``iekf`` takes the Cartesian chart only)."""
+    (see :mod:`visslam.filter.charts`) and, optionally, another stereo measurement function
+    (``jacobians``, see :class:`visslam.filter.charts.cartesian.CartesianChart`)."""
     try:
         cls = VARIANTS[name]
     except (KeyError, TypeError):
         raise ConfigError(f"filter must be one of {', '.join(VARIANTS)}, got {name!r}") from None
     if name == "iekf" and chart != "cartesian":
-        return InvariantPoseEKF(chart)
-    return cls(chart)
+        return InvariantPoseEKF(chart, jacobians)
+    return cls(chart, jacobians)
 
 
 __all__ = ["VARIANTS", "DEFAULT_VARIANT", "SlamVariant", "get_variant"]

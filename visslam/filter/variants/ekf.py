@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visslam.core import se3
-from visslam.core.stereo import StereoCamera
+from visslam.core.stereo import ObservationJacobians, StereoCamera
 from visslam.filter.charts import LandmarkChart, get_chart
 from visslam.filter.layout import POSE, POSE_DIM
 from visslam.filter.predict import predict_joint_covariance, predict_mean, propagate_twist_error
@@ -27,8 +27,8 @@ class StandardEKF(SlamVariant):
 
     name = "ekf"
 
-    def __init__(self, chart: LandmarkChart | str = "cartesian") -> None:
-        self.chart = get_chart(chart) if isinstance(chart, str) else chart
+    def __init__(self, chart: LandmarkChart | str = "cartesian", jacobians: ObservationJacobians | None = None) -> None:
+        self.chart = get_chart(chart, jacobians) if isinstance(chart, str) else chart
 
     def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray,
                 twist_jacobian: TwistJacobian | None = None) -> JointState:

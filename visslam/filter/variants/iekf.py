@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visslam.core import sek3, so3
-from visslam.core.stereo import StereoCamera
+from visslam.core.stereo import ObservationJacobians, StereoCamera, observation_jacobians
 from visslam.errors import ConfigError
 from visslam.filter import update as _update
 from visslam.filter.predict import predict_mean, propagate_twist_error
@@ -48,9 +48,10 @@ class RightInvariantEKF(SlamVariant):
 
     name = "iekf"
 
-    def __init__(self, chart: str = "cartesian") -> None:
+    def __init__(self, chart: str = "cartesian", jacobians: ObservationJacobians | None = None) -> None:
         if getattr(chart, "name", chart) != "cartesian":  # landmarks are elements of the group: world points
             raise ConfigError(f"filter iekf supports the cartesian landmark chart only, got {getattr(chart, 'name', chart)!r}")
+        self.jacobians = observation_jacobians if jacobians is None else jacobians
 
     def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray,
                 twist_jacobian: TwistJacobian | None = None) -> JointState:
@@ -68,7 +69,7 @@ class RightInvariantEKF(SlamVariant):
         return np.eye(6)
 
     def observation_model(self, camera: StereoCamera, state: JointState, slots: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-        z_hat, _, H_lm = _update.observation_jacobians(camera, state.world_T_imu, state.m_world[slots])
+        z_hat, _, H_lm = self.jacobians(camera, state.world_T_imu, state.m_world[slots])
         H_pose = np.zeros(H_lm.shape[:-1] + (6,))
         H_pose[..., :3] = -H_lm  # dz/drho = -H_m, dz/dphi = 0
         return z_hat, H_pose, H_lm

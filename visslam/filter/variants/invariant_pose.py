@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visslam.core import se3, so3
-from visslam.core.stereo import StereoCamera
+from visslam.core.stereo import ObservationJacobians, StereoCamera
 from visslam.filter.charts import LandmarkChart, get_chart
 from visslam.filter.layout import POSE, POSE_DIM
 from visslam.filter.predict import predict_mean, propagate_twist_error
@@ -45,8 +45,8 @@ class InvariantPoseEKF(SlamVariant):
 
     name = "iekf"
 
-    def __init__(self, chart: LandmarkChart | str) -> None:
-        self.chart = get_chart(chart) if isinstance(chart, str) else chart
+    def __init__(self, chart: LandmarkChart | str, jacobians: ObservationJacobians | None = None) -> None:
+        self.chart = get_chart(chart, jacobians) if isinstance(chart, str) else chart
 
     def noise_jacobian(self, world_T_imu: NDArray, state: JointState) -> NDArray:
         """(n, 6) how the body twist noise w moves every error coordinate."""

@@ -1,6 +1,7 @@
-"""A dense joint EKF over the pose and ALL landmarks (6 + 3M), never marginalizing.
+"""Test oracles of the filter: a dense joint EKF over the pose and ALL landmarks (6 + 3M),
+never marginalizing, and :func:`joint_update`, one update of the standard EKF's joint state.
 
-For tests only: it is the textbook filter the marginalizing one must reproduce (poses equal
+The dense EKF is the textbook filter the marginalizing one must reproduce (poses equal
 to round-off). Written plainly, with full matrices, so it shares no bookkeeping with
 :mod:`visslam.filter.slam`; it applies the same rules (same skip, gate, initialization and
 update order per frame). Cost grows with M^3 per frame: small datasets only.
@@ -12,9 +13,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visslam.core import se3
-from visslam.core.stereo import camera_points, observation_jacobians, observation_jacobians_homogeneous, triangulate_world
+from visslam.core.stereo import StereoCamera, camera_points, observation_jacobians, observation_jacobians_homogeneous, triangulate_world
 from visslam.filter.config import FilterConfig
+from visslam.filter.gate import ChiSquareGate
+from visslam.filter.layout import POSE, Layout
+from visslam.filter.measurement import StereoMeasurement
 from visslam.filter.threads import single_threaded_blas
+from visslam.filter.update import UpdateOutcome, gated_update
 from visslam.io.dataset import Dataset
 
 
@@ -222,3 +227,47 @@ def _run_invariant(dataset: Dataset, config: FilterConfig, world_T_imu0: NDArray
         poses[k], covs[k] = mu, Ai @ P[:6, :6] @ Ai.T
         theta_kept[last == k] = theta[last == k]
     return poses, covs, theta_kept
+
+
+def joint_update(
+    camera: StereoCamera,
+    mu: NDArray[np.float64],
+    m_world: NDArray[np.float64],
+    P: NDArray[np.float64],
+    slots: NDArray[np.int64],
+    z: NDArray[np.float64],
+    pixel_variance: NDArray[np.float64],
+    gate_threshold: float,
+    covariance_form: str = "symmetric",
+) -> tuple[NDArray, NDArray, NDArray, UpdateOutcome]:
+    """One batched update of the standard EKF's joint state ``[pose; landmarks]`` with L observations.
+
+    Jacobians at the current means, right-perturbation pose error; the vL and vR rows are
+    fused first (exact, see :func:`visslam.filter.measurement.fuse_rows`); see :func:`gated_update`.
+
+    Parameters
+    ----------
+    camera : StereoCamera
+    mu : (4, 4) pose mean
+    m_world : (A, 3) active landmark means
+    P : (n, n) joint covariance ``[pose; landmarks]``
+    slots : (L,) distinct indices into the active landmarks, one per observation
+    z : (L, 4) observations
+    pixel_variance : (4,) diagonal of V
+    gate_threshold : NIS bound of the per-landmark gate (a chi-square quantile)
+    covariance_form : "symmetric" (default) or "joseph"
+
+    Returns
+    -------
+    mu : (4, 4), m_world : (A, 3), P : (n, n) new arrays, and an UpdateOutcome
+    """
+    layout = Layout(m_world.shape[0])
+    model = StereoMeasurement(pixel_variance)
+    pred = model.prediction(*observation_jacobians(camera, mu, m_world[slots]), layout, slots)
+    r, nis_row = model.residual(z, pred)
+    dx, P_new, out = gated_update(P, pred, r, nis_row, ChiSquareGate(gate_threshold), covariance_form)
+    if dx is None:
+        return mu, m_world, P, out
+    mu_new = mu @ se3.exp(dx[POSE])  # mu = mu exp((K r)^)
+    m_new = m_world + dx[layout.landmarks.slice].reshape(-1, 3)  # landmarks are additive
+    return mu_new, m_new, P_new, out
