@@ -28,13 +28,13 @@ REAL_FRAMES = 60  # of 03.npz: enough frames for track ends, splits and the gate
 # (case name, mode, FilterConfig options); every case runs on the synthetic scenario, the
 # "real_" ones on the slice of 03.npz
 SLAM_CASES = [(f"slam_{v}_{c}", "slam", {"variant": v, "landmark_chart": c})
-              for v in ("ekf", "fej", "iekf") for c in ("cartesian", "inverse_depth")]
+              for v in ("ekf", "fej", "inekf") for c in ("cartesian", "inverse_depth")]
 CASES = SLAM_CASES + [
     ("predict", "predict", {}),
     ("mapping", "mapping", {}),
     ("slam_ekf_cartesian_joseph_keep", "slam", {"variant": "ekf", "landmark_chart": "cartesian",
                                                 "covariance_update": "joseph", "track_policy": "keep"}),
-    ("slam_iekf_inverse_depth_level", "slam", {"velocity_frame": "level"}),
+    ("slam_inekf_inverse_depth_level", "slam", {"velocity_frame": "level"}),
     ("slam_fej_cartesian_level", "slam", {"variant": "fej", "landmark_chart": "cartesian", "velocity_frame": "level"}),
 ]
 REAL_CASES = [("real_slam_default", "slam", {"fix_extrinsic": "auto"}),

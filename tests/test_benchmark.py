@@ -26,9 +26,9 @@ from visslam.io.results import load_result, save_tum
 from visslam.io.trajectory_files import PoseFile, read_pose_file
 
 ROOT = Path(__file__).resolve().parents[1]
-ROWS = ("predict", "iekf-inverse_depth", "ekf-cartesian")
+ROWS = ("predict", "inekf-inverse_depth", "ekf-cartesian")
 RUN_FLAGS = {"predict": ["--mode", "predict"],
-             "iekf-inverse_depth": ["--mode", "slam", "--filter", "iekf", "--landmark-chart", "inverse_depth"],
+             "inekf-inverse_depth": ["--mode", "slam", "--filter", "inekf", "--landmark-chart", "inverse_depth"],
              "ekf-cartesian": ["--mode", "slam", "--filter", "ekf", "--landmark-chart", "cartesian"]}
 
 
@@ -66,7 +66,7 @@ def test_the_table_has_the_rows_asked_for_in_order(bench):
     assert _table_rows(bench["stdout"]) == list(ROWS)
     md = (bench["out"] / "benchmark.md").read_text()
     assert _table_rows(md) == list(ROWS)
-    assert "visslam benchmark " in md and "--rows predict,iekf-inverse_depth,ekf-cartesian" in md  # the command line
+    assert "visslam benchmark " in md and "--rows predict,inekf-inverse_depth,ekf-cartesian" in md  # the command line
     assert re.search(r"2 cores|\d+ cores", md) and "load average" in md and "numpy" in md and "date: " in md
     assert sorted(p.name for p in (bench["out"] / "rows").iterdir()) == sorted(f"{r}.tum" for r in ROWS)
     assert (bench["out"] / "topview.png").stat().st_size > 10_000
@@ -121,9 +121,9 @@ def test_the_rows_differ_where_the_estimators_do(bench):
     """Not one number copied across rows: dead reckoning is worse than SLAM on this file, and the
     Cartesian EKF's pose NEES is higher than the default's (docs/consistency.md)."""
     t = bench["csv"]
-    assert float(t["predict"]["ate_origin_m"]) > float(t["iekf-inverse_depth"]["ate_origin_m"])
-    assert float(t["ekf-cartesian"]["nees"]) > float(t["iekf-inverse_depth"]["nees"])
-    assert t["ekf-cartesian"]["variant"] == "ekf" and t["iekf-inverse_depth"]["landmark_chart"] == "inverse_depth"
+    assert float(t["predict"]["ate_origin_m"]) > float(t["inekf-inverse_depth"]["ate_origin_m"])
+    assert float(t["ekf-cartesian"]["nees"]) > float(t["inekf-inverse_depth"]["nees"])
+    assert t["ekf-cartesian"]["variant"] == "ekf" and t["inekf-inverse_depth"]["landmark_chart"] == "inverse_depth"
 
 
 def _one_error_line(err: str) -> str:
@@ -200,7 +200,7 @@ def test_a_failure_leaves_no_partial_folder_and_an_old_set_untouched(loop, tmp_p
 
 def test_every_row_by_default_with_the_default_filter_first():
     names = [r.name for r in B.select_rows(None)]
-    assert names == ["predict", "iekf-inverse_depth", "iekf-cartesian", "fej-inverse_depth", "fej-cartesian",
+    assert names == ["predict", "inekf-inverse_depth", "inekf-cartesian", "fej-inverse_depth", "fej-cartesian",
                      "ekf-inverse_depth", "ekf-cartesian", "course-ekf", "batch"]
     assert [r.name for r in B.select_rows(None, batch=False)] == names[:-1]
     assert [r.name for r in B.select_rows("ekf-cartesian, predict,ekf-cartesian")] == ["ekf-cartesian", "predict"]
@@ -223,10 +223,10 @@ def test_rows_take_the_options_they_should(loop, tmp_path):
     toml.write_text('[filter]\nvariant = "fej"\nlandmark_chart = "cartesian"\ngate_probability = 0.99\n')
     user = {"config": toml, "sigma_v": [0.5], "gate_probability": 0.9, "fix_extrinsic": "flip"}
     by_name = {r.name: r for r in B.ROWS}
-    iekf = _config(loop, user, by_name["iekf-inverse_depth"])
-    assert (iekf.variant, iekf.landmark_chart, iekf.gate_probability, iekf.fix_extrinsic) == \
-        ("iekf", "inverse_depth", 0.9, "flip")
-    assert "sigma_v=0.5" in iekf.noise.describe()
+    inekf = _config(loop, user, by_name["inekf-inverse_depth"])
+    assert (inekf.variant, inekf.landmark_chart, inekf.gate_probability, inekf.fix_extrinsic) == \
+        ("inekf", "inverse_depth", 0.9, "flip")
+    assert "sigma_v=0.5" in inekf.noise.describe()
     batch = _config(loop, user, by_name["batch"])
     assert batch.gate_probability == 0.99 and batch.fix_extrinsic == "flip" and "sigma_v=0.5" in batch.noise.describe()
     course = _config(loop, user, by_name["course-ekf"])
@@ -292,14 +292,14 @@ def test_benchmark_on_0027_against_the_kitti_truth(real_data_dir, tmp_path, caps
         pytest.skip(f"0027.npz or its truth not in {real_data_dir}")
     out = tmp_path / "bench"
     assert main(["benchmark", str(data), "--truth", str(truth), "--truth-frame", "cam", "--rows",
-                 "predict,iekf-inverse_depth", "--no-batch", "-q", "--out", str(out)]) == 0
+                 "predict,inekf-inverse_depth", "--no-batch", "-q", "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert _table_rows(text) == ["predict", "iekf-inverse_depth"]
+    assert _table_rows(text) == ["predict", "inekf-inverse_depth"]
     assert "1101 pairs by time stamp" in text and "5 of 1106 run frames without truth left out" in text
     with open(out / "benchmark.csv", newline="") as fh:
         t = {r["name"]: r for r in csv.DictReader(fh)}
     # docs/real-data.md: dead reckoning 16.4 m (se3, camera), KITTI 8.2 %; SLAM well below
     assert 10.0 < float(t["predict"]["ate_m"]) < 25.0 and 1.0 < float(t["predict"]["kitti_percent"]) < 30.0
-    assert float(t["iekf-inverse_depth"]["ate_m"]) < float(t["predict"]["ate_m"])
-    assert int(t["predict"]["kitti_subsequences"]) > 100 and np.isfinite(float(t["iekf-inverse_depth"]["mean_nis"]))
-    assert t["iekf-inverse_depth"]["nees_verdict"] in ("consistent", "optimistic", "pessimistic")
+    assert float(t["inekf-inverse_depth"]["ate_m"]) < float(t["predict"]["ate_m"])
+    assert int(t["predict"]["kitti_subsequences"]) > 100 and np.isfinite(float(t["inekf-inverse_depth"]["mean_nis"]))
+    assert t["inekf-inverse_depth"]["nees_verdict"] in ("consistent", "optimistic", "pessimistic")

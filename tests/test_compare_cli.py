@@ -19,7 +19,7 @@ PREDICT = Path(__file__).resolve().parent / "data" / "mc_predict.toml"
 def studies(tmp_path_factory):
     d = tmp_path_factory.mktemp("mc")
     paths = []
-    for v in ("ekf", "iekf"):
+    for v in ("ekf", "inekf"):
         p = d / f"{v}.npz"
         assert main(["montecarlo", str(NEAR_FIELD), "--runs", "3", "--mode", "slam", "--filter", v, "--workers", "1",
                      "--no-progress", "--out", str(p)]) == 0
@@ -29,7 +29,7 @@ def studies(tmp_path_factory):
 
 def test_montecarlo_file_round_trip_keeps_the_filter(studies):
     mc = load_montecarlo(studies[1])
-    assert mc.n_runs == 3 and mc.mode == "slam" and mc.info["filter"] == "iekf"
+    assert mc.n_runs == 3 and mc.mode == "slam" and mc.info["filter"] == "inekf"
     assert mc.pose_nees.shape[:2] == (3, 3) and np.isfinite(mc.pose_nees).all()
 
 
@@ -37,7 +37,7 @@ def test_compare_prints_one_column_per_study_and_plots(studies, tmp_path, capsys
     png = tmp_path / "cmp.png"
     assert main(["compare", *map(str, studies), "--plot", str(png)]) == 0
     out = capsys.readouterr().out
-    assert "ekf+idp (3 runs)" in out and "iekf+idp (3 runs)" in out
+    assert "ekf+idp (3 runs)" in out and "inekf+idp (3 runs)" in out
     rows = {line.split()[0]: line for line in out.splitlines()[2:] if line.strip()}
     assert {"pose", "position", "rotation", "landmark", "nis"} <= set(rows)
     assert len(rows["pose"].split()) >= 2 + 2 * 2  # quantity, dof, then ANEES + verdict per study

@@ -94,7 +94,7 @@ def test_invariant_ekf_slam_is_consistent_on_the_same_near_field_run():
     Landmarks are not asserted: consistent at 20 runs (3.105 in [2.865, 3.139]), optimistic at
     40 (3.311 against 3.098).
     """
-    v = verdicts(study(NEAR_FIELD_SLAM, "slam", SLAM_RUNS, FilterConfig(variant="iekf")))
+    v = verdicts(study(NEAR_FIELD_SLAM, "slam", SLAM_RUNS, FilterConfig(variant="inekf")))
     assert (v["pose"], v["position"], v["rotation"]) == ("consistent",) * 3
 
 
@@ -158,7 +158,7 @@ def test_sign_error_in_the_landmark_jacobian_is_caught_in_mapping():
 
 def test_sign_error_in_the_invariant_filter_jacobian_is_caught(monkeypatch):
     """The invariant filter's own pose Jacobian (``H_pose = [-H_m, 0]``, Cartesian chart) with the wrong sign."""
-    from visslam.filter.variants.iekf import RightInvariantEKF
+    from visslam.filter.variants.inekf import RightInvariantEKF
 
     original = RightInvariantEKF.observation_model
 
@@ -167,7 +167,7 @@ def test_sign_error_in_the_invariant_filter_jacobian_is_caught(monkeypatch):
         return z_hat, -H_pose, H_lm
 
     monkeypatch.setattr(RightInvariantEKF, "observation_model", broken)
-    v = verdicts(study(NEAR_FIELD, "slam", BROKEN_JACOBIAN_RUNS, FilterConfig(variant="iekf", landmark_chart="cartesian")))
+    v = verdicts(study(NEAR_FIELD, "slam", BROKEN_JACOBIAN_RUNS, FilterConfig(variant="inekf", landmark_chart="cartesian")))
     assert v["pose"] == "optimistic" and v["nis"] == "optimistic"
 
 

@@ -35,7 +35,7 @@ def test_invariant_ekf_is_consistent_where_the_standard_ekf_is_optimistic():
     Worst-checkpoint pose ANEES, 99 % Bonferroni interval (10 checkpoints):
 
     ======  ==========================  ==============================  ==============================
-    runs    quantity                    ekf                             iekf
+    runs    quantity                    ekf                             inekf
     ======  ==========================  ==============================  ==============================
     60      pose (6)  [4.637, 7.582]    8.485 optimistic                5.373 consistent
     60      position  [2.067, 4.151]    4.865 optimistic                2.713 consistent
@@ -48,11 +48,11 @@ def test_invariant_ekf_is_consistent_where_the_standard_ekf_is_optimistic():
     The EKF's pose and position are asserted (margins 31 % and 34 % of the interval width at
     60 runs); its rotation, 2 % over the bound at 60 runs, is not. The invariant filter's
     margins are 25-31 % of the width at 60 runs and 21-23 % at 120. Not asserted: landmarks
-    (iekf 2.949 in [2.889, 3.113] at 60 runs but 2.895, just pessimistic, at 120; pooled
+    (inekf 2.949 in [2.889, 3.113] at 60 runs but 2.895, just pessimistic, at 120; pooled
     landmark samples of a run share its pose error, so the pooled interval is too narrow)
     and NIS (4.012 against the upper bound 4.015 at 60 runs).
     """
-    ekf, iekf = checks("ekf"), checks("iekf")
+    ekf, inekf = checks("ekf"), checks("inekf")
     assert ekf["pose"].verdict == "optimistic" and ekf["position"].verdict == "optimistic"
     for q in ("pose", "position", "rotation"):
-        assert iekf[q].verdict == "consistent", (q, iekf[q].anees)
+        assert inekf[q].verdict == "consistent", (q, inekf[q].anees)

@@ -151,7 +151,7 @@ def test_default_filter_equals_its_dense_reference(small):
     from tests.dense_reference import run_dense_invariant_reference
 
     cfg = FilterConfig(noise=from_dataset(small), track_policy="keep")
-    assert (cfg.variant, cfg.landmark_chart) == ("iekf", "inverse_depth")
+    assert (cfg.variant, cfg.landmark_chart) == ("inekf", "inverse_depth")
     r = run_filter(small, "slam", cfg)
     T, C, theta = run_dense_invariant_reference(small, cfg, initial_pose(small))
     assert r.n_rejected.sum() > 0

@@ -75,6 +75,6 @@ def test_companion_comparison_catches_a_last_bit_change(stored):
 
 def test_golden_cases_exercise_the_gate_and_the_track_policy(stored):
     """The scenario is not trivial: the gate rejects, tracks split and end, NIS is recorded."""
-    for name in ("slam_ekf_cartesian", "slam_iekf_inverse_depth"):
+    for name in ("slam_ekf_cartesian", "slam_inekf_inverse_depth"):
         assert stored[f"{name}/n_rejected"].sum() > 0 and stored[f"{name}/n_split"].sum() > 0
         assert stored[f"{name}/nis"].size > 1000

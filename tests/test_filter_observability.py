@@ -94,12 +94,12 @@ def analytic_nullspace(name: str, s0: JointState, var) -> np.ndarray:
     """(n, 6) global translation and rotation at frame 0 in the variant's error coordinates."""
     A = s0.n_active
     N = np.zeros((6 + 3 * A, 6))
-    if name == "iekf:cartesian":  # right-invariant error: (t, 0, t) and (0, phi, 0), at any estimate
+    if name == "inekf:cartesian":  # right-invariant error: (t, 0, t) and (0, phi, 0), at any estimate
         N[:3, :3] = np.eye(3)
         N[3:6, 3:] = np.eye(3)
         N[6:, :3] = np.tile(np.eye(3), (A, 1))
         return N
-    if name == "iekf:inverse_depth":  # landmark errors carried by the pose error: [I; 0]
+    if name == "inekf:inverse_depth":  # landmark errors carried by the pose error: [I; 0]
         N[:6] = np.eye(6)
         return N
     T_lin = s0.pose_data.get("world_T_imu_lin", s0.world_T_imu)  # fej's linearization points
@@ -113,7 +113,7 @@ windows = st.tuples(st.integers(0, 2**31 - 1), st.integers(4, 9), st.integers(3,
                     st.floats(0.3, 2.0), st.floats(0.05, 0.5))
 
 
-@pytest.mark.parametrize("name", ["iekf:cartesian", "fej:cartesian", "iekf:inverse_depth", "fej:inverse_depth"])
+@pytest.mark.parametrize("name", ["inekf:cartesian", "fej:cartesian", "inekf:inverse_depth", "fej:inverse_depth"])
 @settings(max_examples=25)
 @given(windows)
 def test_consistent_variants_keep_exactly_the_six_unobservable_directions(name, w):
@@ -137,14 +137,14 @@ def test_standard_ekf_gains_spurious_information(name, w):
 def test_noiseless_window_leaves_every_variant_six_directions():
     """Without noise the estimates never move off the truth, so even the EKF keeps 6: the
     loss above comes from linearizing at moving estimates, not from the test's construction."""
-    for name in ("ekf:cartesian", "fej:cartesian", "iekf:cartesian", "ekf:inverse_depth", "iekf:inverse_depth"):
+    for name in ("ekf:cartesian", "fej:cartesian", "inekf:cartesian", "ekf:inverse_depth", "inekf:inverse_depth"):
         O, _, _ = linearized_system(name, 5, 6, 5, 1e-9, 1e-9)
         assert nullspace_dimension(O) == 6, name
 
 
 def test_ekf_nullspace_dimensions_measured():
     """The figures quoted in docs/consistency.md: nullspace dimension per variant on one window."""
-    names = [f"{v}:{c}" for c in ("cartesian", "inverse_depth") for v in ("ekf", "fej", "iekf")]
+    names = [f"{v}:{c}" for c in ("cartesian", "inverse_depth") for v in ("ekf", "fej", "inekf")]
     dims = {name: nullspace_dimension(linearized_system(name, 11, 8, 6, 1.0, 0.2)[0]) for name in names}
     assert all(dims[n] == 6 for n in names if not n.startswith("ekf")), dims
     assert dims["ekf:cartesian"] == dims["ekf:inverse_depth"] == 0, dims  # all six gain spurious information

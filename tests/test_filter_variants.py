@@ -1,4 +1,4 @@
-"""Filter variants (ekf, fej, iekf) behind one interface: covariance conversion to the
+"""Filter variants (ekf, fej, inekf) behind one interface: covariance conversion to the
 harness's convention, prediction, noiseless recovery, and the options that choose them."""
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from visslam.filter.slam import SlamFilter
 from visslam.filter.variants import VARIANTS, get_variant
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "loop_small.toml"
-NAMES = tuple(VARIANTS) + ("ekf:inverse_depth", "fej:inverse_depth", "iekf:inverse_depth")  # filter[:chart]
+NAMES = tuple(VARIANTS) + ("ekf:inverse_depth", "fej:inverse_depth", "inekf:inverse_depth")  # filter[:chart]
 
 
 def config(dataset, name: str, **kw) -> FilterConfig:
@@ -101,7 +101,7 @@ def test_chart_covariance_reproduces_sampled_chart_errors(noisy, name):
 
 def test_companion_conversion_check_catches_an_unconverted_invariant_covariance(noisy):
     """Reporting the invariant filter's raw pose block (no adjoint) fails the same check."""
-    flt = filter_after(noisy, "iekf", 40)
+    flt = filter_after(noisy, "inekf", 40)
     var, s = flt.variant, flt.state
     rng = np.random.default_rng(0)
     L = np.linalg.cholesky(s.P + 1e-18 * np.eye(s.P.shape[0]))
@@ -124,11 +124,11 @@ def test_prediction_applies_the_transition_it_reports(noisy, name):
     assert np.allclose(P0, Phi @ s.P @ Phi.T, rtol=1e-12, atol=1e-15)
     W = np.diag([1e-2, 2e-2, 3e-2, 1e-4, 2e-4, 3e-4])
     after = var.predict(s, u, tau, W)
-    if name == "iekf":
+    if name == "inekf":
         from visslam.core import sek3
 
         G = sek3.adjoint_pose_columns(after.world_T_imu, after.m_world)
-    elif name.startswith("iekf:"):  # the pose columns of Ad, and each landmark moved against them
+    elif name.startswith("inekf:"):  # the pose columns of Ad, and each landmark moved against them
         G = np.zeros((n, 6))
         G[:6] = se3.adjoint(after.world_T_imu)
         G[6:] = -(var.chart.motion_jacobian(s.m_world, s.anchors) @ G[:6]).reshape(-1, 6)
@@ -183,13 +183,13 @@ def test_variants_differ_on_noisy_data(noisy):
 
 def test_variant_from_config_file_and_bad_names(tmp_path):
     p = tmp_path / "f.toml"
-    p.write_text('[filter]\nvariant = "iekf"\ncovariance_update = "joseph"\n')
+    p.write_text('[filter]\nvariant = "inekf"\ncovariance_update = "joseph"\n')
     cfg = load_config(p, FilterConfig())
-    assert cfg.variant == "iekf" and cfg.covariance_update == "joseph"
+    assert cfg.variant == "inekf" and cfg.covariance_update == "joseph"
     p.write_text('[filter]\nvariant = "ukf"\n')
     with pytest.raises(ConfigError, match=r"f\.toml.*variant.*ukf"):
         load_config(p, FilterConfig())
     with pytest.raises(ConfigError, match="covariance_update"):
         FilterConfig(covariance_update="short")
-    with pytest.raises(ConfigError, match="filter must be one of"):
+    with pytest.raises(ConfigError, match="filter variant must be one of"):
         get_variant("ukf")

@@ -278,7 +278,7 @@ def test_spellings_are_one_convention_with_aliases(valid, tmp_path, capsys):
     assert e.value.code == 0 and "simgen" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("name", ["ekf:cartesian", "iekf:inverse_depth"])
+@pytest.mark.parametrize("name", ["ekf:cartesian", "inekf:inverse_depth"])
 def test_a_near_zero_disparity_never_makes_the_covariance_indefinite(valid, name):
     """With --min-disparity 0 an observation at disparity 1e-6 px is used: every pose covariance
     stays positive definite (an indefinite update is refused), whatever the filter."""

@@ -19,7 +19,7 @@ from visslam.io.npz import load_dataset, save_dataset
 from visslam.io.results import save_tum
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
-ROWS = "predict,iekf-inverse_depth,course-ekf"
+ROWS = "predict,inekf-inverse_depth,course-ekf"
 
 
 @pytest.fixture(scope="module")

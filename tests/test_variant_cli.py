@@ -23,7 +23,7 @@ def gen(tmp_path_factory):
     return save_dataset(generate(override(load_scenario(SCENARIO), trajectory__n_frames=60), seed=4), d / "gen.npz")
 
 
-@pytest.mark.parametrize("name", ["ekf", "fej", "iekf"])
+@pytest.mark.parametrize("name", ["ekf", "fej", "inekf"])
 def test_run_and_eval_name_the_filter(gen, tmp_path, capsys, name):
     out = tmp_path / name
     assert main(["run", str(gen), "--filter", name, "--out", str(out), "--fix-extrinsic", "none", "--quiet"]) == 0
@@ -40,7 +40,7 @@ def test_run_and_eval_name_the_filter(gen, tmp_path, capsys, name):
 
 def test_default_filter_is_the_invariant_ekf(gen, tmp_path, capsys):
     assert main(["run", str(gen), "--out", str(tmp_path / "d"), "--fix-extrinsic", "none", "--quiet"]) == 0
-    assert load_result(tmp_path / "d" / "results.npz").info["filter"] == "iekf"
+    assert load_result(tmp_path / "d" / "results.npz").info["filter"] == "inekf"
 
 
 def test_config_file_chooses_the_filter_and_the_flag_wins(gen, tmp_path, capsys):
@@ -59,6 +59,47 @@ def test_bad_variant_in_config_is_one_line(gen, tmp_path, capsys):
     assert main(["run", str(gen), "--config", str(cfg), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "c.toml" in err and "ukf" in err
+
+
+@pytest.mark.parametrize("command", ["run", "bench"])
+def test_the_old_name_iekf_is_refused_with_a_one_line_hint(gen, tmp_path, capsys, command):
+    with pytest.raises(SystemExit) as exc:
+        main([command, str(gen), "--filter", "iekf"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "iekf was renamed inekf (the invariant EKF" in err
+    cfg = tmp_path / "old.toml"
+    cfg.write_text('[filter]\nvariant = "iekf"\n')
+    assert main(["run", str(gen), "--config", str(cfg), "--quiet", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "old.toml" in err and "renamed inekf" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_results_file_written_with_the_old_name_reads_as_inekf(gen, tmp_path, capsys):
+    from dataclasses import replace
+
+    from visslam.io.results import save_result
+
+    assert main(["run", str(gen), "--out", str(tmp_path / "d"), "--fix-extrinsic", "none", "--quiet"]) == 0
+    r = load_result(tmp_path / "d" / "results.npz")
+    old = save_result(replace(r, info={**r.info, "filter": "iekf"}), tmp_path / "old.npz")  # as main wrote it
+    info = load_result(old).info
+    assert info["filter"] == "inekf" and info["filter_as_written"] == "iekf"
+    assert "filter_as_written" not in r.info  # the companion: a current file is read as written
+
+
+def test_every_variant_declares_its_charts_and_refuses_others():
+    from visslam.errors import ConfigError
+    from visslam.filter.charts import CHARTS
+    from visslam.filter.variants import VARIANTS, get_variant
+
+    for name, cls in VARIANTS.items():
+        assert cls.charts and set(cls.charts) <= set(CHARTS)
+        for chart in cls.charts:
+            assert isinstance(get_variant(name, chart), cls)  # one class per registry name
+    with pytest.raises(ConfigError, match="supports the landmark charts"):
+        get_variant("ekf", "polar")
 
 
 def test_bench_and_non_slam_note(gen, capsys):

@@ -31,7 +31,7 @@ from visslam.io.npz import load_dataset, save_dataset
 DATA = Path(__file__).resolve().parent / "data"
 HILLS = DATA / "hills_level.toml"  # a car on 2 m hills, level-frame velocities, 120 s
 MC_HILLS = DATA / "mc_hills_level.toml"  # near-field loop on hills, level-frame velocities, 24 s
-NAMES = ("ekf", "fej", "iekf", "ekf:inverse_depth", "fej:inverse_depth", "iekf:inverse_depth")
+NAMES = ("ekf", "fej", "inekf", "ekf:inverse_depth", "fej:inverse_depth", "inekf:inverse_depth")
 
 angles = st.floats(-np.pi, np.pi, allow_nan=False)
 tilts = st.floats(-1.4, 1.4, allow_nan=False)  # pitch within 80 deg: the heading is defined
@@ -185,19 +185,19 @@ def test_level_prediction_covariance_reproduces_sampled_errors(hills, name):
         assert covariance_mismatch(e[:, j], P_lm[j]) < 0.15, j
 
 
-@pytest.mark.parametrize("name", ["ekf", "iekf:inverse_depth"])
+@pytest.mark.parametrize("name", ["ekf", "inekf:inverse_depth"])
 def test_companion_prediction_without_the_tilt_jacobian_fails_the_check(hills, name):
     """The same check with U left out (the body-frame covariance beside a level mean): caught."""
     flt = SlamFilter(hills, config(hills, name, velocity_frame="level"), initial_pose(hills))
     for k in range(40):
         flt.step(k)
     xi, _, P_pose, _ = sampled_prediction_errors(flt, hills, 39, 20, jacobian=False, scale=1e-3, n=1000)
-    assert covariance_mismatch(xi, P_pose) > 0.3  # twice the bound the model passes (1.0 ekf, 0.4 iekf)
+    assert covariance_mismatch(xi, P_pose) > 0.3  # twice the bound the model passes (1.0 ekf, 0.4 inekf)
 
 
 def test_slam_level_on_noiseless_level_data_stays_on_the_truth(hills_noiseless):
     gt = hills_noiseless.ground_truth
-    for name in ("ekf", "iekf:inverse_depth"):
+    for name in ("ekf", "inekf:inverse_depth"):
         r = run_filter(hills_noiseless, "slam", config(hills_noiseless, name, velocity_frame="level"))
         assert ate(r.world_T_imu, gt.world_T_imu).position_rmse_m < 1e-3, name
         assert r.info["velocity_frame"] == "level" and r.info["velocity_frame_used"] == "level"
@@ -205,7 +205,7 @@ def test_slam_level_on_noiseless_level_data_stays_on_the_truth(hills_noiseless):
 
 def test_mapping_and_predict_use_the_velocity_frame(hills_noiseless):
     gt = hills_noiseless.ground_truth
-    cfg = config(hills_noiseless, "iekf", velocity_frame="level")
+    cfg = config(hills_noiseless, "inekf", velocity_frame="level")
     pred = run_filter(hills_noiseless, "predict", cfg)
     assert np.abs(pred.world_T_imu[:, :3, 3] - gt.world_T_imu[:, :3, 3]).max() < 1e-9
     assert np.all(np.isfinite(pred.pose_covariance))

@@ -21,15 +21,15 @@ def study(path: str, mode: str, runs: int, poses: str, w_scale: float, v_scale: 
     from visslam.filter.config import FilterConfig
 
     models = {"landmark": T.SignError(landmark=True), **{b: T.SignError(s) for b, s in T.POSE_BLOCKS.items()}}
-    from visslam.filter.variants.iekf import RightInvariantEKF
+    from visslam.filter.variants.inekf import RightInvariantEKF
 
-    def iekf_sign(self, camera, state, slots, _original=RightInvariantEKF.observation_model):
+    def inekf_sign(self, camera, state, slots, _original=RightInvariantEKF.observation_model):
         z_hat, H_pose, H_lm = _original(self, camera, state, slots)
         return z_hat, -H_pose, H_lm
 
-    patch_iekf = mock.patch.object(RightInvariantEKF, "observation_model", iekf_sign) if bug == "iekf_pose" \
+    patch_inekf = mock.patch.object(RightInvariantEKF, "observation_model", inekf_sign) if bug == "inekf_pose" \
         else mock.patch.object(RightInvariantEKF, "observation_model", RightInvariantEKF.observation_model)
-    with patch_iekf:
+    with patch_inekf:
         v, _, chart = variant.partition(":")
         mc = run_montecarlo(path, runs, mode, FilterConfig(poses=poses, variant=v, landmark_chart=chart or "cartesian",
                                                            velocity_frame=velocity_frame,
@@ -63,9 +63,9 @@ def cases() -> list[Case]:
     out += [mc_case("test_standard_ekf_slam_is_optimistic_on_a_near_field_run", T.NEAR_FIELD_SLAM, "slam",
                     T.SLAM_RUNS, q, "optimistic") for q in ("pose", "position", "rotation")]
     out += [mc_case("test_invariant_ekf_slam_is_consistent_on_the_same_near_field_run", T.NEAR_FIELD_SLAM, "slam",
-                    T.SLAM_RUNS, q, "consistent", variant="iekf") for q in ("pose", "position", "rotation")]
+                    T.SLAM_RUNS, q, "consistent", variant="inekf") for q in ("pose", "position", "rotation")]
     out += [mc_case("test_default_filter_slam_is_consistent_on_the_same_near_field_run", T.NEAR_FIELD_SLAM, "slam",
-                    T.SLAM_RUNS, q, "consistent", variant="iekf:inverse_depth") for q in ("pose", "position", "rotation")]
+                    T.SLAM_RUNS, q, "consistent", variant="inekf:inverse_depth") for q in ("pose", "position", "rotation")]
     out += [mc_case("test_companion_the_same_slam_with_all_noise_x0_01_is_consistent",
                     T.NEAR_FIELD_SLAM_LOW_NOISE, "slam", T.SLAM_RUNS, q, "consistent")
             for q in ("pose", "position", "rotation")]
@@ -75,13 +75,13 @@ def cases() -> list[Case]:
     out.append(mc_case("test_sign_error_in_the_landmark_jacobian_is_caught_in_mapping", T.NEAR_FIELD, "mapping",
                        T.BROKEN_JACOBIAN_RUNS, "landmark", "optimistic", poses="truth", bug="landmark"))
     out += [mc_case("test_sign_error_in_the_invariant_filter_jacobian_is_caught", T.NEAR_FIELD, "slam",
-                    T.BROKEN_JACOBIAN_RUNS, q, "optimistic", bug="iekf_pose", variant="iekf") for q in ("pose", "nis")]
+                    T.BROKEN_JACOBIAN_RUNS, q, "optimistic", bug="inekf_pose", variant="inekf") for q in ("pose", "nis")]
     from tests import test_consistency_variants as TV
 
     out += [mc_case(f"test_invariant_ekf_is_consistent_where_the_standard_ekf_is_optimistic[{v}]", TV.NEAR_FIELD,
                     "slam", TV.RUNS, q, expected, variant=v)
             for v, qs, expected in (("ekf", ("pose", "position"), "optimistic"),
-                                    ("iekf", ("pose", "position", "rotation"), "consistent")) for q in qs]
+                                    ("inekf", ("pose", "position", "rotation"), "consistent")) for q in qs]
     return out
 
 
@@ -100,12 +100,12 @@ def velocity_frame_cases() -> list[Case]:
 
     path, runs = T.MC_HILLS, T.RUNS
     out = [mc_case("test_level_model_slam_is_consistent_on_hilly_level_data", path, "slam", runs, q, "consistent",
-                   variant="iekf:inverse_depth", velocity_frame="level") for q in ("pose", "position", "rotation")]
+                   variant="inekf:inverse_depth", velocity_frame="level") for q in ("pose", "position", "rotation")]
     out += [mc_case("test_companion_the_body_model_on_the_same_data_is_caught", path, "slam", runs, q, "optimistic",
-                    variant="iekf:inverse_depth", velocity_frame="body") for q in ("pose", "position")]
+                    variant="inekf:inverse_depth", velocity_frame="body") for q in ("pose", "position")]
 
     def ate_ratio(k: int) -> Measure:
-        body, lvl = (study(str(path), "slam", k * runs, "deadreckoning", 1.0, 1.0, None, "iekf:inverse_depth", f)["_ate"]
+        body, lvl = (study(str(path), "slam", k * runs, "deadreckoning", 1.0, 1.0, None, "inekf:inverse_depth", f)["_ate"]
                      for f in ("body", "level"))
         return threshold(k * runs, body / lvl, lo=T.ATE_RATIO)
 

@@ -1,4 +1,4 @@
-"""``python -m tests.studies.seeds SCENARIO.toml --seeds 1-10 --filters ekf:cartesian,iekf:inverse_depth``
+"""``python -m tests.studies.seeds SCENARIO.toml --seeds 1-10 --filters ekf:cartesian,inekf:inverse_depth``
 
 Accuracy over seeds (docs/consistency.md, "Low-parallax accuracy"): per seed and filter+chart,
 ATE (align none and se3), final height error, map median and mean pose NEES, against dead
@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tests.studies.seeds", description=__doc__.splitlines()[2])
     p.add_argument("scenario")
     p.add_argument("--seeds", type=seed_range, default=seed_range("1-10"), help="e.g. 1-10")
-    p.add_argument("--filters", default="ekf:cartesian,iekf:inverse_depth", help="comma-separated filter:chart")
+    p.add_argument("--filters", default="ekf:cartesian,inekf:inverse_depth", help="comma-separated filter:chart")
     args = p.parse_args(argv)
     warnings.simplefilter("ignore", RuntimeWarning)
     for seed in args.seeds:

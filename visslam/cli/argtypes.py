@@ -161,3 +161,31 @@ def frame_range(text: str) -> tuple[int, int | None]:
     if start < 0 or (stop is not None and stop <= start):
         raise argparse.ArgumentTypeError(f"expected A:B with 0 <= A < B, got {text!r}")
     return start, stop
+
+
+class Renamed(tuple):
+    """The choices of an option, which also admits (but never lists) the old names of renamed
+    choices, so that :class:`RefuseRenamed` can refuse them with a hint instead of argparse's
+    "invalid choice" and its usage text."""
+
+    def __new__(cls, names, renamed):
+        out = super().__new__(cls, names)
+        out.renamed = dict(renamed)
+        return out
+
+    def __contains__(self, value: object) -> bool:
+        return super().__contains__(value) or value in self.renamed
+
+
+class RefuseRenamed(argparse.Action):
+    """Store a choice; an old name (``Renamed``) exits with status 2 and one line,
+    ``hint(old name)``."""
+
+    def __init__(self, option_strings, dest, hint=None, **kwargs):
+        super().__init__(option_strings, dest, **kwargs)
+        self.hint = hint
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if values in getattr(self.choices, "renamed", {}):
+            parser.exit(2, f"{parser.prog}: error: argument {option_string}: {self.hint(values)}\n")
+        setattr(namespace, self.dest, values)

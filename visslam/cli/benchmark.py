@@ -45,7 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="write benchmark.md, benchmark.csv, rows/NAME.tum and topview.png here")
     p.add_argument("--rows", default=None, metavar="NAME,NAME,...",
                    help="rows to run, in this order (default all: predict, FILTER-CHART for every --filter and "
-                        "--landmark-chart of visslam run, e.g. iekf-inverse_depth (the default) or ekf-cartesian, "
+                        "--landmark-chart of visslam run, e.g. inekf-inverse_depth (the default) or ekf-cartesian, "
                         "course-ekf, batch)")
     p.add_argument("--no-batch", action="store_true", help="leave out the batch row (visslam smooth, minutes)")
     p.add_argument("-q", "--quiet", action="store_true", help="no line per row on stderr")

@@ -92,16 +92,20 @@ def add_track_policy_options(p: argparse.ArgumentParser) -> None:
 def add_variant_options(p: argparse.ArgumentParser, *, choose_variant: bool = True) -> None:
     """``--filter``, ``--covariance-update`` and ``--landmark-chart``: shared by run, bench and
     montecarlo (``--covariance-update`` only when ``choose_variant`` is False)."""
-    from visslam.filter.variants import DEFAULT_VARIANT, VARIANTS
+    from visslam.filter.charts import CHARTS
+    from visslam.filter.names import RENAMED_VARIANTS, renamed_variant_hint
+    from visslam.filter.update import COVARIANCE_FORMS
+    from visslam.filter.variants import DEFAULT_VARIANT, VariantName
 
     if choose_variant:
-        p.add_argument("--filter", dest="variant", choices=tuple(VARIANTS), default=None,
-                       help=f"SLAM filter variant: ekf (standard), fej (first-estimate Jacobians), iekf "
-                            f"(right-invariant EKF); default {DEFAULT_VARIANT} or the config file's [filter] variant")
-    p.add_argument("--covariance-update", choices=("symmetric", "joseph"), default=None,
+        p.add_argument("--filter", dest="variant", choices=argtypes.Renamed([v.value for v in VariantName], RENAMED_VARIANTS),
+                       action=argtypes.RefuseRenamed, hint=renamed_variant_hint, default=None,
+                       help=f"SLAM filter variant: ekf (standard), fej (first-estimate Jacobians), inekf "
+                            f"(invariant EKF); default {DEFAULT_VARIANT} or the config file's [filter] variant")
+    p.add_argument("--covariance-update", choices=COVARIANCE_FORMS, default=None,
                    help="covariance form of the SLAM update (default symmetric; joseph is the reference form)")
     if choose_variant:
-        p.add_argument("--landmark-chart", choices=("cartesian", "inverse_depth"), default=None,
+        p.add_argument("--landmark-chart", choices=tuple(CHARTS), default=None,
                        help="SLAM landmark coordinates: anchored inverse depth (default) or world points "
                             "(cartesian); or the config file's [filter] landmark_chart")
 

@@ -31,6 +31,7 @@ from visslam.eval import metrics
 from visslam.eval.executors import map_dask, map_local
 from visslam.eval.run_eval import POSE_DOF, clean_landmark_nees, landmark_chart_nees, pose_nees_blocks
 from visslam.filter.config import FilterConfig
+from visslam.filter.names import current_variant_info
 from visslam.filter.noise import NoiseConfig, from_dataset
 from visslam.filter.result import MODES
 from visslam.io.atomic import atomic_write
@@ -484,7 +485,8 @@ def load_montecarlo(path: str | os.PathLike[str]) -> MonteCarloResult:
     if data["pose_nees"].ndim != 3 or data["pose_nees"].shape[:2] != (R, 3):
         raise ConfigError(f"{p}: key 'pose_nees' must have shape (runs, 3, frames), got {data['pose_nees'].shape}")
     map_seed, gate = int(data["map_seed"]), float(data["gate_probability"])
-    info = dict(zip(data.get("info_keys", np.zeros(0, str)).tolist(), data.get("info_values", np.zeros(0, str)).tolist()))
+    info = current_variant_info(dict(zip(data.get("info_keys", np.zeros(0, str)).tolist(),
+                                         data.get("info_values", np.zeros(0, str)).tolist())))  # "iekf" read as "inekf"
     return MonteCarloResult(
         scenario=str(data["scenario"]), mode=str(data["mode"]), scenario_seed=int(data["scenario_seed"]),
         map_seed=None if map_seed < 0 else map_seed, wall_time_s=float(data["wall_time_s"]),

@@ -40,7 +40,7 @@ class FilterConfig:
     initial_pose_sigma : std of the initial pose error (m and rad) in predict and SLAM; the
         first pose defines the world frame, so the default is a tiny value that only keeps
         the covariance positive definite
-    variant : SLAM filter variant, "ekf", "fej" or "iekf" (:mod:`visslam.filter.variants`);
+    variant : SLAM filter variant, "ekf", "fej" or "inekf" (:mod:`visslam.filter.variants`);
         predict and mapping are the same for every variant
     landmark_chart : SLAM landmark coordinates, "inverse_depth" (anchored; the default) or
         "cartesian" (:mod:`visslam.filter.charts`); every variant takes either
@@ -68,7 +68,7 @@ class FilterConfig:
     fix_extrinsic: ExtrinsicFix = "none"
     poses: PoseSource = "deadreckoning"
     initial_pose_sigma: float = 1e-6
-    variant: str = "iekf"
+    variant: str = "inekf"
     covariance_update: str = "symmetric"
     landmark_chart: str = "inverse_depth"
     track_policy: str = DEFAULT_TRACK_POLICY
@@ -94,16 +94,18 @@ class FilterConfig:
             raise ConfigError(f"fix_extrinsic must be one of {', '.join(EXTRINSIC_FIXES)}, got {self.fix_extrinsic!r}")
         if self.poses not in ("deadreckoning", "truth"):
             raise ConfigError(f"poses must be deadreckoning or truth, got {self.poses!r}")
-        from visslam.filter.variants import VARIANTS
+        from visslam.filter.variants import check_name
 
-        if not isinstance(self.variant, str) or self.variant not in VARIANTS:
-            raise ConfigError(f"filter variant must be one of {', '.join(VARIANTS)}, got {self.variant!r}")
+        check_name(self.variant)
         from visslam.filter.charts import CHARTS
 
         if not isinstance(self.landmark_chart, str) or self.landmark_chart not in CHARTS:
             raise ConfigError(f"landmark_chart must be one of {', '.join(CHARTS)}, got {self.landmark_chart!r}")
-        if not isinstance(self.covariance_update, str) or self.covariance_update not in ("symmetric", "joseph"):
-            raise ConfigError(f"covariance_update must be symmetric or joseph, got {self.covariance_update!r}")
+        from visslam.filter.update import COVARIANCE_FORMS
+
+        if not isinstance(self.covariance_update, str) or self.covariance_update not in COVARIANCE_FORMS:
+            raise ConfigError(f"covariance_update must be one of {', '.join(COVARIANCE_FORMS)}, "
+                              f"got {self.covariance_update!r}")
         track_policy.check(self.track_policy, self.split_after)
         from visslam.filter.velocity_frame import CHOICES
 
@@ -154,7 +156,7 @@ def load_config(path: str | Path, base: FilterConfig) -> FilterConfig:
         [filter]
         gate_probability = 0.999
         min_disparity_px = 1.0
-        variant = "iekf"                   # ekf, fej or iekf
+        variant = "inekf"                  # ekf, fej or inekf
         velocity_frame = "auto"            # body, level or auto
     """
     doc = read_toml(path)

@@ -19,6 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from visslam.core import se3
 from visslam.errors import DatasetError
+from visslam.filter.names import current_variant_info
 from visslam.filter.result import RESULT_MODES, FilterResult
 from visslam.io.atomic import atomic_write
 
@@ -101,7 +102,7 @@ def load_result(path: str | os.PathLike[str]) -> FilterResult:
             if f.name == "info":
                 keys = [str(k) for k in z["info_keys"]] if "info_keys" in z.files else []
                 vals = [str(v) for v in z["info_values"]] if "info_values" in z.files else []
-                kwargs["info"] = dict(zip(keys, vals))
+                kwargs["info"] = current_variant_info(dict(zip(keys, vals)))  # "iekf" files read as "inekf"
                 continue
             if f.name not in z.files:
                 if f.name in _OPTIONAL:

@@ -11,8 +11,9 @@ A chart initializes a landmark from a stereo observation (with the Jacobians of 
 coordinates w.r.t. the body-frame pose error and the pixels), predicts observations with
 Jacobians, tells whether a landmark is in front of the camera, and converts its coordinates
 (and covariance, by :meth:`point_jacobian`) to world points for the harness. The body-chart
-variants (``ekf``, ``fej``) take any chart; the invariant filter's landmarks are group
-elements, so ``iekf`` uses the Cartesian chart only.
+variants (``ekf``, ``fej``) take any chart; ``inekf`` takes either, with a right-invariant
+error of its own for each (its Cartesian landmarks are elements of the group SE_{1+K}(3)).
+Each variant declares the charts it supports (``SlamVariant.charts``).
 """
 
 from __future__ import annotations

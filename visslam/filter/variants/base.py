@@ -33,6 +33,7 @@ class SlamVariant(ABC):
     """
 
     name: str = ""
+    charts: tuple[str, ...] = ()  # the landmark charts (visslam.filter.charts) it supports
 
     # --- per variant -------------------------------------------------------------------
     @abstractmethod

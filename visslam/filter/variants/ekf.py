@@ -26,6 +26,7 @@ class StandardEKF(SlamVariant):
     landmark's error additive in its chart's coordinates (a component: Cartesian by default)."""
 
     name = "ekf"
+    charts = ("cartesian", "inverse_depth")
 
     def __init__(self, chart: LandmarkChart | str = "cartesian", jacobians: ObservationJacobians | None = None) -> None:
         self.chart = get_chart(chart, jacobians) if isinstance(chart, str) else chart

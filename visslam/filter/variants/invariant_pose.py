@@ -1,4 +1,4 @@
-"""``iekf`` with a non-Cartesian landmark chart: the invariant pose error, and each landmark's
+"""``inekf`` with a non-Cartesian landmark chart: the invariant pose error, and each landmark's
 error carried by it, so that the unobservable directions are the same at every estimate.
 
 Landmarks in a chart such as anchored inverse depth are not elements of SE_{1+K}(3). The
@@ -17,7 +17,7 @@ pose error*: ``m_true = exp(xi^) m(theta_hat + e_j)``. Then
 - the update moves the landmarks with the pose correction: ``m <- exp(dxi^) m(theta + de)``.
 
 With the Cartesian chart this is a linear change of the error coordinates of the classical
-right-invariant EKF (:mod:`.iekf`), which ``iekf`` uses there.
+right-invariant EKF (:mod:`.inekf`), which ``inekf`` uses there.
 
 Conversion to the harness: pose ``Ad(mu^-1) P_pp Ad(mu^-1)'``; landmark
 ``e_m = [I, -m^] xi + dm/dtheta e_j`` to first order.
@@ -41,9 +41,10 @@ from visslam.filter.velocity_frame import TwistJacobian
 
 
 class InvariantPoseEKF(SlamVariant):
-    """``iekf`` for charts other than Cartesian: ``P`` is the covariance of ``[xi; e_1..e_A]``."""
+    """``inekf`` for charts other than Cartesian: ``P`` is the covariance of ``[xi; e_1..e_A]``."""
 
-    name = "iekf"
+    name = "inekf"
+    charts = ("inverse_depth",)
 
     def __init__(self, chart: LandmarkChart | str, jacobians: ObservationJacobians | None = None) -> None:
         self.chart = get_chart(chart, jacobians) if isinstance(chart, str) else chart

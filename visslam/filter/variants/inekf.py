@@ -1,4 +1,11 @@
-"""The right-invariant EKF on SE_{1+K}(3) (Barrau and Bonnabel 2015, 2017) for stereo SLAM.
+"""``inekf``: the invariant EKF (InEKF, RI-EKF; Barrau and Bonnabel 2015, 2017) for stereo SLAM.
+
+:class:`InvariantEKF` is the registry's class; it takes either landmark chart and keeps the
+right-invariant error of the chart: with the Cartesian chart the classical right-invariant EKF
+on SE_{1+K}(3) (:class:`RightInvariantEKF`, below), with another chart the invariant pose error
+carrying each landmark's chart error (:class:`visslam.filter.variants.invariant_pose.InvariantPoseEKF`).
+
+The right-invariant EKF on SE_{1+K}(3):
 
 The state ``X = (R, p, m_1..m_A)`` is one group element (:mod:`visslam.core.sek3`) and the
 error is right-invariant, ``eta = X_true X_hat^-1 = exp(xi^)`` with ``xi = [rho; phi; rho_j]``.
@@ -44,13 +51,16 @@ PHI = slice(3, 6)  # the rotation error's columns in the pose block [rho; phi]
 
 
 class RightInvariantEKF(SlamVariant):
-    """``iekf``: ``P`` is the covariance of the right-invariant error ``[rho; phi; rho_1..rho_A]``."""
+    """``inekf`` with the Cartesian chart: ``P`` is the covariance of the right-invariant error
+    ``[rho; phi; rho_1..rho_A]``."""
 
-    name = "iekf"
+    name = "inekf"
+    charts = ("cartesian",)
 
     def __init__(self, chart: str = "cartesian", jacobians: ObservationJacobians | None = None) -> None:
         if getattr(chart, "name", chart) != "cartesian":  # landmarks are elements of the group: world points
-            raise ConfigError(f"filter iekf supports the cartesian landmark chart only, got {getattr(chart, 'name', chart)!r}")
+            raise ConfigError("RightInvariantEKF supports the cartesian landmark chart only (inekf with another chart "
+                              f"is InvariantPoseEKF), got {getattr(chart, 'name', chart)!r}")
         self.jacobians = observation_jacobians if jacobians is None else jacobians
 
     def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray,
@@ -108,3 +118,63 @@ class RightInvariantEKF(SlamVariant):
 
     def landmark_chart_covariances(self, state: JointState) -> NDArray:
         return self.landmark_covariances(state)  # the Cartesian chart: the world point itself
+
+
+class InvariantEKF(SlamVariant):
+    """``inekf``: the invariant EKF with either landmark chart (see the module docstring).
+
+    Parameters
+    ----------
+    chart : "cartesian" (the right-invariant EKF on SE_{1+K}(3)) or "inverse_depth" (the
+        invariant pose error carrying each landmark's error)
+    jacobians : another stereo measurement function (the Cartesian chart's; see
+        :class:`visslam.filter.charts.cartesian.CartesianChart`)
+
+    Attributes
+    ----------
+    error : the error definition used, a :class:`RightInvariantEKF` or an
+        :class:`~visslam.filter.variants.invariant_pose.InvariantPoseEKF`; every method is its
+    """
+
+    name = "inekf"
+    charts = ("cartesian", "inverse_depth")
+
+    def __init__(self, chart: str = "cartesian", jacobians: ObservationJacobians | None = None) -> None:
+        from visslam.filter.variants.invariant_pose import InvariantPoseEKF
+
+        cartesian = getattr(chart, "name", chart) == "cartesian"
+        self.error = RightInvariantEKF(chart, jacobians) if cartesian else InvariantPoseEKF(chart, jacobians)
+        self.chart = getattr(self.error, "chart", None)
+
+    def start(self, state):
+        return self.error.start(state)
+
+    def predict(self, state, u, tau, W, twist_jacobian=None):
+        return self.error.predict(state, u, tau, W, twist_jacobian)
+
+    def pose_transition(self, state, u, tau):
+        return self.error.pose_transition(state, u, tau)
+
+    def observation_model(self, camera, state, slots):
+        return self.error.observation_model(camera, state, slots)
+
+    def correct(self, state, dx, P):
+        return self.error.correct(state, dx, P)
+
+    def initialization_jacobians(self, camera, state, z, min_disparity_px):
+        return self.error.initialization_jacobians(camera, state, z, min_disparity_px)
+
+    def in_front(self, camera, state, slots, min_depth_m):
+        return self.error.in_front(camera, state, slots, min_depth_m)
+
+    def landmark_points(self, state):
+        return self.error.landmark_points(state)
+
+    def pose_covariance(self, state):
+        return self.error.pose_covariance(state)
+
+    def landmark_covariances(self, state):
+        return self.error.landmark_covariances(state)
+
+    def landmark_chart_covariances(self, state):
+        return self.error.landmark_chart_covariances(state)
