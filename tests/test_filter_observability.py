@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 
 from visslam.core import se3
 from visslam.core.stereo import StereoCamera, observe
+from visslam.filter.gate import ChiSquareGate
 from visslam.filter.state import JointState
 from visslam.filter.variants import get_variant
 
@@ -80,7 +81,7 @@ def linearized_system(name: str, seed: int, n_frames: int, n_landmarks: int, sig
             H[4 * j:4 * j + 4, :6] = H_pose[j] @ Phi
             H[4 * j:4 * j + 4, 6 + 3 * j:9 + 3 * j] = H_lm[j]
         rows.append(H)
-        s, _ = var.update(cam, s, slots, z[k], V, np.inf, "symmetric")
+        s, _ = var.update(cam, s, slots, z[k], V, ChiSquareGate(np.inf), "symmetric")
     return np.vstack(rows), s0, var
 
 
@@ -93,16 +94,16 @@ def analytic_nullspace(name: str, s0: JointState, var) -> np.ndarray:
     """(n, 6) global translation and rotation at frame 0 in the variant's error coordinates."""
     A = s0.n_active
     N = np.zeros((6 + 3 * A, 6))
-    if name == "iekf:cartesian":  # right-invariant error: (t, 0, t) and (0, phi, 0), at any estimate
+    if name == "inekf:cartesian":  # right-invariant error: (t, 0, t) and (0, phi, 0), at any estimate
         N[:3, :3] = np.eye(3)
         N[3:6, 3:] = np.eye(3)
         N[6:, :3] = np.tile(np.eye(3), (A, 1))
         return N
-    if name == "iekf:inverse_depth":  # landmark errors carried by the pose error: [I; 0]
+    if name == "inekf:inverse_depth":  # landmark errors carried by the pose error: [I; 0]
         N[:6] = np.eye(6)
         return N
-    T_lin = s0.world_T_imu if s0.world_T_imu_lin is None else s0.world_T_imu_lin
-    m_lin = s0.m_world if s0.m_lin is None else s0.m_lin
+    T_lin = s0.pose_data.get("world_T_imu_lin", s0.world_T_imu)  # fej's linearization points
+    m_lin = s0.landmark_data.get("m_lin", s0.m_world)
     N[:6] = se3.adjoint(se3.inverse(T_lin))  # body-frame image of world [t; phi]
     N[6:] = var.chart.motion_jacobian(m_lin, s0.anchors).reshape(-1, 6)  # how a world motion moves theta
     return N
@@ -113,7 +114,7 @@ windows = st.tuples(st.integers(0, 2**31 - 1), st.integers(4, 9), st.integers(3,
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["iekf:cartesian", "fej:cartesian", "iekf:inverse_depth", "fej:inverse_depth"])
+@pytest.mark.parametrize("name", ["inekf:cartesian", "fej:cartesian", "inekf:inverse_depth", "fej:inverse_depth"])
 @settings(max_examples=25)
 @given(windows)
 def test_consistent_variants_keep_exactly_the_six_unobservable_directions(name, w):
@@ -138,14 +139,14 @@ def test_standard_ekf_gains_spurious_information(name, w):
 def test_noiseless_window_leaves_every_variant_six_directions():
     """Without noise the estimates never move off the truth, so even the EKF keeps 6: the
     loss above comes from linearizing at moving estimates, not from the test's construction."""
-    for name in ("ekf:cartesian", "fej:cartesian", "iekf:cartesian", "ekf:inverse_depth", "iekf:inverse_depth"):
+    for name in ("ekf:cartesian", "fej:cartesian", "inekf:cartesian", "ekf:inverse_depth", "inekf:inverse_depth"):
         O, _, _ = linearized_system(name, 5, 6, 5, 1e-9, 1e-9)
         assert nullspace_dimension(O) == 6, name
 
 
 def test_ekf_nullspace_dimensions_measured():
     """The figures quoted in docs/consistency.md: nullspace dimension per variant on one window."""
-    names = [f"{v}:{c}" for c in ("cartesian", "inverse_depth") for v in ("ekf", "fej", "iekf")]
+    names = [f"{v}:{c}" for c in ("cartesian", "inverse_depth") for v in ("ekf", "fej", "inekf")]
     dims = {name: nullspace_dimension(linearized_system(name, 11, 8, 6, 1.0, 0.2)[0]) for name in names}
     assert all(dims[n] == 6 for n in names if not n.startswith("ekf")), dims
     assert dims["ekf:cartesian"] == dims["ekf:inverse_depth"] == 0, dims  # all six gain spurious information

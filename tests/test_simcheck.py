@@ -21,7 +21,7 @@ from visslam.io.results import save_tum
 pytestmark = pytest.mark.slow  # twins generated and run against their files
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
-ROWS = "predict,iekf-inverse_depth,course-ekf"
+ROWS = "predict,inekf-inverse_depth,course-ekf"
 
 
 @pytest.fixture(scope="module")

@@ -16,26 +16,24 @@ WORKERS = 1  # for the studies that need no monkeypatch (a patch lives in this p
 def study(path: str, mode: str, runs: int, poses: str, w_scale: float, v_scale: float, bug: str | None,
           variant: str = "ekf", velocity_frame: str = "body"):
     """The verdicts ``{quantity: ConsistencyCheck}`` of one study, ``bug`` naming a broken Jacobian."""
-    import visslam.filter.update as filter_update
     from tests import test_consistency_montecarlo as T
     from visslam.eval.montecarlo import consistency_checks, run_montecarlo
     from visslam.filter.config import FilterConfig
 
-    original = filter_update.observation_jacobians
-    broken = {None: lambda f: f, "landmark": T.landmark_sign_error,
-              **{b: functools.partial(T.pose_block_sign_error, block=s) for b, s in T.POSE_BLOCKS.items()}}
-    from visslam.filter.variants.iekf import RightInvariantEKF
+    models = {"landmark": T.SignError(landmark=True), **{b: T.SignError(s) for b, s in T.POSE_BLOCKS.items()}}
+    from visslam.filter.variants.inekf import RightInvariantEKF
 
-    def iekf_sign(self, camera, state, slots, _original=RightInvariantEKF.observation_model):
+    def inekf_sign(self, camera, state, slots, _original=RightInvariantEKF.observation_model):
         z_hat, H_pose, H_lm = _original(self, camera, state, slots)
         return z_hat, -H_pose, H_lm
 
-    patch_iekf = mock.patch.object(RightInvariantEKF, "observation_model", iekf_sign) if bug == "iekf_pose" \
+    patch_inekf = mock.patch.object(RightInvariantEKF, "observation_model", inekf_sign) if bug == "inekf_pose" \
         else mock.patch.object(RightInvariantEKF, "observation_model", RightInvariantEKF.observation_model)
-    with mock.patch.object(filter_update, "observation_jacobians", broken.get(bug, broken[None])(original)), patch_iekf:
+    with patch_inekf:
         v, _, chart = variant.partition(":")
         mc = run_montecarlo(path, runs, mode, FilterConfig(poses=poses, variant=v, landmark_chart=chart or "cartesian",
-                                                           velocity_frame=velocity_frame),
+                                                           velocity_frame=velocity_frame,
+                                                           observation_jacobians=models.get(bug)),
                             workers=WORKERS if bug is None else 1,
                             progress=False, w_scale=w_scale, v_scale=v_scale)
     return {c.quantity: c for c in consistency_checks(mc)} | {"_ate": float(np.mean(mc.ate_position_m))}
@@ -65,9 +63,9 @@ def cases() -> list[Case]:
     out += [mc_case("test_standard_ekf_slam_is_optimistic_on_a_near_field_run", T.NEAR_FIELD_SLAM, "slam",
                     T.SLAM_RUNS, q, "optimistic") for q in ("pose", "position", "rotation")]
     out += [mc_case("test_invariant_ekf_slam_is_consistent_on_the_same_near_field_run", T.NEAR_FIELD_SLAM, "slam",
-                    T.SLAM_RUNS, q, "consistent", variant="iekf") for q in ("pose", "position", "rotation")]
+                    T.SLAM_RUNS, q, "consistent", variant="inekf") for q in ("pose", "position", "rotation")]
     out += [mc_case("test_default_filter_slam_is_consistent_on_the_same_near_field_run", T.NEAR_FIELD_SLAM, "slam",
-                    T.SLAM_RUNS, q, "consistent", variant="iekf:inverse_depth") for q in ("pose", "position", "rotation")]
+                    T.SLAM_RUNS, q, "consistent", variant="inekf:inverse_depth") for q in ("pose", "position", "rotation")]
     out += [mc_case("test_companion_the_same_slam_with_all_noise_x0_01_is_consistent",
                     T.NEAR_FIELD_SLAM_LOW_NOISE, "slam", T.SLAM_RUNS, q, "consistent")
             for q in ("pose", "position", "rotation")]
@@ -77,13 +75,13 @@ def cases() -> list[Case]:
     out.append(mc_case("test_sign_error_in_the_landmark_jacobian_is_caught_in_mapping", T.NEAR_FIELD, "mapping",
                        T.BROKEN_JACOBIAN_RUNS, "landmark", "optimistic", poses="truth", bug="landmark"))
     out += [mc_case("test_sign_error_in_the_invariant_filter_jacobian_is_caught", T.NEAR_FIELD, "slam",
-                    T.BROKEN_JACOBIAN_RUNS, q, "optimistic", bug="iekf_pose", variant="iekf") for q in ("pose", "nis")]
+                    T.BROKEN_JACOBIAN_RUNS, q, "optimistic", bug="inekf_pose", variant="inekf") for q in ("pose", "nis")]
     from tests import test_consistency_variants as TV
 
     out += [mc_case(f"test_invariant_ekf_is_consistent_where_the_standard_ekf_is_optimistic[{v}]", TV.NEAR_FIELD,
                     "slam", TV.RUNS, q, expected, variant=v)
             for v, qs, expected in (("ekf", ("pose", "position"), "optimistic"),
-                                    ("iekf", ("pose", "position", "rotation"), "consistent")) for q in qs]
+                                    ("inekf", ("pose", "position", "rotation"), "consistent")) for q in qs]
     return out
 
 
@@ -102,12 +100,12 @@ def velocity_frame_cases() -> list[Case]:
 
     path, runs = T.MC_HILLS, T.RUNS
     out = [mc_case("test_level_model_slam_is_consistent_on_hilly_level_data", path, "slam", runs, q, "consistent",
-                   variant="iekf:inverse_depth", velocity_frame="level") for q in ("pose", "position", "rotation")]
+                   variant="inekf:inverse_depth", velocity_frame="level") for q in ("pose", "position", "rotation")]
     out += [mc_case("test_companion_the_body_model_on_the_same_data_is_caught", path, "slam", runs, q, "optimistic",
-                    variant="iekf:inverse_depth", velocity_frame="body") for q in ("pose", "position")]
+                    variant="inekf:inverse_depth", velocity_frame="body") for q in ("pose", "position")]
 
     def ate_ratio(k: int) -> Measure:
-        body, lvl = (study(str(path), "slam", k * runs, "deadreckoning", 1.0, 1.0, None, "iekf:inverse_depth", f)["_ate"]
+        body, lvl = (study(str(path), "slam", k * runs, "deadreckoning", 1.0, 1.0, None, "inekf:inverse_depth", f)["_ate"]
                      for f in ("body", "level"))
         return threshold(k * runs, body / lvl, lo=T.ATE_RATIO)
 

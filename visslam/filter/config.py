@@ -7,16 +7,17 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Literal
 
-from scipy.special import chdtri  # chi-square quantile without importing scipy.stats (~1 s)
-
+from visslam.core.stereo import ObservationJacobians
 from visslam.errors import ConfigError
 from visslam.filter import track_policy
+from visslam.filter.gate import ChiSquareGate
 from visslam.filter.noise import NoiseConfig, noise_overrides_from_toml, read_toml
 from visslam.filter.track_policy import DEFAULT_SPLIT_AFTER, DEFAULT_TRACK_POLICY
 
 PoseSource = Literal["deadreckoning", "truth"]
 ExtrinsicFix = Literal["none", "flip", "invert-translation", "flip+invert-translation", "auto"]
 EXTRINSIC_FIXES: tuple[str, ...] = ("auto", "none", "flip", "invert-translation", "flip+invert-translation")
+CODE_ONLY = frozenset({"noise", "observation_jacobians"})  # fields no options table sets (noise: its own table)
 
 
 @dataclass(frozen=True)
@@ -39,7 +40,7 @@ class FilterConfig:
     initial_pose_sigma : std of the initial pose error (m and rad) in predict and SLAM; the
         first pose defines the world frame, so the default is a tiny value that only keeps
         the covariance positive definite
-    variant : SLAM filter variant, "ekf", "fej" or "iekf" (:mod:`visslam.filter.variants`);
+    variant : SLAM filter variant, "ekf", "fej" or "inekf" (:mod:`visslam.filter.variants`);
         predict and mapping are the same for every variant
     landmark_chart : SLAM landmark coordinates, "inverse_depth" (anchored; the default) or
         "cartesian" (:mod:`visslam.filter.charts`); every variant takes either
@@ -52,6 +53,12 @@ class FilterConfig:
         "level" (heading-only, KITTI's OXTS ``vf, vl, vu``) or "auto" (the velocity-frame doctor
         decides, "body" when it cannot tell); see :mod:`visslam.filter.velocity_frame`, resolved
         by :func:`visslam.filter.run.run_filter`
+    observation_jacobians : None (:func:`visslam.core.stereo.observation_jacobians`) or another
+        stereo measurement function with Jacobians, ``(camera, world_T_imu, m_world) -> (z_hat,
+        H_pose, H_m)``, used by the Cartesian chart's filters and by mapping: a model passed in
+        from code (e.g. a deliberately broken one, to show the consistency harness catches it);
+        not an option of files or the command line. Picklable (a module-level function or
+        class) when runs go to worker processes.
     """
 
     noise: NoiseConfig = field(default_factory=NoiseConfig)
@@ -61,12 +68,13 @@ class FilterConfig:
     fix_extrinsic: ExtrinsicFix = "none"
     poses: PoseSource = "deadreckoning"
     initial_pose_sigma: float = 1e-6
-    variant: str = "iekf"
+    variant: str = "inekf"
     covariance_update: str = "symmetric"
     landmark_chart: str = "inverse_depth"
     track_policy: str = DEFAULT_TRACK_POLICY
     split_after: int = DEFAULT_SPLIT_AFTER
     velocity_frame: str = "body"
+    observation_jacobians: ObservationJacobians | None = None
 
     def __post_init__(self) -> None:
         for name in ("gate_probability", "min_disparity_px", "min_depth_m", "initial_pose_sigma"):
@@ -86,35 +94,43 @@ class FilterConfig:
             raise ConfigError(f"fix_extrinsic must be one of {', '.join(EXTRINSIC_FIXES)}, got {self.fix_extrinsic!r}")
         if self.poses not in ("deadreckoning", "truth"):
             raise ConfigError(f"poses must be deadreckoning or truth, got {self.poses!r}")
-        from visslam.filter.variants import VARIANTS
+        from visslam.filter.variants import check_name
 
-        if not isinstance(self.variant, str) or self.variant not in VARIANTS:
-            raise ConfigError(f"filter variant must be one of {', '.join(VARIANTS)}, got {self.variant!r}")
+        check_name(self.variant)
         from visslam.filter.charts import CHARTS
 
         if not isinstance(self.landmark_chart, str) or self.landmark_chart not in CHARTS:
             raise ConfigError(f"landmark_chart must be one of {', '.join(CHARTS)}, got {self.landmark_chart!r}")
-        if not isinstance(self.covariance_update, str) or self.covariance_update not in ("symmetric", "joseph"):
-            raise ConfigError(f"covariance_update must be symmetric or joseph, got {self.covariance_update!r}")
+        from visslam.filter.update import COVARIANCE_FORMS
+
+        if not isinstance(self.covariance_update, str) or self.covariance_update not in COVARIANCE_FORMS:
+            raise ConfigError(f"covariance_update must be one of {', '.join(COVARIANCE_FORMS)}, "
+                              f"got {self.covariance_update!r}")
         track_policy.check(self.track_policy, self.split_after)
         from visslam.filter.velocity_frame import CHOICES
 
         if not isinstance(self.velocity_frame, str) or self.velocity_frame not in CHOICES:
             raise ConfigError(f"velocity_frame must be one of {', '.join(CHOICES)}, got {self.velocity_frame!r}")
+        if self.observation_jacobians is not None and not callable(self.observation_jacobians):
+            raise ConfigError(f"observation_jacobians must be callable, got {self.observation_jacobians!r}")
         if not 0.0 <= self.initial_pose_sigma <= 1e3:  # m and rad; beyond, its square overflows nothing useful
             raise ConfigError(f"initial_pose_sigma must be in [0, 1000], got {self.initial_pose_sigma}")
 
     @property
+    def gate(self) -> ChiSquareGate:
+        """The per-landmark gate: chi-square (4 dof, the stereo observation's rows) at ``gate_probability``."""
+        return ChiSquareGate.from_probability(self.gate_probability, dof=4)
+
+    @property
     def gate_threshold(self) -> float:
         """NIS threshold: the chi-square (4 dof) quantile at ``gate_probability`` (inf at 1)."""
-        # chi2.ppf(g, 4) = chdtri(4, 1 - g), the upper-tail inverse
-        return float(chdtri(4, 1.0 - self.gate_probability)) if self.gate_probability < 1.0 else float("inf")
+        return self.gate.threshold
 
     def with_options(self, options: Mapping[str, Any], source: str) -> FilterConfig:
         """A copy with top-level options replaced, naming ``source`` on unknown fields."""
         if not options:
             return self
-        known = {f.name for f in fields(self)} - {"noise"}
+        known = {f.name for f in fields(self)} - CODE_ONLY
         unknown = set(options) - known
         if unknown:
             import difflib
@@ -140,7 +156,7 @@ def load_config(path: str | Path, base: FilterConfig) -> FilterConfig:
         [filter]
         gate_probability = 0.999
         min_disparity_px = 1.0
-        variant = "iekf"                   # ekf, fej or iekf
+        variant = "inekf"                  # ekf, fej or inekf
         velocity_frame = "auto"            # body, level or auto
     """
     doc = read_toml(path)

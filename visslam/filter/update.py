@@ -1,8 +1,9 @@
 """Stereo EKF updates: batched innovations, per-landmark chi-square gate, covariance forms.
 
 Two updates share the gate: the joint update of pose + active landmarks (SLAM; every filter
-variant calls :func:`gated_joint_update` with its own Jacobians) and the independent 3x3
-landmark updates with the pose held fixed (mapping). Mapping uses the Joseph form
+variant hands :func:`gated_update` its :class:`~visslam.filter.measurement.MeasurementPrediction`,
+and :func:`kalman_update` is the only covariance algebra of the joint state) and the independent
+3x3 landmark updates with the pose held fixed (mapping). Mapping uses the Joseph form
 ``P = (I - K H) P (I - K H)' + K V K'`` because it stays symmetric positive semi-definite under
 round-off and for any gain, which the short form ``(I - K H) P`` does not; the joint update
 offers it as an option beside the cheaper symmetric Cholesky form.
@@ -16,8 +17,9 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from visslam.core import se3
-from visslam.core.stereo import StereoCamera, camera_points, observation_jacobians
+from visslam.core.stereo import ObservationJacobians, StereoCamera, camera_points, observation_jacobians
+from visslam.filter.gate import IDENTITY_WEIGHTS, ChiSquareGate, Gate, RobustWeights, mahalanobis
+from visslam.filter.measurement import MeasurementPrediction
 
 
 def usable(z: NDArray[np.float64], min_disparity_px: float) -> NDArray[np.bool_]:
@@ -29,62 +31,6 @@ def in_front(camera: StereoCamera, mu: NDArray, m_world: NDArray, min_depth_m: f
     """(L,) landmarks whose predicted depth in the left camera exceeds ``min_depth_m``."""
     q = camera_points(camera, mu, m_world)
     return np.isfinite(q[:, 2]) & (q[:, 2] > min_depth_m)
-
-
-def gate(r: NDArray[np.float64], S_blocks: NDArray[np.float64], threshold: float) -> tuple[NDArray, NDArray]:
-    """Per-landmark Mahalanobis gate.
-
-    Parameters
-    ----------
-    r : (L, 4) innovations
-    S_blocks : (L, 4, 4) each landmark's innovation covariance (marginal block)
-    threshold : NIS bound (chi-square 4 dof quantile)
-
-    Returns
-    -------
-    nis : (L,) ``r' S^-1 r`` (inf where not computable)
-    accept : (L,) bool
-    """
-    nis = np.full(r.shape[0], np.inf)
-    if r.shape[0]:
-        try:
-            sol = np.linalg.solve(S_blocks, r[..., None])[..., 0]
-            nis = np.einsum("li,li->l", r, sol)
-        except np.linalg.LinAlgError:  # a singular block: gate each block on its own
-            for i in range(r.shape[0]):
-                try:
-                    nis[i] = r[i] @ np.linalg.solve(S_blocks[i], r[i])
-                except np.linalg.LinAlgError:
-                    pass
-    nis = np.where(np.isfinite(nis) & (nis >= 0), nis, np.inf)
-    return nis, nis <= threshold
-
-
-def fuse_rows(z: NDArray[np.float64], pixel_variance: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
-    """Replace ``vL`` and ``vR`` by their precision-weighted mean: an exact reduction.
-
-    On a rectified rig rows 2 and 4 of ``M`` are equal, so ``vL`` and ``vR`` measure the same
-    quantity with independent noise; their weighted mean is a sufficient statistic and the
-    difference ``vL - vR`` is pure noise, independent of the state. The EKF update with the
-    3 rows ``[uL, v, uR]`` therefore equals the 4-row update exactly (it is 0.4x the cost of
-    the Cholesky factor and 0.6x the solve), and the 4-dof NIS is the 3-row NIS plus
-    ``(vL - vR)^2 / (var_vL + var_vR)``.
-
-    Parameters
-    ----------
-    z : (L, 4) observations, pixel_variance : (4,) diagonal of V
-
-    Returns
-    -------
-    z3 : (L, 3) ``[uL, v, uR]``, var3 : (3,) their variances, nis_row : (L,) the
-    row-difference part of the NIS
-    """
-    w_l, w_r = 1.0 / pixel_variance[1], 1.0 / pixel_variance[3]
-    v = (w_l * z[:, 1] + w_r * z[:, 3]) / (w_l + w_r)
-    z3 = np.column_stack([z[:, 0], v, z[:, 2]])
-    var3 = np.array([pixel_variance[0], 1.0 / (w_l + w_r), pixel_variance[2]])
-    nis_row = (z[:, 1] - z[:, 3]) ** 2 / (pixel_variance[1] + pixel_variance[3])
-    return z3, var3, nis_row
 
 
 @dataclass(frozen=True)
@@ -104,48 +50,62 @@ class UpdateOutcome:
 COVARIANCE_FORMS = ("symmetric", "joseph")
 
 
-def fused_innovation(
-    z: NDArray[np.float64], z_hat: NDArray[np.float64], H_pose: NDArray[np.float64], H_lm: NDArray[np.float64],
-    pixel_variance: NDArray[np.float64],
-) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
-    """Innovations and Jacobians of ``[uL, v, uR]`` after fusing the rows (see :func:`fuse_rows`).
+@dataclass(frozen=True)
+class InnovationCovariance:
+    """``C = P H'`` (n, dL) and ``S = H P H' + R`` (dL, dL) of L observations of d rows each."""
+
+    C: NDArray[np.float64]
+    S: NDArray[np.float64]
+    d: int
+
+    def blocks(self) -> NDArray[np.float64]:
+        """(L, d, d) each observation's own (marginal) block of S."""
+        L = self.S.shape[0] // self.d
+        return self.S.reshape(L, self.d, L, self.d)[np.arange(L), :, np.arange(L), :]
+
+    def take(self, a: NDArray[np.int64]) -> InnovationCovariance:
+        """The observations ``a`` (indices) only (self when that is all of them)."""
+        if a.size * self.d == self.S.shape[0]:
+            return self
+        rows = (self.d * a[:, None] + np.arange(self.d)).ravel()
+        return InnovationCovariance(self.C[:, rows], self.S[np.ix_(rows, rows)], self.d)
+
+
+def innovation_covariance(P: NDArray[np.float64], pred: MeasurementPrediction) -> InnovationCovariance:
+    """``C = P H'`` and ``S = H P H' + R``, block-wise: ``H`` touches the shared columns and each
+    observation's own columns only, so no dense H is formed.
 
     Parameters
     ----------
-    z, z_hat : (L, 4) observed and predicted ``[uL, vL, uR, vR]``
-    H_pose : (L, 4, 6), H_lm : (L, 4, 3) Jacobians of z_hat; rows vL and vR are identical
-    pixel_variance : (4,)
-
-    Returns
-    -------
-    r : (L, 3), H_pose : (L, 3, 6), H_lm : (L, 3, 3), var3 : (3,), nis_row : (L,)
+    P : (n, n) joint covariance, pred : the measurement prediction of L observations
     """
-    z3, var3, nis_row = fuse_rows(z, pixel_variance)
-    return z3 - z_hat[:, :3], H_pose[:, :3], H_lm[:, :3], var3, nis_row
+    n, L, d = P.shape[0], pred.n_obs, pred.rows
+    k = pred.shared.stop - pred.shared.start
+    Hs = pred.H_shared.reshape(d * L, k)
+    C = P[:, pred.shared] @ Hs.T  # C = P H' (n, dL): shared columns plus each observation's own
+    if pred.H_own is not None:
+        q = pred.own_cols.shape[1]
+        C += np.matmul(np.swapaxes(P[:, pred.own_cols], 0, 1),
+                       np.swapaxes(pred.H_own, 1, 2)).transpose(1, 0, 2).reshape(n, d * L)
+    S = Hs @ C[pred.shared]  # S = H P H' + R (dL, dL)
+    if pred.H_own is not None:
+        S += np.matmul(pred.H_own, C[pred.own_cols.ravel()].reshape(L, q, d * L)).reshape(d * L, d * L)
+    S[np.diag_indices(d * L)] += pred.R.ravel()
+    return InnovationCovariance(C, S, d)
 
 
-def gated_joint_update(
-    P: NDArray[np.float64],
-    r: NDArray[np.float64],
-    H_pose: NDArray[np.float64],
-    H_lm: NDArray[np.float64],
-    slots: NDArray[np.int64],
-    var3: NDArray[np.float64],
-    nis_row: NDArray[np.float64],
-    gate_threshold: float,
-    covariance_form: str = "symmetric",
-) -> tuple[NDArray | None, NDArray, UpdateOutcome]:
-    """The gated, batched Kalman update of a joint state ``[pose (6); landmarks (3A)]``.
+def kalman_update(
+    P: NDArray[np.float64], pred: MeasurementPrediction, r: NDArray[np.float64], form: str = "symmetric",
+    innovation: InnovationCovariance | None = None,
+) -> tuple[NDArray, NDArray] | None:
+    """The Kalman update of a joint covariance: the filters' only covariance algebra.
 
-    ``H`` is block sparse (each 3-row block touches the pose and one landmark), so ``C = P H'``
-    and ``S = H P H' + V`` are formed block-wise. Each landmark is gated on its 4-dof NIS (the
-    fused 3-row part plus ``nis_row``); the accepted ones form one update.
-
-    Two covariance forms, equal in exact arithmetic:
+    ``K = C S^-1``, ``dx = K r`` with ``C = P H'``, ``S = H P H' + R`` and one of two covariance
+    forms, equal in exact arithmetic:
 
     - "symmetric": ``P - (L^-1 C')' (L^-1 C')`` with ``S = L L'`` (Cholesky): symmetric by
       construction and about a quarter of the flops of Joseph (no dense n x n products);
-    - "joseph": ``(I - K H) P (I - K H)' + K V K'``, which stays positive semi-definite under
+    - "joseph": ``(I - K H) P (I - K H)' + K R K'``, which stays positive semi-definite under
       round-off for any gain; the reference form. The symmetric form subtracts, like the short
       form ``(I - K H) P``, and loses positive semi-definiteness (about -1e-10 relative) when
       the covariance spans ~15 orders of magnitude (tests/test_filter_update.py); the filter's
@@ -153,129 +113,104 @@ def gated_joint_update(
 
     Parameters
     ----------
-    P : (n, n) joint covariance, n = 6 + 3A
-    r : (L, 3) innovations, H_pose : (L, 3, 6), H_lm : (L, 3, 3)
-    slots : (L,) distinct landmark positions in the state
-    var3 : (3,) variances of the rows, nis_row : (L,) the row-difference NIS part
-    gate_threshold : 4-dof NIS bound
-    covariance_form : "symmetric" or "joseph"
+    P : (n, n) joint covariance
+    pred : MeasurementPrediction of L observations (d rows each, noise ``pred.R`` per observation)
+    r : (L, d) innovations
+    form : "symmetric" or "joseph"
+    innovation : ``innovation_covariance(P, pred)`` if already formed (its S is overwritten)
 
     Returns
     -------
-    dx : (n,) correction ``K r`` (None when nothing was accepted or the update failed),
-    P : (n, n) new array (the input when dx is None), UpdateOutcome
+    (dx (n,), P (n, n) new array), or None when the update is numerically impossible
+    (indefinite S, non-finite result, an updated block no longer positive definite)
     """
-    n, L = P.shape[0], slots.shape[0]
-    cols = 6 + 3 * slots[:, None] + np.arange(3)  # (L, 3) state columns of each landmark
-    d = 3  # rows per observation
-
-    # C = P H' (n, 3L), block-wise: pose columns plus each landmark's own 3 columns
-    C = P[:, :6] @ H_pose.reshape(d * L, 6).T
-    C += np.matmul(np.swapaxes(P[:, cols], 0, 1), np.swapaxes(H_lm, 1, 2)).transpose(1, 0, 2).reshape(n, d * L)
-    # S = H P H' + V (3L, 3L)
-    S = H_pose.reshape(d * L, 6) @ C[:6]
-    S += np.matmul(H_lm, C[cols.ravel()].reshape(L, 3, d * L)).reshape(d * L, d * L)
-    S[np.diag_indices(d * L)] += np.tile(var3, L)
-
-    blocks = S.reshape(L, d, L, d)[np.arange(L), :, np.arange(L), :]  # (L, 3, 3)
-    nis3, _ = gate(r, blocks, np.inf)
-    nis = nis3 + nis_row  # the 4-dof NIS of [uL, vL, uR, vR]: fused part + row-difference part
-    accept = np.isfinite(nis) & (nis <= gate_threshold)
-    a = np.flatnonzero(accept)
-    if a.size == 0:
-        return None, P, UpdateOutcome(accept, nis)
-    if a.size == L:  # the usual case: no copies
-        S_a, C_a = S, C
-    else:
-        rows = (d * a[:, None] + np.arange(d)).ravel()
-        S_a, C_a = S[np.ix_(rows, rows)], C[:, rows]
-    rejected = UpdateOutcome(np.zeros(L, bool), nis)
-    try:  # S = L L'; S_a is ours to overwrite
-        L_S = scipy.linalg.cholesky(S_a, lower=True, overwrite_a=True, check_finite=False)
+    inn = innovation_covariance(P, pred) if innovation is None else innovation
+    n, L, d = P.shape[0], pred.n_obs, pred.rows
+    try:  # S = L L'; S is ours to overwrite
+        L_S = scipy.linalg.cholesky(inn.S, lower=True, overwrite_a=True, check_finite=False)
     except (np.linalg.LinAlgError, ValueError):  # numerically indefinite S: skip the update
-        return None, P, rejected
+        return None
     if not np.all(np.isfinite(L_S)):
-        return None, P, rejected
-    B = scipy.linalg.solve_triangular(L_S, C_a.T, lower=True, check_finite=False)  # B = L^-1 C' (3La, n)
-    dx = B.T @ scipy.linalg.solve_triangular(L_S, r[a].ravel(), lower=True, check_finite=False)  # K r = C S^-1 r
+        return None
+    B = scipy.linalg.solve_triangular(L_S, inn.C.T, lower=True, check_finite=False)  # B = L^-1 C' (dL, n)
+    dx = B.T @ scipy.linalg.solve_triangular(L_S, r.ravel(), lower=True, check_finite=False)  # K r = C S^-1 r
 
-    if covariance_form == "symmetric":
+    if form == "symmetric":
         P_new = P - B.T @ B  # P = P - K S K' = P - (L^-1 C')' (L^-1 C')
-    elif covariance_form == "joseph":
-        La = a.size
+    elif form == "joseph":
         K = scipy.linalg.solve_triangular(L_S, B, lower=True, trans="T", check_finite=False).T  # K = C S^-1
         KH = np.zeros((n, n))
-        KH[:, :6] = K @ H_pose[a].reshape(d * La, 6)
-        KH[:, cols[a].ravel()] = np.matmul(K.reshape(n, La, d).transpose(1, 0, 2), H_lm[a]).transpose(1, 0, 2).reshape(n, 3 * La)
+        k = pred.shared.stop - pred.shared.start
+        KH[:, pred.shared] = K @ pred.H_shared.reshape(d * L, k)
+        if pred.H_own is not None:
+            q = pred.own_cols.shape[1]
+            KH[:, pred.own_cols.ravel()] = np.matmul(K.reshape(n, L, d).transpose(1, 0, 2),
+                                                     pred.H_own).transpose(1, 0, 2).reshape(n, q * L)
         A = np.negative(KH, out=KH)
         A[np.diag_indices(n)] += 1.0  # A = I - K H, in place
-        K_w = K * np.sqrt(np.tile(var3, La))  # K V^(1/2): K V K' = K_w K_w' (a symmetric product)
-        P_new = (A @ P) @ A.T + K_w @ K_w.T  # P = (I-KH) P (I-KH)' + K V K' (Joseph)
+        K_w = K * np.sqrt(pred.R.ravel())  # K R^(1/2): K R K' = K_w K_w' (a symmetric product)
+        P_new = (A @ P) @ A.T + K_w @ K_w.T  # P = (I-KH) P (I-KH)' + K R K' (Joseph)
     else:
-        raise ValueError(f"covariance_form must be one of {COVARIANCE_FORMS}, got {covariance_form!r}")
+        raise ValueError(f"covariance_form must be one of {COVARIANCE_FORMS}, got {form!r}")
     P_new = 0.5 * (P_new + P_new.T)
 
     if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(P_new))):  # never let NaN/Inf in
-        return None, P, rejected
-    if not _stays_positive_definite(P_new, cols[a]):  # an indefinite update (round-off, absurd data): refuse it
-        return None, P, rejected
-    return dx, P_new, UpdateOutcome(accept, nis)
+        return None
+    if not _stays_positive_definite(P_new, pred):  # an indefinite update (round-off, absurd data): refuse it
+        return None
+    return dx, P_new
 
 
-def _stays_positive_definite(P: NDArray[np.float64], cols: NDArray[np.int64]) -> bool:
-    """Cheap necessary checks on an updated covariance: a positive diagonal, and positive
-    definite pose block and blocks of the landmarks just updated (cols (La, 3))."""
-    if not np.all(np.diagonal(P) > 0):
-        return False
-    blocks = P[cols[:, :, None], cols[:, None, :]]  # (La, 3, 3)
-    try:
-        np.linalg.cholesky(P[:6, :6])
-        np.linalg.cholesky(blocks)
-    except np.linalg.LinAlgError:
-        return False
-    return True
-
-
-def joint_update(
-    camera: StereoCamera,
-    mu: NDArray[np.float64],
-    m_world: NDArray[np.float64],
-    P: NDArray[np.float64],
-    slots: NDArray[np.int64],
-    z: NDArray[np.float64],
-    pixel_variance: NDArray[np.float64],
-    gate_threshold: float,
-    covariance_form: str = "symmetric",
-) -> tuple[NDArray, NDArray, NDArray, UpdateOutcome]:
-    """One batched update of the standard EKF's joint state ``[pose; landmarks]`` with L observations.
-
-    Jacobians at the current means, right-perturbation pose error; the vL and vR rows are
-    fused first (exact, see :func:`fuse_rows`); see :func:`gated_joint_update`.
+def gated_update(
+    P: NDArray[np.float64], pred: MeasurementPrediction, r: NDArray[np.float64], nis_offset: NDArray[np.float64],
+    gate: Gate, covariance_form: str = "symmetric", robust: RobustWeights = IDENTITY_WEIGHTS,
+) -> tuple[NDArray | None, NDArray, UpdateOutcome]:
+    """Gate each observation on its NIS, weight the accepted ones, then one batched
+    :func:`kalman_update` of them.
 
     Parameters
     ----------
-    camera : StereoCamera
-    mu : (4, 4) pose mean
-    m_world : (A, 3) active landmark means
-    P : (6 + 3A, 6 + 3A) joint covariance
-    slots : (L,) distinct indices into the active landmarks, one per observation
-    z : (L, 4) observations
-    pixel_variance : (4,) diagonal of V
-    gate_threshold : NIS bound of the per-landmark gate
-    covariance_form : "symmetric" (default) or "joseph"
+    P : (n, n), pred : MeasurementPrediction of L observations, r : (L, d) innovations
+    nis_offset : (L,) NIS of the rows the measurement model set aside (added to each NIS; the
+        NIS then has ``d`` + those rows' degrees of freedom)
+    gate : the Gate on the NIS, covariance_form : "symmetric" or "joseph"
+    robust : RobustWeights of the accepted observations (identity: their noise as predicted)
 
     Returns
     -------
-    mu : (4, 4), m_world : (A, 3), P : (6 + 3A, 6 + 3A) new arrays, and an UpdateOutcome
+    dx : (n,) correction (None when nothing was accepted or the update failed),
+    P : (n, n) new array (the input when dx is None), UpdateOutcome
     """
-    z_hat, H4_pose, H4_lm = observation_jacobians(camera, mu, m_world[slots])
-    r, H_pose, H_lm, var3, nis_row = fused_innovation(z, z_hat, H4_pose, H4_lm, pixel_variance)
-    dx, P_new, out = gated_joint_update(P, r, H_pose, H_lm, slots, var3, nis_row, gate_threshold, covariance_form)
-    if dx is None:
-        return mu, m_world, P, out
-    mu_new = mu @ se3.exp(dx[:6])  # mu = mu exp((K r)^)
-    m_new = m_world + dx[6:].reshape(-1, 3)  # landmarks are additive
-    return mu_new, m_new, P_new, out
+    inn = innovation_covariance(P, pred)
+    nis = mahalanobis(r, inn.blocks()) + nis_offset  # e.g. the 4-dof NIS of [uL, vL, uR, vR]: fused + row difference
+    accept = gate.accept(nis)
+    a = np.flatnonzero(accept)
+    if a.size == 0:
+        return None, P, UpdateOutcome(accept, nis)
+    pred_a, inn_a = pred.take(a), inn.take(a)
+    w = robust.weights(nis[a], pred.rows)
+    if w is not None:  # R_i / w_i: S changes, C does not
+        pred_a = pred_a.with_noise(pred_a.R / np.asarray(w, dtype=np.float64)[:, None])
+        inn_a = innovation_covariance(P, pred_a)
+    step = kalman_update(P, pred_a, r[a], covariance_form, inn_a)
+    if step is None:
+        return None, P, UpdateOutcome(np.zeros(pred.n_obs, bool), nis)
+    return step[0], step[1], UpdateOutcome(accept, nis)
+
+
+def _stays_positive_definite(P: NDArray[np.float64], pred: MeasurementPrediction) -> bool:
+    """Cheap necessary checks on an updated covariance: a positive diagonal, and positive
+    definite shared block and own blocks of the observations just used."""
+    if not np.all(np.diagonal(P) > 0):
+        return False
+    try:
+        np.linalg.cholesky(P[pred.shared, pred.shared])
+        if pred.own_cols is not None:
+            cols = pred.own_cols
+            np.linalg.cholesky(P[cols[:, :, None], cols[:, None, :]])  # (L, q, q)
+    except np.linalg.LinAlgError:
+        return False
+    return True
 
 
 def _solve_blocks(S: NDArray, B: NDArray) -> NDArray:
@@ -299,7 +234,8 @@ def landmark_update(
     Sigma: NDArray[np.float64],
     z: NDArray[np.float64],
     pixel_variance: NDArray[np.float64],
-    gate_threshold: float,
+    gate: Gate | float,
+    jacobians: ObservationJacobians | None = None,
 ) -> tuple[NDArray, NDArray, UpdateOutcome]:
     """Independent EKF updates of L landmarks seen from a known pose (mapping), batched.
 
@@ -307,17 +243,20 @@ def landmark_update(
     ----------
     mu : (4, 4) pose (held fixed)
     m_world : (L, 3) landmark means, Sigma : (L, 3, 3) their covariances
-    z : (L, 4) observations, pixel_variance : (4,), gate_threshold : NIS bound
+    z : (L, 4) observations, pixel_variance : (4,), gate : the Gate (a float: a chi-square gate's bound)
+    jacobians : the stereo measurement function (default :func:`visslam.core.stereo.observation_jacobians`)
 
     Returns
     -------
     m_world : (L, 3), Sigma : (L, 3, 3) new arrays (unchanged where rejected), UpdateOutcome
     """
-    z_hat, _, H = observation_jacobians(camera, mu, m_world)
+    z_hat, _, H = (observation_jacobians if jacobians is None else jacobians)(camera, mu, m_world)
     r = z - z_hat
     HS = H @ Sigma  # (L, 4, 3)
     S = HS @ np.swapaxes(H, 1, 2) + np.diag(pixel_variance)  # S = H Sigma H' + V
-    nis, accept = gate(r, S, gate_threshold)
+    gate = ChiSquareGate(gate) if not isinstance(gate, Gate) else gate
+    nis = mahalanobis(r, S)
+    accept = gate.accept(nis)
     K = np.swapaxes(_solve_blocks(S, HS), 1, 2)  # K = Sigma H' S^-1 (L, 3, 4); NaN where S is singular
     A = np.eye(3) - K @ H
     Sigma_new = A @ Sigma @ np.swapaxes(A, 1, 2) + (K * pixel_variance) @ np.swapaxes(K, 1, 2)  # Joseph form

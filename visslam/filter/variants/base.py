@@ -3,8 +3,9 @@
 A variant owns the meaning of the error (its chart): how the covariance propagates, which
 Jacobians the update uses, how a correction is applied to the mean, how a new landmark's
 covariance is attached, and how its covariance converts to the harness's convention. The
-frame loop (:class:`visslam.filter.slam.SlamFilter`), the gate and the covariance algebra
-(:func:`visslam.filter.update.gated_joint_update`) are shared.
+frame loop (:class:`visslam.filter.slam.SlamFilter`), the measurement model
+(:class:`visslam.filter.measurement.StereoMeasurement`), the gate and the covariance algebra
+(:func:`visslam.filter.update.kalman_update`) are shared.
 """
 
 from __future__ import annotations
@@ -17,7 +18,10 @@ from numpy.typing import NDArray
 from visslam.core import se3
 from visslam.core.stereo import StereoCamera
 from visslam.filter import update as _update
+from visslam.filter.frame_policy import EkfSlamFrame, FramePolicy
+from visslam.filter.gate import IDENTITY_WEIGHTS, Gate, RobustWeights
 from visslam.filter.initialize import augment
+from visslam.filter.measurement import MeasurementPrediction, StereoMeasurement
 from visslam.filter.state import JointState
 from visslam.filter.velocity_frame import TwistJacobian
 
@@ -29,6 +33,7 @@ class SlamVariant(ABC):
     """
 
     name: str = ""
+    charts: tuple[str, ...] = ()  # the landmark charts (visslam.filter.charts) it supports
 
     # --- per variant -------------------------------------------------------------------
     @abstractmethod
@@ -64,20 +69,20 @@ class SlamVariant(ABC):
 
     @abstractmethod
     def correct(self, state: JointState, dx: NDArray[np.float64], P: NDArray[np.float64]) -> JointState:
-        """Apply the correction ``dx`` (6 + 3A,) to the mean, with the new covariance P."""
+        """Apply the correction ``dx`` (n,) (laid out as ``state.layout``) to the mean, with the new covariance P."""
 
     @abstractmethod
     def initialization_jacobians(
         self, camera: StereoCamera, state: JointState, z: NDArray[np.float64], min_disparity_px: float
-    ) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray | None, NDArray | None]:
+    ) -> tuple[NDArray, NDArray, NDArray, NDArray, dict[str, NDArray]]:
         """Initialize L new landmarks from the current pose.
 
         Returns
         -------
         m_world : (L, 3) means (chart coordinates), G_pose : (L, 3, 6) new landmark error w.r.t.
-        the pose error, G_z : (L, 3, 4) w.r.t. the observation, valid : (L,) bool, m_lin : (L, 3)
-        linearization points to store (None when the variant keeps none), anchors : (L, 4, 4)
-        or None (the chart's)
+        the pose error, G_z : (L, 3, 4) w.r.t. the observation, valid : (L,) bool,
+        landmark_data : name -> (L, ...) their data for ``JointState.landmark_data`` (the
+        chart's anchors, a variant's linearization points)
         """
 
     @abstractmethod
@@ -103,22 +108,34 @@ class SlamVariant(ABC):
         return state.landmark_blocks().copy()
 
     # --- shared ------------------------------------------------------------------------
+    def frame_policy(self) -> FramePolicy:
+        """The per-frame rule of this estimator (EKF-SLAM for the landmark-state variants)."""
+        return EkfSlamFrame()
+
     def start(self, state: JointState) -> JointState:
         """Prepare the initial state (variants with linearization points set them here)."""
         return state
 
     def update(
         self, camera: StereoCamera, state: JointState, slots: NDArray[np.int64], z: NDArray[np.float64],
-        pixel_variance: NDArray[np.float64], gate_threshold: float, covariance_form: str,
+        pixel_variance: NDArray[np.float64], gate: Gate, covariance_form: str,
+        robust: RobustWeights = IDENTITY_WEIGHTS,
     ) -> tuple[JointState, _update.UpdateOutcome]:
-        """One gated, batched update with the observations z (L, 4) of the landmarks at ``slots``."""
-        z_hat, H4_pose, H4_lm = self.observation_model(camera, state, slots)
-        r, H_pose, H_lm, var3, nis_row = _update.fused_innovation(z, z_hat, H4_pose, H4_lm, pixel_variance)
-        dx, P, out = _update.gated_joint_update(state.P, r, H_pose, H_lm, slots, var3, nis_row,
-                                                gate_threshold, covariance_form)
+        """One gated, batched update with the observations z (L, 4) of the landmarks at ``slots``;
+        ``pixel_variance`` (4,) shared, or (L, 4) per observation."""
+        model = StereoMeasurement(pixel_variance)
+        pred = self.measurement_prediction(camera, state, slots, model)
+        r, nis_row = model.residual(z, pred)
+        dx, P, out = _update.gated_update(state.P, pred, r, nis_row, gate, covariance_form, robust)
         if dx is None:
             return state, out
         return self.correct(state, dx, P), out
+
+    def measurement_prediction(self, camera: StereoCamera, state: JointState, slots: NDArray[np.int64],
+                               model: StereoMeasurement) -> MeasurementPrediction:
+        """The measurement model's prediction of the landmarks at ``slots`` (L,) with this
+        variant's Jacobians (:meth:`observation_model`)."""
+        return model.prediction(*self.observation_model(camera, state, slots), state.layout, slots)
 
     def initialize(
         self, camera: StereoCamera, state: JointState, ids: NDArray[np.int64], z: NDArray[np.float64],
@@ -126,12 +143,11 @@ class SlamVariant(ABC):
     ) -> tuple[JointState, NDArray[np.bool_]]:
         """Append the landmarks ``ids`` (L,) triangulated from z (L, 4); returns the state and
         which of them were valid (the others are not added)."""
-        m, G_pose, G_z, valid, m_lin, anchors = self.initialization_jacobians(camera, state, z, min_disparity_px)
+        m, G_pose, G_z, valid, data = self.initialization_jacobians(camera, state, z, min_disparity_px)
         if not np.any(valid):
             return state, valid
         P = augment(state.P, G_pose[valid], G_z[valid], pixel_variance)
-        return state.append(ids[valid], m[valid], P, None if m_lin is None else m_lin[valid],
-                            None if anchors is None else anchors[valid]), valid
+        return state.append(ids[valid], m[valid], P, {k: v[valid] for k, v in data.items()}), valid
 
     def marginalize(self, state: JointState, keep: NDArray[np.bool_]) -> JointState:
         """Drop the landmarks where ``keep`` is False (marginalizing a Gaussian in any chart)."""

@@ -1,4 +1,11 @@
-"""The right-invariant EKF on SE_{1+K}(3) (Barrau and Bonnabel 2015, 2017) for stereo SLAM.
+"""``inekf``: the invariant EKF (InEKF, RI-EKF; Barrau and Bonnabel 2015, 2017) for stereo SLAM.
+
+:class:`InvariantEKF` is the registry's class; it takes either landmark chart and keeps the
+right-invariant error of the chart: with the Cartesian chart the classical right-invariant EKF
+on SE_{1+K}(3) (:class:`RightInvariantEKF`, below), with another chart the invariant pose error
+carrying each landmark's chart error (:class:`visslam.filter.variants.invariant_pose.InvariantPoseEKF`).
+
+The right-invariant EKF on SE_{1+K}(3):
 
 The state ``X = (R, p, m_1..m_A)`` is one group element (:mod:`visslam.core.sek3`) and the
 error is right-invariant, ``eta = X_true X_hat^-1 = exp(xi^)`` with ``xi = [rho; phi; rho_j]``.
@@ -29,25 +36,32 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visslam.core import sek3, so3
-from visslam.core.stereo import StereoCamera
+from visslam.core.stereo import ObservationJacobians, StereoCamera, observation_jacobians
 from visslam.errors import ConfigError
 from visslam.filter import update as _update
 from visslam.filter.predict import predict_mean, propagate_twist_error
 from visslam.filter.initialize import triangulate_new
+from visslam.filter.layout import POSE
 from visslam.filter.state import JointState
 from visslam.filter.variants.base import (SlamVariant, invariant_twist_jacobian, right_perturbation_covariance,
                                           sqrt_psd)
 from visslam.filter.velocity_frame import TwistJacobian
 
+PHI = slice(3, 6)  # the rotation error's columns in the pose block [rho; phi]
+
 
 class RightInvariantEKF(SlamVariant):
-    """``iekf``: ``P`` is the covariance of the right-invariant error ``[rho; phi; rho_1..rho_A]``."""
+    """``inekf`` with the Cartesian chart: ``P`` is the covariance of the right-invariant error
+    ``[rho; phi; rho_1..rho_A]``."""
 
-    name = "iekf"
+    name = "inekf"
+    charts = ("cartesian",)
 
-    def __init__(self, chart: str = "cartesian") -> None:
+    def __init__(self, chart: str = "cartesian", jacobians: ObservationJacobians | None = None) -> None:
         if getattr(chart, "name", chart) != "cartesian":  # landmarks are elements of the group: world points
-            raise ConfigError(f"filter iekf supports the cartesian landmark chart only, got {getattr(chart, 'name', chart)!r}")
+            raise ConfigError("RightInvariantEKF supports the cartesian landmark chart only (inekf with another chart "
+                              f"is InvariantPoseEKF), got {getattr(chart, 'name', chart)!r}")
+        self.jacobians = observation_jacobians if jacobians is None else jacobians
 
     def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray,
                 twist_jacobian: TwistJacobian | None = None) -> JointState:
@@ -65,7 +79,7 @@ class RightInvariantEKF(SlamVariant):
         return np.eye(6)
 
     def observation_model(self, camera: StereoCamera, state: JointState, slots: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-        z_hat, _, H_lm = _update.observation_jacobians(camera, state.world_T_imu, state.m_world[slots])
+        z_hat, _, H_lm = self.jacobians(camera, state.world_T_imu, state.m_world[slots])
         H_pose = np.zeros(H_lm.shape[:-1] + (6,))
         H_pose[..., :3] = -H_lm  # dz/drho = -H_m, dz/dphi = 0
         return z_hat, H_pose, H_lm
@@ -78,7 +92,7 @@ class RightInvariantEKF(SlamVariant):
         m, _, G_z, valid = triangulate_new(camera, state.world_T_imu, z, min_disparity_px)
         G_pose = np.zeros((m.shape[0], 3, 6))
         G_pose[:, :, :3] = np.eye(3)  # rho_m = rho - R dc/dz n
-        return m, G_pose, G_z, valid, None, None
+        return m, G_pose, G_z, valid, {}
 
     def in_front(self, camera: StereoCamera, state: JointState, slots: NDArray, min_depth_m: float) -> NDArray:
         return _update.in_front(camera, state.world_T_imu, state.m_world[slots], min_depth_m)
@@ -87,16 +101,16 @@ class RightInvariantEKF(SlamVariant):
         return state.m_world.copy()
 
     def pose_covariance(self, state: JointState) -> NDArray:
-        return right_perturbation_covariance(state.world_T_imu, state.P[:6, :6])  # Ad(mu^-1) P_pp Ad(mu^-1)'
+        return right_perturbation_covariance(state.world_T_imu, state.P[POSE, POSE])  # Ad(mu^-1) P_pp Ad(mu^-1)'
 
     def landmark_covariances(self, state: JointState) -> NDArray:
         A = state.n_active
         if A == 0:
             return np.zeros((0, 3, 3))
-        P = state.P
+        P, lm = state.P, state.layout.landmarks
         Mh = so3.hat(state.m_world)  # (A, 3, 3)
-        P_ff = P[3:6, 3:6]
-        P_fj = P[3:6, 6:].reshape(3, A, 3).transpose(1, 0, 2)  # (A, 3, 3): cov(phi, rho_j)
+        P_ff = P[PHI, PHI]
+        P_fj = P[PHI, lm.slice].reshape(3, A, 3).transpose(1, 0, 2)  # (A, 3, 3): cov(phi, rho_j)
         X = Mh @ P_fj  # m^ P_phi,j
         # J P J' with J = [-m^, I] over (phi, rho_j); m^' = -m^
         cov = state.landmark_blocks() - X - np.swapaxes(X, 1, 2) - Mh @ P_ff @ Mh
@@ -104,3 +118,63 @@ class RightInvariantEKF(SlamVariant):
 
     def landmark_chart_covariances(self, state: JointState) -> NDArray:
         return self.landmark_covariances(state)  # the Cartesian chart: the world point itself
+
+
+class InvariantEKF(SlamVariant):
+    """``inekf``: the invariant EKF with either landmark chart (see the module docstring).
+
+    Parameters
+    ----------
+    chart : "cartesian" (the right-invariant EKF on SE_{1+K}(3)) or "inverse_depth" (the
+        invariant pose error carrying each landmark's error)
+    jacobians : another stereo measurement function (the Cartesian chart's; see
+        :class:`visslam.filter.charts.cartesian.CartesianChart`)
+
+    Attributes
+    ----------
+    error : the error definition used, a :class:`RightInvariantEKF` or an
+        :class:`~visslam.filter.variants.invariant_pose.InvariantPoseEKF`; every method is its
+    """
+
+    name = "inekf"
+    charts = ("cartesian", "inverse_depth")
+
+    def __init__(self, chart: str = "cartesian", jacobians: ObservationJacobians | None = None) -> None:
+        from visslam.filter.variants.invariant_pose import InvariantPoseEKF
+
+        cartesian = getattr(chart, "name", chart) == "cartesian"
+        self.error = RightInvariantEKF(chart, jacobians) if cartesian else InvariantPoseEKF(chart, jacobians)
+        self.chart = getattr(self.error, "chart", None)
+
+    def start(self, state):
+        return self.error.start(state)
+
+    def predict(self, state, u, tau, W, twist_jacobian=None):
+        return self.error.predict(state, u, tau, W, twist_jacobian)
+
+    def pose_transition(self, state, u, tau):
+        return self.error.pose_transition(state, u, tau)
+
+    def observation_model(self, camera, state, slots):
+        return self.error.observation_model(camera, state, slots)
+
+    def correct(self, state, dx, P):
+        return self.error.correct(state, dx, P)
+
+    def initialization_jacobians(self, camera, state, z, min_disparity_px):
+        return self.error.initialization_jacobians(camera, state, z, min_disparity_px)
+
+    def in_front(self, camera, state, slots, min_depth_m):
+        return self.error.in_front(camera, state, slots, min_depth_m)
+
+    def landmark_points(self, state):
+        return self.error.landmark_points(state)
+
+    def pose_covariance(self, state):
+        return self.error.pose_covariance(state)
+
+    def landmark_covariances(self, state):
+        return self.error.landmark_covariances(state)
+
+    def landmark_chart_covariances(self, state):
+        return self.error.landmark_chart_covariances(state)
