@@ -137,12 +137,12 @@ def equivalent_noise(z: NDArray[np.float64], z_true: NDArray[np.float64],
 
     No white sigma matches a drifting error; this is what a front end measured against its truth
     would write, so a filter reading the file's noise gets a sensible, not a matched, value."""
+    from visslam.eval.pixel_errors import robust_sigma
+
     e = (z - z_true)[~mismatch]
     if e.shape[0] == 0:
         return np.zeros(4), float(np.mean(mismatch)) if mismatch.size else 0.0
-    med = np.median(e, axis=0)
-    sigma = 1.4826 * np.median(np.abs(e - med), axis=0)
-    return sigma, float(np.mean(mismatch))
+    return np.array([robust_sigma(e[:, c]) for c in range(4)]), float(np.mean(mismatch))
 
 
 def row_check(frame: NDArray[np.int64], column: NDArray[np.int64], z: NDArray[np.float64],

@@ -368,6 +368,7 @@ def test_white_dof_between_zero_and_one_is_refused():
     assert replace(TrackErrorsConfig(), white_dof=1.0).white_dof == 1.0
 
 
+@pytest.mark.slow
 def test_row_check_ends_each_track_at_its_first_row_difference_beyond_the_limit():
     """[track_errors] max_row_diff_px: no observation beyond the limit, every column still one
     contiguous run starting at its first frame, columns renumbered in first-frame order, the
@@ -422,3 +423,19 @@ def test_first_match_outliers_are_counted():
     assert first_match_outlier_fraction(d) == pytest.approx(0.01, rel=0.4)  # 0.0081 (seeds 1, 2: 0.0074, 0.0119)
     assert first_match_outlier_fraction(generate(scenario(n=200, **ANCHORED))) == 0.0
 
+
+
+@pytest.mark.slow
+def test_a_file_with_track_errors_states_the_robust_sigma_of_its_non_jumped_errors():
+    """noise_sigma_pixel of a [track_errors] file: what a front end measured against its truth would
+    state (visslam track does the same), not the camera's white sigma (0 here: a filter reading 0
+    rejected every observation); the outlier fraction is the share jumped or replaced."""
+    d = generate(scenario("loop_small", 150, drift_step_px=[0.2, 0.1, 0.2, 0.1], jump_rate_per_frame=0.02), seed=1)
+    gt = d.ground_truth
+    e = d.observations.z_px - gt.z_px
+    bad = gt.jumped | gt.outlier
+    want = [1.4826 * np.median(np.abs(e[~bad, c] - np.median(e[~bad, c]))) for c in range(4)]
+    np.testing.assert_allclose(d.noise.sigma_pixel, want, rtol=1e-12)
+    assert np.all(d.noise.sigma_pixel > 0.05)  # the camera's sigma is 0 in this scenario
+    assert d.noise.outlier_fraction == pytest.approx(bad.mean())
+    assert 0.05 < d.noise.outlier_fraction < 0.9

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 from scipy import stats
 
 from simgen.scenario import TracksConfig
@@ -60,6 +61,7 @@ def test_drop_short_tracks_keeps_the_long_ones_and_renumbers_in_order():
     assert keep1.all() and new1.tolist() == column.tolist()
 
 
+@pytest.mark.slow
 def test_min_length_frames_leaves_no_shorter_track_in_the_file():
     from simgen.generate import generate
     from simgen.scenario import parse_scenario
