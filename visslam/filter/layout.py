@@ -17,8 +17,9 @@ Code that indexes the covariance asks the layout for columns; no module spells o
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,18 +46,14 @@ class Block:
     start: int
     count: int
     dim: int
+    size: int = field(init=False, compare=False)  # count * dim
+    stop: int = field(init=False, compare=False)  # start + size
+    slice: slice = field(init=False, compare=False)  # its columns, start:stop
 
-    @property
-    def size(self) -> int:
-        return self.count * self.dim
-
-    @property
-    def stop(self) -> int:
-        return self.start + self.size
-
-    @property
-    def slice(self) -> slice:
-        return slice(self.start, self.stop)
+    def __post_init__(self) -> None:  # computed once: the filter asks for them every frame
+        object.__setattr__(self, "size", self.count * self.dim)
+        object.__setattr__(self, "stop", self.start + self.size)
+        object.__setattr__(self, "slice", slice(self.start, self.stop))
 
     def columns(self, items: NDArray[np.int64]) -> NDArray[np.int64]:
         """(L, dim) state columns of the items (L,) (positions within the block)."""
@@ -86,27 +83,34 @@ class Layout:
     n_landmarks: int
     n_clones: int = 0
 
+    @staticmethod
+    @lru_cache(maxsize=4096)
+    def of(n_landmarks: int, n_clones: int = 0) -> Layout:
+        """The layout with these counts; one shared instance per counts (layouts are immutable,
+        and the filter asks for one per state, several times a frame)."""
+        return Layout(n_landmarks, n_clones)
+
     @classmethod
     def filling(cls, n: int) -> Layout:
         """The layout of pose and landmarks (no clones) of an (n, n) covariance."""
         n_landmarks, rest = divmod(n - POSE_DIM, LANDMARK_DIM)
         if rest or n_landmarks < 0:
             raise ValueError(f"a {n}-dimensional state is not a pose and landmarks")
-        return cls(n_landmarks)
+        return cls.of(n_landmarks)
 
-    @property
+    @cached_property
     def pose(self) -> Block:
         return Block(BlockKind.POSE, 0, 1, POSE_DIM)
 
-    @property
+    @cached_property
     def clones(self) -> Block:
         return Block(BlockKind.CLONES, POSE_DIM, self.n_clones, CLONE_DIM)
 
-    @property
+    @cached_property
     def landmarks(self) -> Block:
         return Block(BlockKind.LANDMARKS, self.clones.stop, self.n_landmarks, LANDMARK_DIM)
 
-    @property
+    @cached_property
     def size(self) -> int:
         """n, the dimension of the error state."""
         return self.landmarks.stop
@@ -119,8 +123,8 @@ class Layout:
         """The layout with only the landmarks ``slots`` (in that order) and the state columns
         (n',) to keep: marginalizing the others is dropping their rows and columns."""
         head = np.arange(self.landmarks.start)
-        return Layout(len(slots), self.n_clones), np.concatenate([head, self.landmark_columns(slots).ravel()])
+        return Layout.of(len(slots), self.n_clones), np.concatenate([head, self.landmark_columns(slots).ravel()])
 
     def with_landmarks(self, n_new: int) -> Layout:
         """The layout after appending ``n_new`` landmarks at the end."""
-        return Layout(self.n_landmarks + n_new, self.n_clones)
+        return Layout.of(self.n_landmarks + n_new, self.n_clones)

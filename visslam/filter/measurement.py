@@ -38,7 +38,8 @@ class MeasurementPrediction:
     shared : slice of k contiguous state columns every observation touches
     H_own : (L, d, q) or None, Jacobians against each observation's own columns
     own_cols : (L, q) int or None, those columns (distinct between observations)
-    R : (L, d) diagonal of each observation's noise covariance (rows independent)
+    R : (L, d) diagonal of each observation's noise covariance (rows independent), or (d,)
+        the same for every observation
     """
 
     z_hat: NDArray[np.float64]
@@ -63,10 +64,15 @@ class MeasurementPrediction:
             return self
         return MeasurementPrediction(self.z_hat[a], self.H_shared[a], self.shared,
                                      None if self.H_own is None else self.H_own[a],
-                                     None if self.own_cols is None else self.own_cols[a], self.R[a])
+                                     None if self.own_cols is None else self.own_cols[a],
+                                     self.R if self.R.ndim == 1 else self.R[a])
+
+    def noise_rows(self) -> NDArray[np.float64]:
+        """(L d,) the diagonal of the stacked noise covariance ``blockdiag(R_1, .., R_L)``."""
+        return np.tile(self.R, self.n_obs) if self.R.ndim == 1 else self.R.ravel()
 
     def with_noise(self, R: NDArray[np.float64]) -> MeasurementPrediction:
-        """The same prediction with the noise variances R (L, d)."""
+        """The same prediction with the noise variances R (L, d) (or (d,) for all)."""
         return replace(self, R=np.asarray(R, dtype=np.float64))
 
 
@@ -94,7 +100,10 @@ def fuse_rows(z: NDArray[np.float64], pixel_variance: NDArray[np.float64]) -> tu
     w_l, w_r = 1.0 / pv[..., 1], 1.0 / pv[..., 3]
     v = (w_l * z[:, 1] + w_r * z[:, 3]) / (w_l + w_r)
     z3 = np.column_stack([z[:, 0], v, z[:, 2]])
-    var3 = np.stack([pv[..., 0], 1.0 / (w_l + w_r), pv[..., 2]], axis=-1)
+    if pv.ndim == 1:  # one V for all
+        var3 = np.array([pv[0], 1.0 / (w_l + w_r), pv[2]])
+    else:
+        var3 = np.stack([pv[:, 0], 1.0 / (w_l + w_r), pv[:, 2]], axis=-1)
     nis_row = (z[:, 1] - z[:, 3]) ** 2 / (pv[..., 1] + pv[..., 3])
     return z3, var3, nis_row
 
@@ -116,8 +125,10 @@ class StereoMeasurement:
         (L, 4, 3) of the landmarks at ``slots`` (rows vL and vR of the Jacobians are equal)."""
         pv = np.asarray(self.pixel_variance, dtype=np.float64)
         w_l, w_r = 1.0 / pv[..., 1], 1.0 / pv[..., 3]
-        var3 = np.stack([pv[..., 0], 1.0 / (w_l + w_r), pv[..., 2]], axis=-1)
-        R = np.broadcast_to(var3, (slots.shape[0], 3))
+        if pv.ndim == 1:  # one V for all: R (3,)
+            R = np.array([pv[0], 1.0 / (w_l + w_r), pv[2]])
+        else:
+            R = np.stack([pv[:, 0], 1.0 / (w_l + w_r), pv[:, 2]], axis=-1)
         return MeasurementPrediction(z_hat[:, :3], H_pose[:, :3], POSE, H_lm[:, :3], layout.landmark_columns(slots), R)
 
     def residual(self, z: NDArray[np.float64], prediction: MeasurementPrediction) -> tuple[NDArray, NDArray]:

@@ -14,17 +14,13 @@ two mappings the state carries without knowing their meaning.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
-from types import MappingProxyType
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
 
 from visslam.filter.layout import Layout
-
-
-def _frozen(d: Mapping[str, NDArray] | None) -> Mapping[str, NDArray]:
-    return MappingProxyType(dict(d or {}))
 
 
 @dataclass(frozen=True)
@@ -42,6 +38,9 @@ class JointState:
         the landmarks (e.g. the chart's ``"anchors"`` (A, 4, 4), ``fej``'s ``"m_lin"`` (A, 3))
     pose_data : name -> array, data beside the pose that a variant owns (e.g. ``fej``'s
         linearization pose ``"world_T_imu_lin"`` (4, 4))
+
+    Like the arrays, the two mappings are never modified once a state holds them (every
+    operation builds new ones), so states may share them.
     """
 
     world_T_imu: NDArray[np.float64]
@@ -50,10 +49,6 @@ class JointState:
     P: NDArray[np.float64]
     landmark_data: Mapping[str, NDArray] = field(default_factory=dict)
     pose_data: Mapping[str, NDArray] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "landmark_data", _frozen(self.landmark_data))
-        object.__setattr__(self, "pose_data", _frozen(self.pose_data))
 
     @classmethod
     def initial(cls, world_T_imu: NDArray[np.float64], P_pose: NDArray[np.float64]) -> JointState:
@@ -64,9 +59,9 @@ class JointState:
     def n_active(self) -> int:
         return int(self.ids.shape[0])
 
-    @property
+    @cached_property
     def layout(self) -> Layout:
-        return Layout(self.n_active)
+        return Layout.of(self.n_active)
 
     @property
     def anchors(self) -> NDArray[np.float64] | None:
@@ -79,7 +74,7 @@ class JointState:
 
     def with_mean(self, world_T_imu: NDArray, m_world: NDArray, P: NDArray) -> JointState:
         """The same landmarks with a new mean and covariance (landmark and pose data kept)."""
-        return replace(self, world_T_imu=world_T_imu, m_world=m_world, P=P)
+        return JointState(world_T_imu, self.ids, m_world, P, self.landmark_data, self.pose_data)
 
     def keep(self, mask: NDArray[np.bool_]) -> JointState:
         """Marginalize out the active landmarks where ``mask`` is False (drop rows and columns)."""
@@ -87,8 +82,8 @@ class JointState:
             return self
         slots = np.flatnonzero(mask)
         _, idx = self.layout.keep_landmarks(slots)
-        return replace(self, ids=self.ids[slots], m_world=self.m_world[slots], P=self.P[np.ix_(idx, idx)],
-                       landmark_data={k: v[slots] for k, v in self.landmark_data.items()})
+        return JointState(self.world_T_imu, self.ids[slots], self.m_world[slots], self.P[np.ix_(idx, idx)],
+                          {k: v[slots] for k, v in self.landmark_data.items()}, self.pose_data)
 
     def append(self, ids: NDArray[np.int64], m_world: NDArray[np.float64], P: NDArray[np.float64],
                landmark_data: Mapping[str, NDArray] | None = None) -> JointState:
@@ -99,5 +94,5 @@ class JointState:
         if self.n_active and set(new) != set(self.landmark_data):
             raise ValueError(f"new landmarks carry {sorted(new)}, the state's carry {sorted(self.landmark_data)}")
         data = {k: v if self.n_active == 0 else np.concatenate([self.landmark_data[k], v]) for k, v in new.items()}
-        return replace(self, ids=np.concatenate([self.ids, ids]), m_world=np.concatenate([self.m_world, m_world]),
-                       P=P, landmark_data=data)
+        return JointState(self.world_T_imu, np.concatenate([self.ids, ids]), np.concatenate([self.m_world, m_world]),
+                          P, data, self.pose_data)

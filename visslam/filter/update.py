@@ -77,7 +77,7 @@ def innovation_covariance(P: NDArray[np.float64], pred: MeasurementPrediction) -
 
     Parameters
     ----------
-    P : (n, n) joint covariance, pred : the measurement prediction of L observations
+    P : (n, n) joint covariance (symmetric), pred : the measurement prediction of L observations
     """
     n, L, d = P.shape[0], pred.n_obs, pred.rows
     k = pred.shared.stop - pred.shared.start
@@ -85,12 +85,13 @@ def innovation_covariance(P: NDArray[np.float64], pred: MeasurementPrediction) -
     C = P[:, pred.shared] @ Hs.T  # C = P H' (n, dL): shared columns plus each observation's own
     if pred.H_own is not None:
         q = pred.own_cols.shape[1]
-        C += np.matmul(np.swapaxes(P[:, pred.own_cols], 0, 1),
-                       np.swapaxes(pred.H_own, 1, 2)).transpose(1, 0, 2).reshape(n, d * L)
+        # the own columns' part H_i P[own_i, :] (L, d, n), from P's rows (contiguous; P is symmetric):
+        # half the time of gathering its columns, the same numbers
+        C += np.matmul(pred.H_own, P[pred.own_cols]).reshape(d * L, n).T
     S = Hs @ C[pred.shared]  # S = H P H' + R (dL, dL)
     if pred.H_own is not None:
         S += np.matmul(pred.H_own, C[pred.own_cols.ravel()].reshape(L, q, d * L)).reshape(d * L, d * L)
-    S[np.diag_indices(d * L)] += pred.R.ravel()
+    S[np.diag_indices(d * L)] += pred.noise_rows()
     return InnovationCovariance(C, S, d)
 
 
@@ -136,7 +137,8 @@ def kalman_update(
     dx = B.T @ scipy.linalg.solve_triangular(L_S, r.ravel(), lower=True, check_finite=False)  # K r = C S^-1 r
 
     if form == "symmetric":
-        P_new = P - B.T @ B  # P = P - K S K' = P - (L^-1 C')' (L^-1 C')
+        P_new = B.T @ B  # P = P - K S K' = P - (L^-1 C')' (L^-1 C'), subtracted in place (no second n x n array)
+        np.subtract(P, P_new, out=P_new)
     elif form == "joseph":
         K = scipy.linalg.solve_triangular(L_S, B, lower=True, trans="T", check_finite=False).T  # K = C S^-1
         KH = np.zeros((n, n))
@@ -148,11 +150,12 @@ def kalman_update(
                                                      pred.H_own).transpose(1, 0, 2).reshape(n, q * L)
         A = np.negative(KH, out=KH)
         A[np.diag_indices(n)] += 1.0  # A = I - K H, in place
-        K_w = K * np.sqrt(pred.R.ravel())  # K R^(1/2): K R K' = K_w K_w' (a symmetric product)
+        K_w = K * np.sqrt(pred.noise_rows())  # K R^(1/2): K R K' = K_w K_w' (a symmetric product)
         P_new = (A @ P) @ A.T + K_w @ K_w.T  # P = (I-KH) P (I-KH)' + K R K' (Joseph)
     else:
         raise ValueError(f"covariance_form must be one of {COVARIANCE_FORMS}, got {form!r}")
-    P_new = 0.5 * (P_new + P_new.T)
+    P_new += P_new.T  # P = (P + P') / 2, in place (numpy buffers the overlapping transpose)
+    P_new *= 0.5
 
     if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(P_new))):  # never let NaN/Inf in
         return None
@@ -190,7 +193,7 @@ def gated_update(
     pred_a, inn_a = pred.take(a), inn.take(a)
     w = robust.weights(nis[a], pred.rows)
     if w is not None:  # R_i / w_i: S changes, C does not
-        pred_a = pred_a.with_noise(pred_a.R / np.asarray(w, dtype=np.float64)[:, None])
+        pred_a = pred_a.with_noise(np.broadcast_to(pred_a.R, (a.size, pred.rows)) / np.asarray(w, np.float64)[:, None])
         inn_a = innovation_covariance(P, pred_a)
     step = kalman_update(P, pred_a, r[a], covariance_form, inn_a)
     if step is None:

@@ -69,7 +69,8 @@ class RightInvariantEKF(SlamVariant):
         G = sek3.adjoint_pose_columns(mu, state.m_world)  # (n, 6)
         if twist_jacobian is None:
             B = G @ sqrt_psd(W)  # G W^(1/2)
-            P = state.P + B @ B.T  # P = F P F' + G W G' with F = I; B B' is a symmetric (syrk) product
+            P = B @ B.T  # P = F P F' + G W G' with F = I; B B' is a symmetric (syrk) product
+            P += state.P  # in place: no second n x n array
         else:  # xi' = xi + G (D Ad(mu^-1) xi_pose + w): the motion error enters like the noise
             P = propagate_twist_error(state.P, np.eye(6), G, invariant_twist_jacobian(state.world_T_imu,
                                                                                             twist_jacobian), W)
@@ -120,6 +121,10 @@ class RightInvariantEKF(SlamVariant):
         return self.landmark_covariances(state)  # the Cartesian chart: the world point itself
 
 
+_FORWARDED = ("start", "predict", "pose_transition", "observation_model", "correct", "initialization_jacobians",
+              "in_front", "landmark_points", "pose_covariance", "landmark_covariances", "landmark_chart_covariances")
+
+
 class InvariantEKF(SlamVariant):
     """``inekf``: the invariant EKF with either landmark chart (see the module docstring).
 
@@ -145,6 +150,8 @@ class InvariantEKF(SlamVariant):
         cartesian = getattr(chart, "name", chart) == "cartesian"
         self.error = RightInvariantEKF(chart, jacobians) if cartesian else InvariantPoseEKF(chart, jacobians)
         self.chart = getattr(self.error, "chart", None)
+        for name in _FORWARDED:  # the error's own methods, bound: no extra call per frame
+            setattr(self, name, getattr(self.error, name))
 
     def start(self, state):
         return self.error.start(state)

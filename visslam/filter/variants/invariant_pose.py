@@ -65,7 +65,8 @@ class InvariantPoseEKF(SlamVariant):
         G = self.noise_jacobian(mu, state)
         if twist_jacobian is None:
             B = G @ sqrt_psd(W)
-            P = state.P + B @ B.T  # P = F P F' + G W G' with F = I; B B' is a symmetric (syrk) product
+            P = B @ B.T  # P = F P F' + G W G' with F = I; B B' is a symmetric (syrk) product
+            P += state.P  # in place: no second n x n array
         else:  # the twist error moves the pose error and, against it, every landmark's (G's rows)
             P = propagate_twist_error(state.P, np.eye(6), G, invariant_twist_jacobian(state.world_T_imu,
                                                                                             twist_jacobian), W)
