@@ -108,3 +108,14 @@ def test_layout_blocks_tile_the_state():
     assert Layout.filling(6 + 3 * 5) == Layout(5)
     with pytest.raises(ValueError):
         Layout.filling(10)
+
+
+def test_a_state_with_clones_keeps_them_between_the_pose_and_its_landmarks():
+    from visslam.filter.state import JointState
+
+    n = Layout(3, 2).size
+    P = np.diag(np.arange(1.0, n + 1))
+    s = JointState(np.eye(4), np.arange(3), np.zeros((3, 3)), P, clones=np.stack([np.eye(4)] * 2))
+    assert s.layout == Layout(3, 2) and s.landmark_blocks()[0].diagonal().tolist() == [19.0, 20.0, 21.0]
+    kept = s.keep(np.array([False, True, True]))
+    assert kept.layout == Layout(2, 2) and kept.P.diagonal().tolist() == list(range(1, 19)) + list(range(22, 28))

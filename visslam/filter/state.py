@@ -39,6 +39,9 @@ class JointState:
     pose_data : name -> array, data beside the pose that a variant owns (e.g. ``fej``'s
         linearization pose ``"world_T_imu_lin"`` (4, 4))
 
+    clones : (C, 4, 4) or None, the poses of a sliding window (the layout's clone block, between
+        the pose and the landmarks; an MSCKF-type estimator's; None: no window)
+
     Like the arrays, the two mappings are never modified once a state holds them (every
     operation builds new ones), so states may share them.
     """
@@ -49,6 +52,7 @@ class JointState:
     P: NDArray[np.float64]
     landmark_data: Mapping[str, NDArray] = field(default_factory=dict)
     pose_data: Mapping[str, NDArray] = field(default_factory=dict)
+    clones: NDArray[np.float64] | None = None
 
     @classmethod
     def initial(cls, world_T_imu: NDArray[np.float64], P_pose: NDArray[np.float64]) -> JointState:
@@ -61,7 +65,7 @@ class JointState:
 
     @cached_property
     def layout(self) -> Layout:
-        return Layout.of(self.n_active)
+        return Layout.of(self.n_active, 0 if self.clones is None else int(self.clones.shape[0]))
 
     @property
     def anchors(self) -> NDArray[np.float64] | None:
@@ -74,7 +78,7 @@ class JointState:
 
     def with_mean(self, world_T_imu: NDArray, m_world: NDArray, P: NDArray) -> JointState:
         """The same landmarks with a new mean and covariance (landmark and pose data kept)."""
-        return JointState(world_T_imu, self.ids, m_world, P, self.landmark_data, self.pose_data)
+        return JointState(world_T_imu, self.ids, m_world, P, self.landmark_data, self.pose_data, self.clones)
 
     def keep(self, mask: NDArray[np.bool_]) -> JointState:
         """Marginalize out the active landmarks where ``mask`` is False (drop rows and columns)."""
@@ -83,7 +87,7 @@ class JointState:
         slots = np.flatnonzero(mask)
         _, idx = self.layout.keep_landmarks(slots)
         return JointState(self.world_T_imu, self.ids[slots], self.m_world[slots], self.P[np.ix_(idx, idx)],
-                          {k: v[slots] for k, v in self.landmark_data.items()}, self.pose_data)
+                          {k: v[slots] for k, v in self.landmark_data.items()}, self.pose_data, self.clones)
 
     def append(self, ids: NDArray[np.int64], m_world: NDArray[np.float64], P: NDArray[np.float64],
                landmark_data: Mapping[str, NDArray] | None = None) -> JointState:
@@ -95,4 +99,4 @@ class JointState:
             raise ValueError(f"new landmarks carry {sorted(new)}, the state's carry {sorted(self.landmark_data)}")
         data = {k: v if self.n_active == 0 else np.concatenate([self.landmark_data[k], v]) for k, v in new.items()}
         return JointState(self.world_T_imu, np.concatenate([self.ids, ids]), np.concatenate([self.m_world, m_world]),
-                          P, data, self.pose_data)
+                          P, data, self.pose_data, self.clones)
