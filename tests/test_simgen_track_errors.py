@@ -439,3 +439,16 @@ def test_a_file_with_track_errors_states_the_robust_sigma_of_its_non_jumped_erro
     assert np.all(d.noise.sigma_pixel > 0.05)  # the camera's sigma is 0 in this scenario
     assert d.noise.outlier_fraction == pytest.approx(bad.mean())
     assert 0.05 < d.noise.outlier_fraction < 0.9
+
+
+@pytest.mark.slow
+def test_white_noise_of_a_pixel_is_not_read_as_jumps():
+    """1 px i.i.d. noise on all four channels makes lag-1 left steps over 3 px common (2-D sigma
+    1.4 px); the jump threshold rises to JUMP_SIGMAS robust sigmas of those steps, so the fit says
+    no jumps (at the fixed 3 px it read 0.8 % per frame on this file)."""
+    sc = override(load_scenario(SCEN / "loop_small.toml"), trajectory__n_frames=200, camera__outlier_fraction=0.0,
+                  imu__noise_sigma_v=[0.3, 0.3, 0.3], imu__noise_sigma_w=[0.02, 0.02, 0.02])
+    d = generate(sc, seed=2)
+    assert list(d.noise.sigma_pixel) == [1.0, 1.0, 1.0, 1.0]
+    c = fit_track_errors(d, d.ground_truth.world_T_imu)
+    assert c.jump_rate_per_frame < 1e-3
