@@ -47,7 +47,8 @@ def truth_sigma(text: str) -> tuple[float, float]:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="evaluate a run against ground truth (ATE, RPE, NEES/NIS verdicts, plots)",
                        description=__doc__)
-    p.add_argument("results_dir", type=argtypes.path, metavar="RESULTS_DIR", help="directory with results.npz")
+    p.add_argument("results_dir", type=argtypes.path, metavar="RESULTS_DIR", help="directory with results.npz, or a run file: results.npz, an estimate of any filter "
+                        "(npz or text, docs/estimate-format.md), TUM or KITTI poses (errors only)")
     p.add_argument("--truth", type=argtypes.path, required=True, metavar="FILE",
                    help="ground truth: a generated dataset (.npz), a TUM file (t x y z qx qy qz qw) or KITTI "
                         "odometry poses (12 numbers per line), told apart by content")
@@ -84,25 +85,22 @@ def is_dataset_file(path: Path) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    from visslam.io.results import load_result
-
-    if args.results_dir.is_file():  # the results file itself; plots go beside it
+    if args.results_dir.is_file():  # the results (or estimate) file itself; plots go beside it
         results_path = args.results_dir
         args.results_dir = args.results_dir.parent
     elif args.results_dir.is_dir():
         results_path = args.results_dir / "results.npz"
     else:
-        raise ConfigError(f"{args.results_dir}: not a directory (expected the --out DIR of visslam run, "
-                          "or its results.npz)")
+        raise ConfigError(f"{args.results_dir}: not a directory or file (expected the --out DIR of visslam run, "
+                          "its results.npz, or an estimate file: npz, TUM with or without covariance, KITTI poses)")
     if not args.no_plots and args.plots is not None:  # before the work, not after the table
         argtypes.check_can_create(args.plots, "--plots")
-    result = load_result(results_path)
     if is_dataset_file(args.truth):
-        return _run_generated(args, result, results_path)
-    return _run_external(args, result, results_path)
+        return _run_generated(args, results_path)
+    return _run_external(args, results_path)
 
 
-def _run_generated(args: argparse.Namespace, result, results_path: Path) -> int:
+def _run_generated(args: argparse.Namespace, results_path: Path) -> int:
     """Against a generated file's ground truth (every frame, the landmarks too)."""
     from visslam.eval.consistency import default_checkpoints, truth_pose_covariance
     from visslam.eval.run_eval import evaluate_run, format_evaluation
@@ -114,9 +112,13 @@ def _run_generated(args: argparse.Namespace, result, results_path: Path) -> int:
     if args.truth_times is not None:
         raise ConfigError(f"--truth-times {args.truth_times}: only for KITTI poses; {args.truth} is a generated "
                           "dataset, paired frame by frame")
+    from visslam.eval.estimate_result import load_run, prepare_for_dataset
+
     dataset = load_dataset(args.truth)
     if dataset.ground_truth is None:
         raise DatasetError(args.truth, None, "has no ground truth (gt_* keys); eval needs a generated file")
+    result = load_run(results_path, dataset.timestamps_s)
+    result = prepare_for_dataset(result, dataset.timestamps_s, dataset.observations.n_landmarks, results_path)
     Q = truth_pose_covariance(*args.truth_sigma) if any(args.truth_sigma) else None
     ev = evaluate_run(result, dataset.ground_truth, alpha=args.alpha, alignment=args.align,
                       segments_m=args.segments, frame_deltas=args.deltas,
@@ -131,14 +133,20 @@ def _run_generated(args: argparse.Namespace, result, results_path: Path) -> int:
     return 0
 
 
-def _run_external(args: argparse.Namespace, result, results_path: Path) -> int:
+def _run_external(args: argparse.Namespace, results_path: Path) -> int:
     """Against external truth poses (TUM or KITTI): paired frames only, no landmark truth."""
     from visslam.eval.consistency import truth_pose_covariance
+    from visslam.eval.estimate_result import load_run
     from visslam.eval.external_truth import evaluate_against_poses, format_truth_evaluation, pair_truth
     from visslam.io.trajectory_files import read_pose_file, read_times_file
 
     pose_file = read_pose_file(args.truth)
     times = read_times_file(args.truth_times) if args.truth_times is not None else None
+    # KITTI estimate poses take the truth's times (line k = frame k), else the frame index
+    result = load_run(results_path, times)
+    if result.info.get("time_stamps") == "frame index" and pose_file.kind == "tum":
+        raise ConfigError(f"{results_path}: KITTI poses have no time stamps to pair with the TUM truth "
+                          f"{args.truth}; write the estimate as TUM lines (t x y z qx qy qz qw)")
     if args.truth_frame == "cam" and result.imu_T_cam is None:
         raise DatasetError(results_path, "imu_T_cam", "missing: --truth-frame cam compares camera poses through "
                                                       "the run's extrinsic (rerun visslam run to record it)")
@@ -158,6 +166,12 @@ def _run_external(args: argparse.Namespace, result, results_path: Path) -> int:
 
 
 def _describe(result, results_path: Path) -> str:
+    if result.info.get("filter") == "external":
+        conv = result.info.get("covariance_convention", "right")
+        cov = (f"pose covariance {conv}" + (" (converted to right)" if conv != "right" else "")
+               if result.info.get("pose_covariance") != "none" else "no pose covariance")
+        return (f"{results_path}: estimate of an external filter, {result.n_frames} poses, {cov}, "
+                f"{int(result.landmark_initialized.sum())} landmarks mapped")
     variant = (f", filter {result.info.get('filter', 'ekf')}, landmarks {result.info.get('landmark_chart', 'cartesian')}"
                if result.mode == "slam" else "")
     return (f"{results_path}: mode {result.mode}{variant}, {result.n_frames} frames, "

@@ -27,7 +27,7 @@ from visslam.errors import ConfigError, DatasetError
 from visslam.eval import association
 from visslam.eval import consistency as C
 from visslam.eval import kitti_metric, metrics
-from visslam.eval.run_eval import POSE_DOF, format_errors, gate_probability, nees_blocks
+from visslam.eval.run_eval import POSE_DOF, checks_table, format_errors, gate_probability, nees_blocks
 from visslam.filter.result import FilterResult
 from visslam.io.trajectory_files import PoseFile
 
@@ -198,6 +198,7 @@ class TruthEvaluation:
     drift: metrics.FinalDrift
     pose_nees: dict[str, NDArray[np.float64]]
     checks: list[C.ConsistencyCheck]
+    no_covariance: tuple[str, ...] = ()  # pose rows of an external run without a pose covariance
 
 
 def evaluate_against_poses(result: FilterResult, truth: PoseTruth, *, alpha: float = 0.01,
@@ -221,6 +222,8 @@ def evaluate_against_poses(result: FilterResult, truth: PoseTruth, *, alpha: flo
     -------
     TruthEvaluation
     """
+    from visslam.eval.estimate_result import missing_covariances
+
     if truth.n_pairs == 0:
         raise ConfigError("no truth pose pairs with a run frame")
     if int(truth.frames.max()) >= result.n_frames:
@@ -242,7 +245,8 @@ def evaluate_against_poses(result: FilterResult, truth: PoseTruth, *, alpha: flo
         ate=metrics.ate(est, gt, "none"), ate_aligned=metrics.ate(est, gt, alignment),
         rpe=metrics.rpe(est, gt, segments_m=segments_m, frame_deltas=frame_deltas),
         kitti=kitti_metric.kitti_odometry_error(est, gt), drift=metrics.final_drift(est, gt),
-        pose_nees=nees, checks=checks)
+        pose_nees=nees, checks=checks,
+        no_covariance=tuple(q for q in missing_covariances(result) if q in POSE_DOF))
 
 
 def format_pairing(truth: PoseTruth) -> str:
@@ -275,4 +279,4 @@ def format_truth_evaluation(ev: TruthEvaluation) -> str:
     if "nis" in have:
         notes.append("nis row: average of all samples (truncated at the gate)")
     alpha = f" (alpha = {ev.checks[0].alpha:g})" if ev.checks else ""
-    return "\n".join(lines + ["", "consistency" + alpha, C.format_checks(ev.checks), "; ".join(notes)])
+    return "\n".join(lines + ["", "consistency" + alpha, checks_table(ev.checks, ev.no_covariance), "; ".join(notes)])

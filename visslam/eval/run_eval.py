@@ -117,6 +117,21 @@ class RunEvaluation:
     pose_nees: dict[str, NDArray[np.float64]]
     landmark_nees: NDArray[np.float64]
     checks: list[C.ConsistencyCheck]
+    no_covariance: tuple[str, ...] = ()  # quantities an external run gave no covariance for
+
+
+def no_covariance_rows(quantities: tuple[str, ...]) -> str:
+    """Rows of the consistency table (as :func:`consistency.format_checks`) for quantities
+    without a covariance: "no covariance" in the verdict column, the numbers left blank."""
+    dof = {**POSE_DOF, "landmark": 3}
+    return "\n".join(f"{q:<10} {dof.get(q, 0):>3} {'-':>7} {'-':>9} {'-':>21}  {'-':>6}  no covariance"
+                     for q in quantities)
+
+
+def checks_table(checks: list[C.ConsistencyCheck], no_covariance: tuple[str, ...]) -> str:
+    """The consistency table with the "no covariance" rows after the tested quantities."""
+    table = C.format_checks(checks)
+    return table + ("\n" + no_covariance_rows(no_covariance) if no_covariance else "")
 
 
 def evaluate_run(result: FilterResult, truth: GroundTruth, *, alpha: float = 0.01,
@@ -129,6 +144,8 @@ def evaluate_run(result: FilterResult, truth: GroundTruth, *, alpha: float = 0.0
     checks: pose NEES at checkpoints against the chi2(n) interval (N = 1, Bonferroni),
     pooled landmark NEES and pooled (gate-aware) NIS. ``truth_covariance`` (6, 6), the truth's
     own pose error, is added to the pose covariance before the NEES."""
+    from visslam.eval.estimate_result import missing_covariances
+
     check_match(result, truth)
     est, gt = result.world_T_imu, truth.world_T_imu
     nees = pose_nees_blocks(result, truth, truth_covariance)
@@ -152,6 +169,7 @@ def evaluate_run(result: FilterResult, truth: GroundTruth, *, alpha: float = 0.0
         pose_nees=nees,
         landmark_nees=lm,
         checks=checks,
+        no_covariance=tuple(q for q in missing_covariances(result) if q != "landmark" or result.landmark_initialized.any()),
     )
 
 
@@ -167,7 +185,9 @@ def format_errors(ate: list[metrics.TrajectoryError], rpe: list[metrics.Relative
         per_m = f"{r.rotation_deg_per_m:>13.5f}" if np.isfinite(r.rotation_deg_per_m) else f"{'-':>13}"
         lines.append(f"  {r.label:<11} {r.n_pairs:>6} {r.translation_rmse_m:>16.4f} {r.rotation_rmse_deg:>16.4f}"
                      f" {pct} {per_m}")  # frame-delta rows have no length to normalize by
-    if map_err is not None:
+    if map_err is not None and map_err.n_mapped == 0:
+        lines.append("map            no landmarks mapped")
+    elif map_err is not None:
         lines.append(f"map            {map_err.n_mapped} landmarks: RMSE {map_err.rmse_m:.4f} m, median "
                      f"{map_err.median_m:.4f} m, 90% {map_err.p90_m:.4f} m, max {map_err.max_m:.4f} m")
     return "\n".join(lines)
@@ -175,7 +195,7 @@ def format_errors(ate: list[metrics.TrajectoryError], rpe: list[metrics.Relative
 
 def format_evaluation(ev: RunEvaluation) -> str:
     """The one-screen report of ``visslam eval``."""
-    cons = C.format_checks(ev.checks)
+    cons = checks_table(ev.checks, ev.no_covariance)
     have = {c.quantity for c in ev.checks}
     notes = []
     if have & set(POSE_DOF):

@@ -15,6 +15,7 @@ key                        shape       meaning
                                        a NaN column = never mapped
 ``landmark_covariance``    (3, 3, M)   covariance of ``m_true - m`` (NaN where unmapped)
 ``nis``                    (Q,)        NIS of each accepted stereo update (4 dof each)
+``gate_probability``       ()          the chi-square gate the NIS passed (absent: none)
 =========================  ==========  ==================================================
 
 Text (any other name): one line per pose, ``t x y z qx qy qz qw`` (TUM, unit quaternion with
@@ -89,6 +90,8 @@ class Estimate:
     m_world : (M, 3) or None, landmark means (a NaN row: never mapped)
     landmark_covariance : (M, 3, 3) or None, covariance of ``m_true - m``
     nis : (Q,) or None, NIS of each accepted 4-dof stereo update
+    gate_probability : or None, the chi-square gate probability the accepted updates passed (the
+        NIS test is then truncated at it); None: no gate
     """
 
     time_stamps: NDArray[np.float64]
@@ -98,6 +101,7 @@ class Estimate:
     m_world: NDArray[np.float64] | None = None
     landmark_covariance: NDArray[np.float64] | None = None
     nis: NDArray[np.float64] | None = None
+    gate_probability: float | None = None
 
     @property
     def n_poses(self) -> int:
@@ -256,7 +260,12 @@ def validate(est: Estimate, path: object = "<estimate>") -> Estimate:
         _finite(p, "nis", nis)
         if np.any(nis < 0):
             raise DatasetError(p, "nis", f"entry {int(np.flatnonzero(nis < 0)[0])}: negative (a NIS is >= 0)")
-    return Estimate(t, T, P, conv, m, C, nis)
+    g = est.gate_probability
+    if g is not None:
+        g = float(g)
+        if not 0.0 < g <= 1.0:
+            raise DatasetError(p, "gate_probability", f"must be in (0, 1], got {g}")
+    return Estimate(t, T, P, conv, m, C, nis, g)
 
 
 # ---------------------------------------------------------------- reading
@@ -284,7 +293,7 @@ def read_estimate(path: str | os.PathLike[str]) -> Estimate:
 
 
 _NPZ_SHAPES = {"time_stamps": 1, "world_T_imu": 3, "pose_covariance": 3, "m_world": 2, "landmark_covariance": 3,
-               "nis": 1}
+               "nis": 1, "gate_probability": 0}
 
 
 def _read_npz(p: Path) -> Estimate:
@@ -327,7 +336,8 @@ def _read_npz(p: Path) -> Estimate:
         time_stamps=arrays["time_stamps"], world_T_imu=arrays["world_T_imu"],
         pose_covariance=arrays.get("pose_covariance"), covariance_convention=conv,
         m_world=None if m is None else m.T, landmark_covariance=None if C is None else np.moveaxis(C, -1, 0),
-        nis=arrays.get("nis"))
+        nis=arrays.get("nis"),
+        gate_probability=float(arrays["gate_probability"]) if "gate_probability" in arrays else None)
     return validate(est, p)
 
 
@@ -433,6 +443,8 @@ def write_estimate(path: str | os.PathLike[str], estimate: Estimate) -> Path:
             arrays["landmark_covariance"] = np.moveaxis(est.landmark_covariance, 0, -1)
         if est.nis is not None:
             arrays["nis"] = est.nis
+        if est.gate_probability is not None:
+            arrays["gate_probability"] = np.array(est.gate_probability)
         return atomic_write(p, lambda fh: np.savez_compressed(fh, **arrays))
     if est.m_world is not None or est.nis is not None:
         raise ValueError(f"{p}: landmarks and NIS have no text form; write an .npz")
