@@ -49,8 +49,8 @@ def main():
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for student in (ekf, ekf_broken):
         for scenario in drawn_scenarios():
-            r1 = check_consistency(course_filter(student), scenario, runs=RUNS, alpha=ALPHA)
-            r2 = check_consistency(course_filter(student), scenario, runs=2 * RUNS, alpha=ALPHA)
+            r1 = check_consistency(course_filter(student), scenario, runs=RUNS, alpha=ALPHA, label=student.__name__)
+            r2 = check_consistency(course_filter(student), scenario, runs=2 * RUNS, alpha=ALPHA, label=student.__name__)
             by2 = {c.quantity: c for c in r2.checks}
             for c in r1.checks:
                 d = by2[c.quantity]

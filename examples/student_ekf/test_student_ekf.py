@@ -45,7 +45,6 @@ def course_filter(student):
                                                    np.diag(d.noise.sigma_pixel ** 2))
         return Estimate(d.timestamps_s, mu, pose_covariance=Sigma, m_world=m.T,
                         landmark_covariance=np.moveaxis(Sigma_m, -1, 0), nis=nis)
-    filter_fn.__qualname__ = student.__name__
     return filter_fn
 
 
@@ -54,7 +53,7 @@ def consistency_property(student):
     @settings(max_examples=3, deadline=None, derandomize=True, database=None, phases=(Phase.generate,))
     @given(scenario=vst.scenarios(ranges=RANGES))
     def check(scenario):
-        assert_consistent(course_filter(student), scenario, runs=RUNS, alpha=ALPHA)
+        assert_consistent(course_filter(student), scenario, runs=RUNS, alpha=ALPHA, label=student.__name__)
     check()
 
 
