@@ -58,5 +58,6 @@ def test_compare_bad_inputs_are_one_line(studies, tmp_path, capsys):
     assert main(["montecarlo", str(PREDICT), "--runs", "2", "--mode", "predict", "--workers", "1", "--no-progress",
                  "--out", str(other)]) == 0
     capsys.readouterr()
-    assert main(["compare", str(studies[0]), str(other)]) == 2
-    assert "differ in length" in capsys.readouterr().err
+    assert main(["compare", str(studies[0]), str(other)]) == 0  # two scenarios: one block each
+    out = capsys.readouterr().out
+    assert out.startswith("mc_near_field: 1 studies;") and "\n\nmc_predict: 1 studies;" in out

@@ -86,9 +86,11 @@ class ConsistencyResult:
         have = self.verdicts
         out = []
         for q in want:
-            if q not in have:
-                out.append(f"{q}: not tested (the estimates carry no {QUANTITY_SOURCE.get(q, q)} "
-                           "covariance)" if QUANTITY_SOURCE.get(q, q) not in self.provided else f"{q}: not tested")
+            source = QUANTITY_SOURCE.get(q, q)
+            if q not in have and source in self.provided:
+                out.append(f"{q}: n/a (no finite NEES: the {source} covariance is singular everywhere)")
+            elif q not in have:
+                out.append(f"{q}: not tested (the estimates carry no {source} covariance)")
             elif have[q] != "consistent":
                 out.append(f"{q}: {have[q]}")
         return out
