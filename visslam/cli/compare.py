@@ -23,7 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def study_label(mc) -> str:
-    """A study's column title: its filter variant (slam) or mode, plus the run count."""
+    """A study's column title: its filter variant (slam), the user's program (external) or mode."""
+    if mc.mode == "external":
+        return mc.info.get("filter", "external")
     if mc.mode != "slam":
         return mc.mode
     chart = {"cartesian": "xyz", "inverse_depth": "idp"}.get(mc.info.get("landmark_chart", "cartesian"), "?")

@@ -1,4 +1,9 @@
-"""``visslam montecarlo SCENARIO.toml --runs N --mode MODE``: a Monte Carlo consistency study."""
+"""``visslam montecarlo SCENARIO.toml --runs N --mode MODE``: a Monte Carlo consistency study.
+
+``--command 'PROGRAM ARGS {input} {output}'`` runs your own filter instead (any language): on each
+run's dataset (``{input}``, a course-format npz without ground truth) it writes its estimate to
+``{output}`` (docs/estimate-format.md), scored like the built-in filters; a failing run is one
+line in the summary."""
 
 from __future__ import annotations
 
@@ -18,7 +23,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description=__doc__.replace("``", ""))
     p.add_argument("scenario", type=argtypes.path, metavar="SCENARIO.toml", help="scenario file of the generator (simgen)")
     p.add_argument("--runs", type=argtypes.positive_int, required=True, help="number of runs N")
-    p.add_argument("--mode", choices=MODES, required=True, help="filter mode of every run")
+    p.add_argument("--mode", choices=MODES, default=None, help="filter mode of every run (built-in filter)")
+    p.add_argument("--command", dest="user_command", default=None, metavar="'CMD {input} {output}'",
+                   help="your own filter, run once per run instead of --mode: {input} is replaced by the run's "
+                        "dataset (course npz, no ground truth), {output} by the estimate file it must write "
+                        "(docs/estimate-format.md); split like a shell line, no shell")
+    p.add_argument("--timeout", type=argtypes.positive_float, default=None, metavar="S",
+                   help="with --command: wall-time limit of one run (killed after it; the run counts as failed)")
+    p.add_argument("--output-name", default="estimate.npz", metavar="NAME",
+                   help="with --command: the file name {output} stands for (default estimate.npz; npz or text, "
+                        "told by content)")
     p.add_argument("--workers", type=argtypes.positive_int, default=None, help="local processes (default: CPU count)")
     p.add_argument("--redraw-map", action="store_true", help="draw a new map per run (default: fixed map)")
     p.add_argument("--dask", default=None, metavar="ADDRESS|local",
@@ -61,6 +75,17 @@ def run(args: argparse.Namespace) -> int:
     from visslam.filter.config import FilterConfig, load_config
     from visslam.filter.noise import noise_overrides_from_toml, read_toml
 
+    external = None
+    if args.user_command is not None:
+        from visslam.eval.external_filter import parse_command
+
+        if args.mode is not None:
+            raise ConfigError("--command runs your filter instead of a built-in mode: give one of --mode, --command")
+        external = parse_command(args.user_command, args.timeout, args.output_name)
+    elif args.mode is None:
+        raise ConfigError("give --mode MODE (a built-in filter) or --command 'CMD {input} {output}' (your own)")
+    elif args.timeout is not None:
+        raise ConfigError("--timeout: only with --command (the built-in filters run in this toolkit)")
     config = FilterConfig()
     overrides: dict = {}
     if args.config is not None:
@@ -72,6 +97,8 @@ def run(args: argparse.Namespace) -> int:
     config = config.with_options({"velocity_frame": velocity_frame_choice(args, args.config)}, source="--velocity-frame")
     stem = f"montecarlo_{args.scenario.stem}_{args.mode}" + (f"_{config.variant}_{config.landmark_chart}"
                                                                if args.mode == "slam" else "")
+    if external is not None:
+        stem = f"montecarlo_{args.scenario.stem}_external_{Path(external.label).stem}"
     out = args.out if args.out is not None else Path(f"{stem}.npz")
     if out.is_dir():
         raise ConfigError(f"{out}: is a directory; --out names the results file (FILE.npz)")
@@ -80,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         _check_writable(args.plots, "--plots")
     mc = run_montecarlo(args.scenario, args.runs, args.mode, config, noise_overrides=overrides, workers=args.workers,
                         redraw_map=args.redraw_map, dask=args.dask, generator=args.generator,
-                        w_scale=args.scale_w, v_scale=args.scale_v, progress=not args.no_progress)
+                        w_scale=args.scale_w, v_scale=args.scale_v, progress=not args.no_progress, external=external)
     checks = consistency_checks(mc, args.alpha, default_checkpoints(mc.timestamps_s.shape[0], args.checkpoints))
     print(format_summary(mc, checks), flush=True)  # first: a failed write must not hide the results
     try:

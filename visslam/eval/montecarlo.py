@@ -8,6 +8,11 @@ name); it is called as ``generate(scenario_path, seed=..., map_seed=...) -> Data
 
 Runs execute in local processes (``concurrent.futures``) or on a Dask cluster; each worker
 returns only small arrays (NEES series, NIS, error summaries), never datasets.
+
+The filter of a run is a built-in one (``mode``) or the user's own (``external``: a program
+run on each dataset, or a Python plugin, :mod:`visslam.eval.external_filter`), whose estimate
+is scored by the same code. A failing user filter is one line per run
+(:attr:`MonteCarloResult.failures`); the other runs still count.
 """
 
 from __future__ import annotations
@@ -29,7 +34,9 @@ from visslam.errors import ConfigError, VisslamError
 from visslam.eval import consistency as C
 from visslam.eval import metrics
 from visslam.eval.executors import map_dask, map_local
-from visslam.eval.run_eval import POSE_DOF, clean_landmark_nees, landmark_chart_nees, pose_nees_blocks
+from visslam.eval.external_filter import CommandFilter, PluginFilter, RunFailed
+from visslam.eval.run_eval import (POSE_DOF, checks_table, clean_landmark_nees, gate_probability, landmark_chart_nees,
+                                   pose_nees_blocks)
 from visslam.filter.config import FilterConfig
 from visslam.filter.names import current_variant_info
 from visslam.filter.noise import NoiseConfig, from_dataset
@@ -117,6 +124,23 @@ class RunTask:
     w_scale: float = 1.0  # multiplies the resolved process noise covariance W (harness checks)
     v_scale: float = 1.0  # multiplies the matched pixel noise covariance V
     segments_m: tuple[float, ...] = DEFAULT_SEGMENTS_M
+    external: CommandFilter | PluginFilter | None = None  # the user's filter instead of ``mode``'s
+
+
+EXTERNAL_MODE = "external"  # the mode of a study of a user's filter
+
+
+@dataclass(frozen=True)
+class RunFailure:
+    """A run whose (user's) filter failed: its summary line."""
+
+    index: int
+    seed: int
+    message: str
+
+    @property
+    def line(self) -> str:
+        return f"run {self.index} (seed {self.seed}): {self.message}"
 
 
 @dataclass(frozen=True)
@@ -151,6 +175,8 @@ class RunOutcome:
     filter_time_s: float
     total_time_s: float
     velocity_frame: str = "body"  # the frame the run used ("auto" resolved by the run's doctor)
+    no_covariance: tuple[str, ...] = ()  # quantities an external filter gave no covariance for
+    gate_probability: float | None = None  # the NIS gate of the run (an external filter's declared one)
 
 
 def resolve_noise(dataset: Any, overrides: tuple[tuple[str, Any], ...] = (), w_scale: float = 1.0,
@@ -170,34 +196,65 @@ def resolve_noise(dataset: Any, overrides: tuple[tuple[str, Any], ...] = (), w_s
     )
 
 
-def simulate_and_filter(task: RunTask) -> RunOutcome:
-    """Generate the run's dataset, filter it and reduce the result to :class:`RunOutcome`.
+def simulate_and_filter(task: RunTask) -> RunOutcome | RunFailure:
+    """Generate the run's dataset, filter it and reduce the result to :class:`RunOutcome`;
+    a :class:`RunFailure` when the user's filter (``task.external``) fails.
 
     Raises
     ------
     MonteCarloError
-        naming the run, its seed and the cause, whatever went wrong inside.
+        naming the run, its seed and the cause, whatever else went wrong inside.
     """
     try:
         return _simulate_and_filter(task)
+    except RunFailed as exc:
+        return RunFailure(task.index, task.seed, str(exc))
     except Exception as exc:  # noqa: BLE001 -- one picklable line per failed run, never a worker traceback
         raise MonteCarloError(f"run {task.index} (seed {task.seed}) failed: "
                               f"{'' if isinstance(exc, VisslamError) else type(exc).__name__ + ': '}{exc}") from None
 
 
 def _simulate_and_filter(task: RunTask) -> RunOutcome:
-    from visslam.filter.run import run_filter  # the filter is heavy; import where it runs
-
     t0 = time.perf_counter()
     generate = find_generator(task.generator)
     dataset = generate(task.scenario_path, seed=task.seed, map_seed=task.map_seed)
     truth = dataset.ground_truth
     if truth is None:
         raise ConfigError(f"{task.scenario_path}: the generator returned no ground truth")
-    config = replace(task.config, noise=resolve_noise(dataset, task.noise_overrides, task.w_scale, task.v_scale))
-    t1 = time.perf_counter()
-    result = run_filter(dataset, task.mode, config)
-    t2 = time.perf_counter()
+    if task.external is not None:
+        result, filter_time = _external_result(task, dataset)
+    else:
+        from visslam.filter.run import run_filter  # the filter is heavy; import where it runs
+
+        config = replace(task.config, noise=resolve_noise(dataset, task.noise_overrides, task.w_scale, task.v_scale))
+        t1 = time.perf_counter()
+        result = run_filter(dataset, task.mode, config)
+        filter_time = time.perf_counter() - t1
+    return score_run(task, dataset, result, filter_time, t0)
+
+
+def _external_result(task: RunTask, dataset: Any) -> tuple[Any, float]:
+    """The user's filter's estimate on ``dataset`` as a FilterResult checked against it, and
+    the filter's wall time (RunFailed: one line for the summary)."""
+    from visslam.eval.estimate_result import prepare_for_dataset, result_from_estimate
+    from visslam.eval.external_filter import run_external
+    from visslam.errors import DatasetError
+
+    est, elapsed = run_external(task.external, dataset, {"VISSLAM_RUN": str(task.index), "VISSLAM_SEED": str(task.seed)})
+    where = task.external.output_name if isinstance(task.external, CommandFilter) else task.external.spec
+    try:
+        result = prepare_for_dataset(result_from_estimate(est, where), dataset.timestamps_s,
+                                     dataset.observations.n_landmarks, where)
+    except DatasetError as exc:
+        raise RunFailed(f"bad estimate: {exc}") from None
+    return result, elapsed
+
+
+def score_run(task: RunTask, dataset: Any, result: Any, filter_time_s: float, t0: float) -> RunOutcome:
+    """The run's :class:`RunOutcome`: the same errors and NEES for every filter, built-in or not."""
+    from visslam.eval.estimate_result import missing_covariances
+
+    truth = dataset.ground_truth
     blocks = pose_nees_blocks(result, truth)
     pose = (np.stack([blocks[b] for b in POSE_BLOCKS]) if blocks
             else np.full((len(POSE_BLOCKS), result.n_frames), np.nan))
@@ -213,8 +270,11 @@ def _simulate_and_filter(task: RunTask) -> RunOutcome:
         rpe_translation_m=np.array([r.translation_rmse_m for r in rpe]),
         rpe_rotation_deg=np.array([r.rotation_rmse_deg for r in rpe]),
         n_rejected=int(np.sum(result.n_rejected)), n_skipped=int(np.sum(result.n_skipped)),
-        filter_time_s=t2 - t1, total_time_s=time.perf_counter() - t0,
+        filter_time_s=filter_time_s, total_time_s=time.perf_counter() - t0,
         velocity_frame=result.info.get("velocity_frame_used", "body"),
+        no_covariance=tuple(q for q in missing_covariances(result)
+                            if q != "landmark" or bool(result.landmark_initialized.any())),
+        gate_probability=gate_probability(result),
     )
 
 
@@ -260,15 +320,29 @@ class MonteCarloResult:
     info: dict[str, str] = field(default_factory=dict)
     landmark_chart_nees: NDArray[np.float64] | None = None
     landmark_clean_nees: NDArray[np.float64] | None = None
+    failures: tuple[str, ...] = ()  # one line per run whose (user's) filter failed, in run order
 
     @property
     def n_runs(self) -> int:
+        """Runs that count (failed runs are in ``failures``)."""
         return int(self.seeds.shape[0])
 
+    @property
+    def no_covariance(self) -> tuple[str, ...]:
+        """Quantities the (external) filter gave no covariance for, in some run."""
+        text = self.info.get("no_covariance", "")
+        return tuple(text.split(",")) if text else ()
 
-def _stack(outcomes: list[RunOutcome], task0: RunTask, scenario_seed_: int, wall: float,
+
+def _stack(results: list[RunOutcome | RunFailure], task0: RunTask, scenario_seed_: int, wall: float,
            gate: float | None, info: dict[str, str]) -> MonteCarloResult:
-    outcomes = sorted(outcomes, key=lambda o: o.index)
+    failures = sorted((r for r in results if isinstance(r, RunFailure)), key=lambda f: f.index)
+    outcomes = sorted((r for r in results if not isinstance(r, RunFailure)), key=lambda o: o.index)
+    if not outcomes:
+        raise MonteCarloError(f"all {len(failures)} runs failed; the first: {failures[0].line}")
+    missing = [q for q in ("pose", "position", "rotation", "landmark") if any(q in o.no_covariance for o in outcomes)]
+    if missing:
+        info = {**info, "no_covariance": ",".join(missing)}
     used = [o.velocity_frame for o in outcomes]
     if info.get("velocity_frame") == "auto":  # each run's doctor decided: say how
         info = {**info, "velocity_frame": "auto: " + ", ".join(f"{f} in {used.count(f)} runs" for f in sorted(set(used)))}
@@ -296,7 +370,7 @@ def _stack(outcomes: list[RunOutcome], task0: RunTask, scenario_seed_: int, wall
         n_skipped=np.array([o.n_skipped for o in outcomes], dtype=np.int64),
         filter_time_s=np.array([o.filter_time_s for o in outcomes]),
         total_time_s=np.array([o.total_time_s for o in outcomes]),
-        wall_time_s=wall, gate_probability=gate, info=info,
+        wall_time_s=wall, gate_probability=gate, info=info, failures=tuple(f.line for f in failures),
     )
 
 
@@ -305,7 +379,8 @@ def run_montecarlo(scenario_path: str | os.PathLike[str], runs: int, mode: str,
                    workers: int | None = None,
                    redraw_map: bool = False, dask: str | None = None, generator: str | None = None,
                    w_scale: float = 1.0, v_scale: float = 1.0,
-                   segments_m: tuple[float, ...] = DEFAULT_SEGMENTS_M, progress: bool = True) -> MonteCarloResult:
+                   segments_m: tuple[float, ...] = DEFAULT_SEGMENTS_M, progress: bool = True,
+                   external: CommandFilter | PluginFilter | None = None) -> MonteCarloResult:
     """Run ``runs`` independent (generate, filter) runs of a scenario and collect their statistics.
 
     Parameters
@@ -323,8 +398,13 @@ def run_montecarlo(scenario_path: str | os.PathLike[str], runs: int, mode: str,
     w_scale, v_scale : multiply the dataset's matched W and V (to demonstrate the harness)
     segments_m : RPE segment lengths
     progress : draw a progress bar on stderr
+    external : the user's filter (a program or a plugin, :mod:`visslam.eval.external_filter`)
+        instead of the built-in one; ``mode`` is then ``"external"``, and config, noise and
+        scales are not used (the program reads the file's own noise keys if it wants them)
     """
-    if mode not in MODES:
+    if external is not None:
+        mode = EXTERNAL_MODE
+    elif mode not in MODES:
         raise ConfigError(f"mode must be one of {', '.join(MODES)}, got '{mode}'")
     if runs < 1:
         raise ConfigError(f"--runs must be >= 1, got {runs}")
@@ -347,8 +427,8 @@ def run_montecarlo(scenario_path: str | os.PathLike[str], runs: int, mode: str,
     config = FilterConfig() if config is None else config
     map_seed = None if redraw_map else seed0
     overrides = tuple(sorted((noise_overrides or {}).items()))
-    tasks = [RunTask(i, path, s, map_seed, mode, config, generator, overrides, w_scale, v_scale, tuple(segments_m))
-             for i, s in enumerate(run_seeds(seed0, runs))]
+    tasks = [RunTask(i, path, s, map_seed, mode, config, generator, overrides, w_scale, v_scale, tuple(segments_m),
+                     external) for i, s in enumerate(run_seeds(seed0, runs))]
     t0 = time.perf_counter()
     source = (map_local(simulate_and_filter, tasks, min(workers, runs)) if dask is None
               else map_dask(simulate_and_filter, tasks, dask, workers))
@@ -364,7 +444,22 @@ def run_montecarlo(scenario_path: str | os.PathLike[str], runs: int, mode: str,
             "noise_overrides": repr(dict(overrides)), "poses": config.poses,
             "filter": config.variant, "covariance_update": config.covariance_update,
             "landmark_chart": config.landmark_chart, "velocity_frame": config.velocity_frame}
+    if external is not None:
+        info = {k: info[k] for k in ("workers", "executor", "redraw_map")}
+        info.update(filter=external.label, landmark_chart="cartesian",
+                    command=external.text if isinstance(external, CommandFilter) else f"plugin {external.spec}",
+                    timeout_s="none" if not isinstance(external, CommandFilter) or external.timeout_s is None
+                    else f"{external.timeout_s:g}")
+        gate = _external_gate(outcomes)
     return _stack(outcomes, tasks[0], seed0, wall, gate, info)
+
+
+def _external_gate(results: list) -> float | None:
+    """The NIS gate an external filter declared (the first run's; None when it declared none)."""
+    for r in sorted(results, key=lambda o: o.index):
+        if isinstance(r, RunOutcome):
+            return r.gate_probability
+    return None
 
 
 def consistency_checks(mc: MonteCarloResult, alpha: float = 0.01,
@@ -401,7 +496,11 @@ def format_summary(mc: MonteCarloResult, checks: list[C.ConsistencyCheck]) -> st
                if "filter" in mc.info else "")
     if "velocity_frame" in mc.info:
         variant += f", velocity frame {mc.info['velocity_frame']}"
-    lines = [(f"{mc.scenario}: {mc.n_runs} runs, mode {mc.mode}{variant}, {n_frames} frames, scenario seed "
+    if mc.mode == EXTERNAL_MODE:
+        variant = f", {mc.info.get('command', '')!r}" + (f", timeout {mc.info['timeout_s']} s"
+                                                          if mc.info.get("timeout_s", "none") != "none" else "")
+    failed = f" ({len(mc.failures)} more failed)" if mc.failures else ""
+    lines = [(f"{mc.scenario}: {mc.n_runs} runs{failed}, mode {mc.mode}{variant}, {n_frames} frames, scenario seed "
               f"{mc.scenario_seed}, map {'redrawn per run' if mc.map_seed is None else f'seed {mc.map_seed}'}"),
              (f"wall {mc.wall_time_s:.2f} s ({mc.info.get('executor', '')}, {mc.info.get('workers', '')} workers); "
               f"per run: filter {np.median(mc.filter_time_s):.3f} s, total {np.median(mc.total_time_s):.3f} s (median)"),
@@ -412,8 +511,9 @@ def format_summary(mc: MonteCarloResult, checks: list[C.ConsistencyCheck]) -> st
     for s, L in enumerate(mc.segments_m):
         lines.append(f"{f'RPE {L:g} m trans [m]':<22} {stats(mc.rpe_translation_m[:, s])}")
         lines.append(f"{f'RPE {L:g} m rot [deg]':<22} {stats(mc.rpe_rotation_deg[:, s])}")
-    lines += ["", f"consistency (alpha = {checks[0].alpha:g})" if checks else "consistency: nothing to test",
-              C.format_checks(checks)]
+    title = (f"consistency (alpha = {checks[0].alpha:g})" if checks
+             else "consistency" if mc.no_covariance else "consistency: nothing to test")
+    lines += ["", title, checks_table(checks, mc.no_covariance)]
     have = {c.quantity for c in checks}
     notes = []
     if have & set(POSE_BLOCKS):
@@ -427,6 +527,9 @@ def format_summary(mc: MonteCarloResult, checks: list[C.ConsistencyCheck]) -> st
         notes.append("landmark/nis rows: pooled over runs" + (" (nis truncated at the gate)" if gated else ""))
     notes.append(">q99: share of single values above the chi-square 99% quantile (1% expected)")
     lines.append("; ".join(notes))
+    if mc.failures:
+        lines += ["", f"failed runs ({len(mc.failures)} of {mc.n_runs + len(mc.failures)}, left out of every "
+                      "number above):", *mc.failures]
     return "\n".join(lines)
 
 
@@ -449,6 +552,8 @@ def save_montecarlo(mc: MonteCarloResult, path: str | os.PathLike[str],
     for name in ("landmark_chart_nees", "landmark_clean_nees"):
         if getattr(mc, name) is not None:
             arrays[name] = np.asarray(getattr(mc, name))
+    if mc.failures:
+        arrays["failures"] = np.array(mc.failures, dtype=np.str_)
     if checks:
         arrays["check_quantity"] = np.array([c.quantity for c in checks], dtype=np.str_)
         arrays["check_verdict"] = np.array([c.verdict for c in checks], dtype=np.str_)
@@ -492,4 +597,5 @@ def load_montecarlo(path: str | os.PathLike[str]) -> MonteCarloResult:
         map_seed=None if map_seed < 0 else map_seed, wall_time_s=float(data["wall_time_s"]),
         gate_probability=None if not np.isfinite(gate) else gate, info=info,
         landmark_chart_nees=data.get("landmark_chart_nees"), landmark_clean_nees=data.get("landmark_clean_nees"),
+        failures=tuple(str(x) for x in data["failures"]) if "failures" in data else (),
         **{k: data[k] for k in need[6:]})

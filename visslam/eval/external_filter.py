@@ -1,0 +1,231 @@
+"""Run a user's filter on one dataset: a program in any language (``--command``) or a Python
+function in this process (a plugin), returning its estimate or one line saying why not.
+
+A command is a template split like a shell line (:func:`shlex.split`) in which ``{input}`` is
+replaced by the course-format npz of the run (without ground truth) and ``{output}`` by the
+estimate file the program must write (:mod:`visslam.io.estimate`); nothing else is
+substituted, so other braces reach the program as typed. The program runs in a fresh
+temporary folder (its working directory) with stdin closed and the environment of this process
+plus ``VISSLAM_RUN`` (the run index) and ``VISSLAM_SEED`` (the run's seed); on timeout its
+whole process group is killed.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import shlex
+import shutil
+import signal
+import subprocess
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from visslam.errors import ConfigError, DatasetError, VisslamError, one_line
+from visslam.io.dataset import Dataset
+from visslam.io.estimate import Estimate, read_estimate, validate
+
+INPUT, OUTPUT = "{input}", "{output}"
+INPUT_NAME = "input.npz"
+DEFAULT_OUTPUT_NAME = "estimate.npz"
+STDERR_LINE_CHARS = 200  # the last stderr line is cut to this in the summary
+
+
+@dataclass(frozen=True)
+class CommandFilter:
+    """A user's program (picklable: sent to worker processes).
+
+    Attributes
+    ----------
+    argv : the template's words, with ``{input}`` / ``{output}`` still in them
+    timeout_s : wall-time limit of one run (None: none)
+    output_name : the file name ``{output}`` stands for (its content tells npz from text)
+    text : the template as the user wrote it, for reports
+    """
+
+    argv: tuple[str, ...]
+    timeout_s: float | None = None
+    output_name: str = DEFAULT_OUTPUT_NAME
+    text: str = ""
+
+    @property
+    def label(self) -> str:
+        """A short name for tables: the program's file name (or the script's, for interpreters)."""
+        words = [w for w in self.argv if INPUT not in w and OUTPUT not in w and not w.startswith("-")]
+        interpreters = {"python", "python3", "bash", "sh", "julia", "Rscript", "node", "octave", "matlab"}
+        name = Path(words[0]).name if words else "command"
+        if Path(name).name.rstrip("0123456789.") in interpreters and len(words) > 1:
+            name = Path(words[1]).name
+        return name
+
+
+@dataclass(frozen=True)
+class PluginFilter:
+    """A Python function ``f(dataset) -> Estimate`` named ``"module:function"`` (imported in
+    the worker, so it is picklable by name)."""
+
+    spec: str
+
+    @property
+    def label(self) -> str:
+        return self.spec.rpartition(":")[2] or self.spec
+
+
+def parse_command(template: str, timeout_s: float | None = None,
+                  output_name: str = DEFAULT_OUTPUT_NAME) -> CommandFilter:
+    """The :class:`CommandFilter` of a template such as ``"./myekf {input} {output}"``.
+
+    Raises
+    ------
+    ConfigError
+        when the template does not split, lacks ``{input}`` or ``{output}``, or its program is
+        not found (before any run starts, rather than once per run).
+    """
+    try:
+        argv = tuple(shlex.split(template))
+    except ValueError as exc:
+        raise ConfigError(f"--command {template!r}: {exc}") from None
+    if not argv:
+        raise ConfigError("--command: empty")
+    for key in (INPUT, OUTPUT):
+        if not any(key in w for w in argv):
+            raise ConfigError(f"--command {template!r}: has no {key} (the {'dataset npz the program reads' if key == INPUT else 'estimate file it writes'})")
+    if INPUT in argv[0] or OUTPUT in argv[0]:
+        raise ConfigError(f"--command {template!r}: the first word must be the program")
+    if shutil.which(argv[0]) is None:
+        raise ConfigError(f"--command: program {argv[0]!r} not found (not on PATH, or not executable)")
+    if timeout_s is not None and not timeout_s > 0:
+        raise ConfigError(f"--timeout must be > 0 s, got {timeout_s:g}")
+    if not output_name or "/" in output_name or output_name in (".", "..", INPUT_NAME):
+        raise ConfigError(f"--output-name {output_name!r}: a plain file name other than {INPUT_NAME}")
+    return CommandFilter(argv, timeout_s, output_name, template)
+
+
+def parse_plugin(spec: str) -> PluginFilter:
+    """A :class:`PluginFilter`, checked to import (ConfigError naming the spec otherwise)."""
+    load_plugin(spec)
+    return PluginFilter(spec)
+
+
+def load_plugin(spec: str) -> Callable[[Dataset], Estimate]:
+    module, _, name = spec.partition(":")
+    if not module or not name:
+        raise ConfigError(f"plugin {spec!r}: expected MODULE:FUNCTION")
+    try:
+        fn = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError(f"plugin {spec!r}: cannot be loaded ({one_line(exc)})") from None
+    if not callable(fn):
+        raise ConfigError(f"plugin {spec!r}: not callable")
+    return fn
+
+
+class RunFailed(VisslamError):
+    """The user's filter failed on one run; the message is the summary's line for it (its exit
+    status, or timeout, and the last line of its stderr; or what is wrong with its estimate)."""
+
+
+def _last_line(data: bytes) -> str:
+    lines = [s.strip() for s in data.decode("utf-8", errors="replace").splitlines() if s.strip()]
+    if not lines:
+        return "(no stderr)"
+    s = one_line(lines[-1])
+    return s if len(s) <= STDERR_LINE_CHARS else s[:STDERR_LINE_CHARS - 3] + "..."
+
+
+def _status(returncode: int) -> str:
+    if returncode < 0:
+        try:
+            return f"killed by signal {signal.Signals(-returncode).name}"
+        except ValueError:
+            return f"killed by signal {-returncode}"
+    return f"exit status {returncode}"
+
+
+def run_command(cmd: CommandFilter, dataset: Dataset, env: dict[str, str] | None = None) -> tuple[Estimate, float]:
+    """Write ``dataset`` (course npz, without its ground truth) to a temporary folder, run the
+    program on it and read its estimate.
+
+    Returns
+    -------
+    the validated estimate, and the program's wall time (s, from start to exit)
+
+    Raises
+    ------
+    RunFailed
+        one line: the exit status (or signal, or timeout) with the last stderr line, or the
+        estimate file's first problem.
+    """
+    from visslam.io.npz import save_dataset
+
+    work = Path(tempfile.mkdtemp(prefix="visslam-run-"))
+    try:
+        inp, out = work / INPUT_NAME, work / cmd.output_name
+        save_dataset(replace(dataset, ground_truth=None), inp, dataset.format or "B")
+        argv = [w.replace(INPUT, str(inp)).replace(OUTPUT, str(out)) for w in cmd.argv]
+        t0 = time.perf_counter()
+        try:
+            proc = subprocess.Popen(argv, cwd=work, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.PIPE, env={**os.environ, **(env or {})},
+                                    start_new_session=True)  # its own group: a timeout kills its children too
+        except OSError as exc:
+            raise RunFailed(f"cannot start {argv[0]!r}: {exc.strerror or exc}") from None
+        try:
+            _, err = proc.communicate(timeout=cmd.timeout_s)
+        except subprocess.TimeoutExpired:
+            _kill_group(proc)
+            _, err = proc.communicate()
+            raise RunFailed(f"timed out after {cmd.timeout_s:g} s (killed): {_last_line(err)}") from None
+        except BaseException:  # Ctrl-C: leave no program running
+            _kill_group(proc)
+            proc.wait()
+            raise
+        elapsed = time.perf_counter() - t0
+        if proc.returncode != 0:
+            raise RunFailed(f"{_status(proc.returncode)}: {_last_line(err)}")
+        if not out.is_file():
+            raise RunFailed(f"exit status 0 but no estimate written to {{output}} ({cmd.output_name}): {_last_line(err)}")
+        try:
+            est = read_estimate(out)
+        except DatasetError as exc:
+            raise RunFailed(f"bad estimate: {exc}") from None
+        return est, elapsed
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def run_plugin(plugin: PluginFilter, dataset: Dataset) -> tuple[Estimate, float]:
+    """Call the plugin on ``dataset`` without its ground truth; its estimate (validated) and
+    wall time. An exception of the plugin is a RunFailed line (its type and message)."""
+    fn = load_plugin(plugin.spec)
+    t0 = time.perf_counter()
+    try:
+        est = fn(replace(dataset, ground_truth=None))
+    except Exception as exc:  # noqa: BLE001 -- the user's code: one line per run, never a traceback
+        raise RunFailed(f"{type(exc).__name__}: {one_line(exc)}") from None
+    elapsed = time.perf_counter() - t0
+    if not isinstance(est, Estimate):
+        raise RunFailed(f"returned {type(est).__name__}, expected visslam.io.estimate.Estimate")
+    try:
+        return validate(est, f"plugin {plugin.spec}"), elapsed
+    except DatasetError as exc:
+        raise RunFailed(f"bad estimate: {exc}") from None
+
+
+def run_external(flt: CommandFilter | PluginFilter, dataset: Dataset, env: dict[str, str] | None = None
+                 ) -> tuple[Estimate, float]:
+    """The estimate of ``flt`` on ``dataset`` and the filter's wall time (see :func:`run_command`,
+    :func:`run_plugin`)."""
+    if isinstance(flt, CommandFilter):
+        return run_command(flt, dataset, env)
+    return run_plugin(flt, dataset)
