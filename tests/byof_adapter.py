@@ -11,14 +11,6 @@ import os
 import sys
 import time
 
-import numpy as np
-
-from visslam.core import se3
-from visslam.filter.config import FilterConfig
-from visslam.filter.noise import from_dataset
-from visslam.filter.run import run_filter
-from visslam.io.estimate import CovarianceConvention, Estimate, write_estimate
-from visslam.io.npz import load_dataset
 
 
 def main(inp: str, out: str) -> int:
@@ -26,6 +18,15 @@ def main(inp: str, out: str) -> int:
         print("adapter: giving up on purpose", file=sys.stderr)
         return 3
     time.sleep(float(os.environ.get("BYOF_SLEEP_S", "0")))
+    import numpy as np
+
+    from visslam.core import se3
+    from visslam.filter.config import FilterConfig
+    from visslam.filter.noise import from_dataset
+    from visslam.filter.run import run_filter
+    from visslam.io.estimate import CovarianceConvention, Estimate, write_estimate
+    from visslam.io.npz import load_dataset
+
     ds = load_dataset(inp)
     assert ds.ground_truth is None  # the harness never hands the truth to the filter
     r = run_filter(ds, "slam", FilterConfig(noise=from_dataset(ds)))
