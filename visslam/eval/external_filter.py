@@ -164,7 +164,8 @@ def run_command(cmd: CommandFilter, dataset: Dataset, env: dict[str, str] | None
     work = Path(tempfile.mkdtemp(prefix="visslam-run-"))
     try:
         inp, out = work / INPUT_NAME, work / cmd.output_name
-        save_dataset(replace(dataset, ground_truth=None), inp, dataset.format or "B")
+        # stored, not deflated: faster both ways, and readable by npz readers without zlib (cnpy)
+        save_dataset(replace(dataset, ground_truth=None), inp, dataset.format or "B", compresslevel=None)
         argv = [w.replace(INPUT, str(inp)).replace(OUTPUT, str(out)) for w in cmd.argv]
         t0 = time.perf_counter()
         try:

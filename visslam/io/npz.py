@@ -554,14 +554,16 @@ def _load_noise(r: _Reader) -> NoiseParams | None:
 # ---------------------------------------------------------------- writing
 
 def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: DatasetFormat = "B",
-                 compresslevel: int = 1, layout: Layout = "dense") -> Path:
+                 compresslevel: int | None = 1, layout: Layout = "dense") -> Path:
     """Write ``dataset`` as a course npz of ``format`` ("B" default, or "A") atomically.
 
     With ``layout="dense"`` the file holds exactly the real files' keys, shapes and dtypes
     (``features`` (4, M, N)), plus the documented ground-truth and noise keys when the
     dataset has them; ``layout="sparse"`` replaces ``features`` and ``gt_outlier`` by the
     ``obs_*`` keys and ``gt_obs_outlier`` (size linear in the number of observations).
-    The dense arrays are streamed in row blocks, never held whole. Returns the path written.
+    The dense arrays are streamed in row blocks, never held whole. ``compresslevel`` is the
+    deflate level, or None to store the members uncompressed (fastest to write and to read: the
+    scratch input of ``montecarlo --command``). Returns the path written.
     """
     if format not in FORMAT_KEYS:
         raise ValueError(f"format must be 'A' or 'B', got {format!r}")
@@ -649,7 +651,8 @@ def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: Dataset
         })
 
     def write(raw) -> None:
-        with zipfile.ZipFile(raw, "w", zipfile.ZIP_DEFLATED, compresslevel=compresslevel) as zf:
+        method = zipfile.ZIP_STORED if compresslevel is None else zipfile.ZIP_DEFLATED
+        with zipfile.ZipFile(raw, "w", method, compresslevel=compresslevel) as zf:
             for key, a in members.items():
                 with zf.open(_member(key + ".npy", compresslevel), "w", force_zip64=True) as fh:
                     if callable(a):
@@ -661,10 +664,10 @@ def save_dataset(dataset: Dataset, path: str | os.PathLike[str], format: Dataset
 
 
 def _member(name: str, compresslevel: int | None) -> zipfile.ZipInfo:
-    """A deflated zip member with a fixed time stamp, so the same dataset gives the same bytes
-    whenever it is written (a name alone would stamp the current time)."""
+    """A deflated (stored: ``compresslevel`` None) zip member with a fixed time stamp, so the same
+    dataset gives the same bytes whenever it is written (a name alone would stamp the current time)."""
     info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
-    info.compress_type = zipfile.ZIP_DEFLATED
+    info.compress_type = zipfile.ZIP_STORED if compresslevel is None else zipfile.ZIP_DEFLATED
     info.external_attr = 0o600 << 16
     if hasattr(info, "compress_level"):  # Python 3.13+
         info.compress_level = compresslevel
