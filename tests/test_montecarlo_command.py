@@ -85,13 +85,14 @@ def test_command_study_equals_the_built_in_study_and_failed_runs_are_one_line(sc
 
 
 @pytest.mark.slow
-def test_every_kind_of_failure_is_one_summary_line_and_the_rest_counts(scenario, tmp_path, capsys):
+def test_every_kind_of_failure_is_one_summary_line_and_the_rest_counts(scenario, tmp_path, capsys, monkeypatch):
     """Five runs of a plain-numpy filter: exit status with its last stderr line, timeout, a bad
-    estimate, each one line naming the run; the two good runs are scored (errors, no covariance)."""
-    light = tmp_path / "light.py"
-    light.write_text(LIGHT)
+    estimate, each one line naming the run; the two good runs are scored (errors, no covariance).
+    The program is named relative to the directory the command is given in."""
+    (tmp_path / "light.py").write_text(LIGHT)
+    monkeypatch.chdir(tmp_path)
     out = tmp_path / "mc.npz"
-    code = main(["montecarlo", str(scenario), "--runs", "5", "--command", f"{PY} {light} {{input}} {{output}}",
+    code = main(["montecarlo", str(scenario), "--runs", "5", "--command", f"{PY} light.py {{input}} {{output}}",
                  "--timeout", "1", "--workers", "1", "-q", "-o", str(out)])
     stdout, stderr = capsys.readouterr()
     assert code == 0, stderr

@@ -3,11 +3,11 @@ function in this process (a plugin), returning its estimate or one line saying w
 
 A command is a template split like a shell line (:func:`shlex.split`) in which ``{input}`` is
 replaced by the course-format npz of the run (without ground truth) and ``{output}`` by the
-estimate file the program must write (:mod:`visslam.io.estimate`); nothing else is
-substituted, so other braces reach the program as typed. The program runs in a fresh
-temporary folder (its working directory) with stdin closed and the environment of this process
-plus ``VISSLAM_RUN`` (the run index) and ``VISSLAM_SEED`` (the run's seed); on timeout its
-whole process group is killed.
+estimate file the program must write (:mod:`visslam.io.estimate`), both in a fresh temporary
+folder per run; nothing else is substituted, so other braces reach the program as typed. The
+program runs in the directory the command was given in (relative paths in it work), with stdin
+closed and the environment of this process plus ``VISSLAM_RUN`` (the run index) and
+``VISSLAM_SEED`` (the run's seed); on timeout its whole process group is killed.
 """
 
 from __future__ import annotations
@@ -44,12 +44,14 @@ class CommandFilter:
     timeout_s : wall-time limit of one run (None: none)
     output_name : the file name ``{output}`` stands for (its content tells npz from text)
     text : the template as the user wrote it, for reports
+    cwd : the program's working directory (where the command was given)
     """
 
     argv: tuple[str, ...]
     timeout_s: float | None = None
     output_name: str = DEFAULT_OUTPUT_NAME
     text: str = ""
+    cwd: str | None = None
 
     @property
     def label(self) -> str:
@@ -97,11 +99,12 @@ def parse_command(template: str, timeout_s: float | None = None,
         raise ConfigError(f"--command {template!r}: the first word must be the program")
     if shutil.which(argv[0]) is None:
         raise ConfigError(f"--command: program {argv[0]!r} not found (not on PATH, or not executable)")
+    cwd = os.getcwd()
     if timeout_s is not None and not timeout_s > 0:
         raise ConfigError(f"--timeout must be > 0 s, got {timeout_s:g}")
     if not output_name or "/" in output_name or output_name in (".", "..", INPUT_NAME):
         raise ConfigError(f"--output-name {output_name!r}: a plain file name other than {INPUT_NAME}")
-    return CommandFilter(argv, timeout_s, output_name, template)
+    return CommandFilter(argv, timeout_s, output_name, template, cwd)
 
 
 def parse_plugin(spec: str) -> PluginFilter:
@@ -169,11 +172,11 @@ def run_command(cmd: CommandFilter, dataset: Dataset, env: dict[str, str] | None
         argv = [w.replace(INPUT, str(inp)).replace(OUTPUT, str(out)) for w in cmd.argv]
         t0 = time.perf_counter()
         try:
-            proc = subprocess.Popen(argv, cwd=work, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+            proc = subprocess.Popen(argv, cwd=cmd.cwd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                     stderr=subprocess.PIPE, env={**os.environ, **(env or {})},
                                     start_new_session=True)  # its own group: a timeout kills its children too
-        except OSError as exc:
-            raise RunFailed(f"cannot start {argv[0]!r}: {exc.strerror or exc}") from None
+        except OSError as exc:  # e.g. a Dask worker on a machine without the program or the folder
+            raise RunFailed(f"cannot start {argv[0]!r} in {cmd.cwd}: {exc.strerror or exc}") from None
         try:
             _, err = proc.communicate(timeout=cmd.timeout_s)
         except subprocess.TimeoutExpired:
