@@ -19,10 +19,13 @@ TABLE_QUANTITIES = ("pose", "position", "rotation", "landmark", "nis")
 
 
 def study_label(mc: MonteCarloResult) -> str:
-    """An estimator's name: the label a study was given (``visslam.testing``, ``--command``),
-    else its filter variant and landmark chart (slam) or its mode."""
+    """An estimator's name: the label a study was given (``visslam.testing``), the program of
+    an external study (``montecarlo --command``), else its filter variant and landmark chart
+    (slam) or its mode."""
     if mc.info.get("label"):
         return mc.info["label"]
+    if mc.mode == "external":  # visslam montecarlo --command: the user's program
+        return mc.info.get("filter", "external")
     if mc.mode != "slam":
         return mc.mode
     chart = {"cartesian": "xyz", "inverse_depth": "idp"}.get(mc.info.get("landmark_chart", "cartesian"), "?")
