@@ -95,7 +95,7 @@ def test_a_zero_covariance_is_not_a_pass(tmp_path):
 
 
 def test_a_malformed_estimate_names_the_run_and_seed():
-    with pytest.raises(ConfigError, match=r"run 0 \(seed \d+\): the estimate has 3 poses, the dataset 20 frames"):
+    with pytest.raises(ConfigError, match=r"<estimate of run 0 \(seed \d+\)>: key 'time_stamps': 3 poses but the dataset has 20 frames"):
         check_consistency(lambda d: Estimate(d.timestamps_s[:3], np.repeat(np.eye(4)[..., None], 3, axis=2)),
                           SCENARIO, runs=1)
     with pytest.raises(ConfigError, match=r"the filter returned dict, expected visslam.io.estimate.Estimate"):

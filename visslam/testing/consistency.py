@@ -19,16 +19,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from visslam.errors import ConfigError
 from visslam.filter.threads import single_threaded_blas
-from visslam.eval import consistency as C
-from visslam.eval import metrics
 from visslam.eval.consistency import ConsistencyCheck, default_checkpoints
-from visslam.eval.montecarlo import (DEFAULT_SEGMENTS_M, POSE_BLOCKS, MonteCarloResult, RunOutcome, RunTask,
-                                     _stack, consistency_checks, format_summary, run_seeds, save_montecarlo,
-                                     scenario_seed)
+from visslam.eval.montecarlo import (DEFAULT_SEGMENTS_M, EXTERNAL_MODE, POSE_BLOCKS, MonteCarloResult, RunOutcome,
+                                     RunTask, _stack, consistency_checks, format_summary, run_seeds, save_montecarlo,
+                                     scenario_seed, score_run)
 from visslam.testing.scenario_files import ScenarioText, generate_dataset, scenario_name, scenario_path
 
 FilterFn = Callable[[Any], Any]  # Dataset -> Estimate
@@ -117,74 +113,46 @@ def _label(filter_fn: FilterFn) -> str:
     return f"{mod.rsplit('.', 1)[-1]}.{name}" if mod and mod != "__main__" else name
 
 
-def score_estimate(index: int, seed: int, dataset: Any, estimate: Any, filter_time_s: float,
-                   total_time_s: float, segments_m: tuple[float, ...] = DEFAULT_SEGMENTS_M
-                   ) -> tuple[RunOutcome, set[str], float | None]:
-    """One run's :class:`RunOutcome` from a user's estimate and the dataset's ground truth,
-    with what the estimate provided and the NIS gate it declared.
+def score_estimate(task: RunTask, dataset: Any, estimate: Any, filter_time_s: float,
+                   t0: float) -> tuple[RunOutcome, set[str]]:
+    """One run's :class:`RunOutcome` from a user's estimate and the dataset's ground truth, scored
+    as ``visslam montecarlo`` scores every filter (:func:`visslam.eval.montecarlo.score_run`),
+    with what the estimate provided (a subset of {"pose", "landmark", "nis"}).
 
     Raises
     ------
     ConfigError
         when the estimate is not an Estimate, is malformed (one line naming the field), or does
-        not match the dataset (frames, landmark columns).
+        not match the dataset (frame times, landmark columns); the message names the run and seed.
     """
-    from visslam.eval.estimate_result import result_from_estimate
-    from visslam.eval.run_eval import clean_landmark_nees, landmark_chart_nees, pose_nees_blocks
+    from visslam.errors import DatasetError
+    from visslam.eval.estimate_result import prepare_for_dataset, result_from_estimate
     from visslam.io.estimate import Estimate, validate
 
+    where = f"run {task.index} (seed {task.seed})"
     if not isinstance(estimate, Estimate):
-        raise ConfigError(f"run {index} (seed {seed}): the filter returned {type(estimate).__name__}, "
+        raise ConfigError(f"{where}: the filter returned {type(estimate).__name__}, "
                           "expected visslam.io.estimate.Estimate")
-    est = validate(estimate, f"<estimate of run {index}>")
-    truth = dataset.ground_truth
-    if est.n_poses != dataset.n_frames:
-        raise ConfigError(f"run {index} (seed {seed}): the estimate has {est.n_poses} poses, the dataset "
-                          f"{dataset.n_frames} frames")
-    result = result_from_estimate(est, "filter_fn")
-    M = truth.m_world.shape[0]
-    provided = set()
-    if est.pose_covariance is not None:
-        provided.add("pose")
-    if est.nis is not None:
-        provided.add("nis")
-    if est.m_world is not None and est.m_world.shape[0] != M:
-        raise ConfigError(f"run {index} (seed {seed}): the estimate has {est.m_world.shape[0]} landmarks, the "
-                          f"dataset {M} columns (m_world row j is column j)")
-    if est.m_world is not None and est.landmark_covariance is not None:
-        provided.add("landmark")
-        lm = C.landmark_nees(result.m_world, truth.m_world, result.landmark_covariance, result.landmark_initialized)
-        lm_chart = landmark_chart_nees(result, truth)
-        lm_clean = clean_landmark_nees(result, truth, dataset.observations, lm, lm_chart)
-    else:
-        lm = lm_chart = lm_clean = np.full(M, np.nan)
-    blocks = pose_nees_blocks(result, truth)
-    N = result.n_frames
-    pose = np.stack([blocks[b] for b in POSE_BLOCKS]) if blocks else np.full((len(POSE_BLOCKS), N), np.nan)
-    err = metrics.ate(result.world_T_imu, truth.world_T_imu)
-    rpe = metrics.rpe(result.world_T_imu, truth.world_T_imu, segments_m=segments_m, frame_deltas=())
-    outcome = RunOutcome(
-        index=index, seed=seed, timestamps_s=np.asarray(dataset.timestamps_s, dtype=np.float64),
-        pose_nees=pose, landmark_nees=lm, landmark_chart_nees=lm_chart, landmark_clean_nees=lm_clean,
-        nis=np.asarray(result.nis, dtype=np.float64),
-        ate_position_m=err.position_rmse_m, ate_rotation_deg=err.rotation_rmse_deg,
-        rpe_translation_m=np.array([r.translation_rmse_m for r in rpe]),
-        rpe_rotation_deg=np.array([r.rotation_rmse_deg for r in rpe]),
-        n_rejected=0, n_skipped=0, filter_time_s=filter_time_s, total_time_s=total_time_s)
-    return outcome, provided, est.gate_probability
+    try:
+        est = validate(estimate, f"<estimate of {where}>")
+        result = prepare_for_dataset(result_from_estimate(est, "filter_fn"), dataset.timestamps_s,
+                                     dataset.observations.n_landmarks, f"<estimate of {where}>")
+    except DatasetError as exc:
+        raise ConfigError(str(exc)) from None
+    provided = {name for name, given in (("pose", est.pose_covariance is not None), ("nis", est.nis is not None),
+                                         ("landmark", est.m_world is not None and est.landmark_covariance is not None))
+                if given}
+    return score_run(task, dataset, result, filter_time_s, t0), provided
 
 
-def _one_run(filter_fn: FilterFn, path: Path, index: int, seed: int, map_seed: int | None,
-             generator: str | None, segments_m: tuple[float, ...]) -> tuple[RunOutcome, set[str], float | None]:
+def _one_run(filter_fn: FilterFn, task: RunTask) -> tuple[RunOutcome, set[str]]:
     t0 = time.perf_counter()
-    dataset = generate_dataset(path, seed, map_seed=map_seed, generator=generator)
+    dataset = generate_dataset(task.scenario_path, task.seed, map_seed=task.map_seed, generator=task.generator)
     if dataset.ground_truth is None:
-        raise ConfigError(f"{path}: the generator returned no ground truth")
+        raise ConfigError(f"{task.scenario_path}: the generator returned no ground truth")
     t1 = time.perf_counter()
     estimate = filter_fn(dataset)
-    t2 = time.perf_counter()
-    outcome, got, gate = score_estimate(index, seed, dataset, estimate, t2 - t1, 0.0, segments_m)
-    return replace(outcome, total_time_s=time.perf_counter() - t0), got, gate
+    return score_estimate(task, dataset, estimate, time.perf_counter() - t1, t0)
 
 
 def check_consistency(filter_fn: FilterFn, scenario: str | os.PathLike[str] | ScenarioText, runs: int = 20,
@@ -222,21 +190,22 @@ def check_consistency(filter_fn: FilterFn, scenario: str | os.PathLike[str] | Sc
     seed0 = scenario_seed(path)
     map_seed = None if redraw_map else seed0
     name = label or _label(filter_fn)
-    outcomes, provided, gates = [], set(), set()
+    tasks = [RunTask(i, str(path), s, map_seed, EXTERNAL_MODE, config=None, generator=generator,  # type: ignore[arg-type]
+                     segments_m=tuple(segments_m)) for i, s in enumerate(run_seeds(seed0, runs))]
+    outcomes, provided = [], set()
     t_study = time.perf_counter()
     with single_threaded_blas():  # small matrices: BLAS threads only cost (visslam.filter.threads)
-        for i, s in enumerate(run_seeds(seed0, runs)):
-            outcome, got, gate = _one_run(filter_fn, path, i, s, map_seed, generator, tuple(segments_m))
+        for task in tasks:
+            outcome, got = _one_run(filter_fn, task)
             outcomes.append(outcome)
             provided |= got
-            gates.add(gate)
+    gates = {o.gate_probability for o in outcomes}
     if len(gates) != 1:
-        raise ConfigError(f"{name}: the runs declare different NIS gates ({sorted(map(str, gates))})")
-    task0 = RunTask(0, scenario_name(scenario), seed0, map_seed, "slam" if "landmark" in provided else "predict",
-                    config=None, segments_m=tuple(segments_m))  # type: ignore[arg-type]
+        raise ConfigError(f"{name}: the runs declare different NIS gates ({', '.join(sorted(map(str, gates)))})")
     info = {"label": name, "filter": name, "executor": "in-process (visslam.testing)", "workers": "1",
             "redraw_map": str(redraw_map), "estimates": ", ".join(sorted(provided)) or "poses only"}
-    mc = _stack(outcomes, task0, seed0, time.perf_counter() - t_study, gates.pop(), info)
+    mc = _stack(outcomes, replace(tasks[0], scenario_path=scenario_name(scenario)), seed0,
+                time.perf_counter() - t_study, gates.pop(), info)
     checks = consistency_checks(mc, alpha, default_checkpoints(mc.timestamps_s.shape[0], checkpoints))
     return ConsistencyResult(name, scenario_name(scenario), alpha, tuple(checks), mc, frozenset(provided))
 
