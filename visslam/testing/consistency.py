@@ -202,7 +202,8 @@ def check_consistency(filter_fn: FilterFn, scenario: str | os.PathLike[str] | Sc
     gates = {o.gate_probability for o in outcomes}
     if len(gates) != 1:
         raise ConfigError(f"{name}: the runs declare different NIS gates ({', '.join(sorted(map(str, gates)))})")
-    info = {"label": name, "filter": name, "executor": "in-process (visslam.testing)", "workers": "1",
+    info = {"label": name, "filter": name, "command": f"visslam.testing: {name}", "landmark_chart": "cartesian",
+            "executor": "in-process (visslam.testing)", "workers": "1",
             "redraw_map": str(redraw_map), "estimates": ", ".join(sorted(provided)) or "poses only"}
     mc = _stack(outcomes, replace(tasks[0], scenario_path=scenario_name(scenario)), seed0,
                 time.perf_counter() - t_study, gates.pop(), info)
