@@ -8,8 +8,13 @@
   (imported on use: it needs the ``hypothesis`` package).
 """
 
-from visslam.testing.consistency import (ConsistencyError, ConsistencyResult, assert_consistent,
-                                         check_consistency, score_estimate)
+from visslam.testing.consistency import (
+                                         ConsistencyError,
+                                         ConsistencyResult,
+                                         assert_consistent,
+                                         check_consistency,
+                                         score_estimate,
+)
 from visslam.testing.scenario_files import ScenarioText, generate_dataset
 
 __all__ = ["ConsistencyError", "ConsistencyResult", "ScenarioText", "assert_consistent", "check_consistency",

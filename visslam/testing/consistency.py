@@ -20,11 +20,23 @@ from pathlib import Path
 from typing import Any
 
 from visslam.errors import ConfigError
-from visslam.filter.threads import single_threaded_blas
 from visslam.eval.consistency import ConsistencyCheck, default_checkpoints
-from visslam.eval.montecarlo import (DEFAULT_SEGMENTS_M, EXTERNAL_MODE, POSE_BLOCKS, MonteCarloResult, RunOutcome,
-                                     RunTask, _stack, consistency_checks, format_summary, run_seeds, save_montecarlo,
-                                     scenario_seed, score_run)
+from visslam.eval.montecarlo import (
+    DEFAULT_SEGMENTS_M,
+    EXTERNAL_MODE,
+    POSE_BLOCKS,
+    MonteCarloResult,
+    RunOutcome,
+    RunTask,
+    _stack,
+    consistency_checks,
+    format_summary,
+    run_seeds,
+    save_montecarlo,
+    scenario_seed,
+    score_run,
+)
+from visslam.filter.threads import single_threaded_blas
 from visslam.testing.scenario_files import ScenarioText, generate_dataset, scenario_name, scenario_path
 
 FilterFn = Callable[[Any], Any]  # Dataset -> Estimate
