@@ -25,9 +25,8 @@ ALPHA = 1e-3
 
 # Drives long and fast enough (4-6 s at 4-8 m/s, gyro noise >= 4 mrad/s) that the rotation error
 # moves the position visibly: where it does not, no pose covariance can be told wrong in 20 runs.
-# Pixel noise <= 1 px and landmarks within 15 m (disparity >= 22 px) keep stereo near-linear.
 RANGES = vst.ScenarioRanges(min_frames=40, max_frames=60, speed_mps=(4.0, 8.0), sigma_w=(0.004, 0.01),
-                            sigma_v=(0.02, 0.05), sigma_px=(0.3, 1.0), max_range_m=(10.0, 15.0))
+                            sigma_v=(0.02, 0.05))
 
 
 def course_filter(student):
