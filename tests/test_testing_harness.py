@@ -15,7 +15,7 @@ from visslam.core import se3
 from visslam.errors import ConfigError
 from visslam.eval.montecarlo import load_montecarlo
 from visslam.io.estimate import CovarianceConvention, Estimate
-from visslam.testing import ConsistencyError, assert_consistent, check_consistency, generate_dataset
+from visslam.testing import ConsistencyError, assert_consistent, check_consistency
 from visslam.testing import strategies as vst
 
 SCENARIO = vst.scenario_text(seed=11, kind="loop", n_frames=20, speed_mps=5.0, sigma_v=0.05, sigma_w=0.005,
@@ -103,9 +103,8 @@ def test_a_malformed_estimate_names_the_run_and_seed():
 
 
 @settings(max_examples=4)
-@given(vst.scenarios(max_frames=30))
-def test_drawn_scenarios_generate_small_datasets_with_landmarks(scenario):
-    d = generate_dataset(scenario, 1)
+@given(vst.datasets(vst.scenarios(max_frames=30)))
+def test_drawn_scenarios_generate_small_datasets_with_landmarks(d):
     assert 20 <= d.n_frames <= 30 and d.ground_truth is not None
     assert d.n_landmarks > 0 and len(d.observations) > 0
     np.testing.assert_allclose(d.ground_truth.world_T_imu[0], np.eye(4), atol=1e-12)  # where filters start
