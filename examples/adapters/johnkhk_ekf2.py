@@ -10,9 +10,9 @@ from visslam.io.estimate import Estimate, write_estimate  # noqa: E402
 d = np.load(sys.argv[2])
 t, f, v, w = d["time_stamps"][0], d["features"], d["linear_velocity"], d["angular_velocity"]
 e, M = ekf2(f.shape[1], d["K"], float(d["b"]), d["imu_T_cam"]), f.shape[1]
-if sys.argv[4:] == ["matched"]:  # the file's noise in place of the student's hand-set W and V
+if sys.argv[4:] == ["matched"]:  # the file's noise and the known first pose, not the student's W, V and prior
     e.W = np.diag(np.r_[d["noise_sigma_linear_velocity"], d["noise_sigma_angular_velocity"]] ** 2) * np.diff(t).mean() ** 2
-    e.V = np.diag(d["noise_sigma_pixel"] ** 2)
+    e.V, e.COMBOsig[:6, :6] = np.diag(d["noise_sigma_pixel"] ** 2), 0.0
 T, P = [e.IMUpose.copy()], [e.COMBOsig[:6, :6].copy()]
 for k in range(1, t.size):  # the twist of frame k-1 moves frame k-1 to k (the dataset's convention)
     e.predict(w[:, k - 1], v[:, k - 1], t[k] - t[k - 1]), e.update(f[:, :, k])
