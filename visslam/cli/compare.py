@@ -94,6 +94,9 @@ def run(args: argparse.Namespace) -> int:
     from visslam.eval.run_eval import POSE_DOF
     from visslam.io.tables import format_of, render, write_table
 
+    for flag, values in (("--table", args.table), ("--label", args.label)):
+        if values is not None and not all(isinstance(v, (str, Path)) and str(v) for v in values):
+            raise ConfigError(f"{flag}: expected a {'file name' if flag == '--table' else 'name'} after it")
     for flag, path in (("--plot", args.plot), ("--box", args.box), ("--violin", args.violin),
                        *(("--table", t) for t in args.table or ())):  # before the work, not after the table
         _check_output(path, flag)
