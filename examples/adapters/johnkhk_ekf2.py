@@ -11,7 +11,7 @@ d = np.load(sys.argv[2])
 t, f, v, w = d["time_stamps"][0], d["features"], d["linear_velocity"], d["angular_velocity"]
 e, M = ekf2(f.shape[1], d["K"], float(d["b"]), d["imu_T_cam"]), f.shape[1]
 if sys.argv[4:] == ["matched"]:  # the file's noise and the known first pose, not the student's W, V and prior
-    e.W = np.diag(np.r_[d["noise_sigma_linear_velocity"], d["noise_sigma_angular_velocity"]] ** 2) * np.diff(t).mean() ** 2
+    e.W = np.diag(np.r_[d["noise_sigma_angular_velocity"], d["noise_sigma_linear_velocity"]] ** 2) * np.diff(t).mean() ** 2
     e.V, e.COMBOsig[:6, :6] = np.diag(d["noise_sigma_pixel"] ** 2), 0.0
 T, P = [e.IMUpose.copy()], [e.COMBOsig[:6, :6].copy()]
 for k in range(1, t.size):  # the twist of frame k-1 moves frame k-1 to k (the dataset's convention)
@@ -19,6 +19,6 @@ for k in range(1, t.size):  # the twist of frame k-1 moves frame k-1 to k (the d
     T.append(e.IMUpose.copy()), P.append(e.COMBOsig[:6, :6].copy())
 C, seen = np.array([e.COMBOsig[6 + 3 * j:9 + 3 * j, 6 + 3 * j:9 + 3 * j] for j in range(M)]), e.initializedAlready
 sym = lambda A, ax: 0.5 * (A + np.swapaxes(A, *ax))  # noqa: E731 -- its (I - K H) Sigma drifts from symmetric by 1e-6
-write_estimate(sys.argv[3], Estimate(t, np.stack(T, -1), sym(np.stack(P, -1), (0, 1)),
+write_estimate(sys.argv[3], Estimate(t, np.stack(T, -1), sym(np.stack(P, -1), (0, 1)), "right-wv",  # its xi = [w; v]
                                      m_world=np.where(seen[:, None], e.LMpose, np.nan),
                                      landmark_covariance=np.where(seen[:, None, None], sym(C, (1, 2)), np.nan)))
