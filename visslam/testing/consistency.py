@@ -85,7 +85,7 @@ class ConsistencyResult:
 
     def required(self) -> tuple[str, ...]:
         """The quantities the estimates gave a covariance (or NIS) for: each must be consistent
-        ("lm clean" only when it differs from "landmark", i.e. outlier-initialized landmarks)."""
+        (the table's other rows, e.g. "lm clean", are shown, not required)."""
         return tuple(q for q in (*POSE_BLOCKS, "landmark", "nis") if QUANTITY_SOURCE[q] in self.provided)
 
     def failures(self, quantities: Iterable[str] | None = None) -> list[str]:
