@@ -4,7 +4,7 @@ evo_res and rpg_trajectory_evaluation draw them: scenarios along x, one box per 
 from __future__ import annotations
 
 from matplotlib.figure import Figure
-from matplotlib.ticker import NullFormatter, ScalarFormatter
+from matplotlib.ticker import FuncFormatter, NullFormatter
 from numpy.typing import NDArray
 
 COLORS = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray"]
@@ -48,7 +48,7 @@ def _panel(ax, data: dict[str, dict[str, NDArray]], estimators: list[str], kind:
     ax.set_xticklabels(scenarios, rotation=0)
     if log:
         ax.set_yscale("log")
-        ax.yaxis.set_major_formatter(ScalarFormatter())  # 4, 6, 10 rather than 4 x 10^0
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda y, _: f"{y:g}"))  # 4, 10, 1e-16: not 4 x 10^0
         ax.yaxis.set_minor_formatter(NullFormatter())
     ax.set_ylabel(ylabel)
     ax.grid(axis="y", alpha=0.3)
