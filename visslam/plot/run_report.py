@@ -23,9 +23,10 @@ def write_run_plots(result: FilterResult, truth: GroundTruth, ev: RunEvaluation,
     out_dir = Path(out_dir)
     written: list[Path] = []
     title = f"{result.mode} ({result.n_frames} frames)"
-    if ev.pose_nees:
+    if ev.pose_nees or ev.no_covariance:  # an external run without covariance: errors, no bands
         written.append(save_png(pose_error_figure(result.timestamps_s, result.world_T_imu, truth.world_T_imu,
                                                   result.pose_covariance, title), out_dir / POSE_ERRORS))
+    if ev.pose_nees:
         fig = nees_figure(result.timestamps_s, {b: (v, POSE_DOF[b]) for b, v in ev.pose_nees.items()}, alpha, title)
         written.append(save_png(fig, out_dir / NEES))
     if result.nis.size:
@@ -43,9 +44,10 @@ def write_truth_plots(result: FilterResult, ev: TruthEvaluation, out_dir: Path, 
     out_dir = Path(out_dir)
     written: list[Path] = []
     title = f"{result.mode} ({ev.truth.n_pairs} frames with truth, {ev.truth.body} poses)"
-    if ev.pose_nees:
+    if ev.pose_nees or ev.no_covariance:
         written.append(save_png(pose_error_figure(ev.timestamps_s, ev.est_world_T_body, ev.gt_world_T_body,
                                                   ev.pose_covariance, title), out_dir / POSE_ERRORS))
+    if ev.pose_nees:
         fig = nees_figure(ev.timestamps_s, {b: (v, POSE_DOF[b]) for b, v in ev.pose_nees.items()}, alpha, title)
         written.append(save_png(fig, out_dir / NEES))
     if result.nis.size:
