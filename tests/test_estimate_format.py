@@ -270,6 +270,16 @@ def test_sidecar_with_other_time_stamps_names_the_sidecar(capsys, tmp_path, case
     assert code == 2 and str(sidecar_path(tum)) in err and "line 8" in err and "does not match" in err, err
 
 
+def test_course_layout_time_stamps_are_read(tmp_path, case):
+    """time_stamps (1, N) as the course's input files have them (a user copying them over)."""
+    _, _, right = case
+    path = raw_npz(tmp_path / "e.npz", right, time_stamps=right.time_stamps[None, :])
+    np.testing.assert_array_equal(read_estimate(path).time_stamps, right.time_stamps)
+    bad = raw_npz(tmp_path / "b.npz", right, time_stamps=np.tile(right.time_stamps, (2, 1)))
+    with pytest.raises(DatasetError, match="'time_stamps': shape"):
+        read_estimate(bad)
+
+
 def test_validate_projects_rotations_and_symmetrizes():
     rng = np.random.default_rng(3)
     T = se3.exp(rng.normal(size=(3, 6)))

@@ -7,7 +7,8 @@ npz (any name ending ``.npz``; every key but the first two optional, unknown key
 =========================  ==========  ==================================================
 key                        shape       meaning
 =========================  ==========  ==================================================
-``time_stamps``            (N,)        s, strictly increasing (the dataset's frame times)
+``time_stamps``            (N,)        s, strictly increasing (the dataset's frame times); the
+                                       course's own (1, N) is read as (N,)
 ``world_T_imu``            (4, 4, N)   pose means, the course's layout
 ``pose_covariance``        (6, 6, N)   covariance of the pose error of the convention
 ``covariance_convention``  ()          str, one of :class:`CovarianceConvention`; absent = right
@@ -313,6 +314,9 @@ def _read_npz(p: Path) -> Estimate:
                         raise DatasetError(p, key, f"cannot be read ({one_line(exc)})") from None
     except (OSError, EOFError, zipfile.BadZipFile) as exc:
         raise DatasetError(p, None, f"cannot be read ({one_line(exc)})") from None
+    t = arrays["time_stamps"]
+    if t.ndim == 2 and t.shape[0] == 1:  # the course's layout of time stamps, copied from the input
+        arrays["time_stamps"] = t[0]
     for key, ndim in _NPZ_SHAPES.items():
         a = arrays.get(key)
         if a is None:
