@@ -43,7 +43,8 @@ from scipy.spatial.transform import Rotation
 from visslam.core import perturbation
 from visslam.errors import DatasetError, one_line
 from visslam.io.atomic import atomic_write
-from visslam.io.trajectory_files import QUATERNION_NORM_TOLERANCE, ROTATION_TOLERANCE, nearest_rotation, numeric_lines
+from visslam.io.trajectory_files import (QUATERNION_NORM_TOLERANCE, ROTATION_TOLERANCE, _text, nearest_rotation,
+                                        numeric_lines)
 
 
 class CovarianceConvention(str, Enum):
@@ -354,7 +355,7 @@ def sidecar_path(path: str | os.PathLike[str]) -> Path:
 def _declared(p: Path) -> CovarianceConvention | None:
     """The convention of a ``# covariance_convention: NAME`` line, None when there is none."""
     found = None
-    for k, line in enumerate(p.read_text(encoding="utf-8").splitlines(), start=1):
+    for k, line in enumerate(_text(p).splitlines(), start=1):
         s = line.strip()
         if s.lower().startswith(TEXT_CONVENTION_PREFIX):
             c = parse_convention(p, f"line {k}: covariance_convention", s[len(TEXT_CONVENTION_PREFIX):])
@@ -366,18 +367,29 @@ def _declared(p: Path) -> CovarianceConvention | None:
 
 def _rows(p: Path, counts: tuple[int, ...], what: str) -> tuple[NDArray, NDArray]:
     """(K, n) numbers of a text file whose lines all have one of ``counts`` numbers (the first
-    line's), and their line numbers."""
-    lines = numeric_lines(p)
-    if not lines:
+    line's), and their line numbers. Well-formed files take numpy's parser; any other goes
+    through :func:`numeric_lines` for the message naming the line."""
+    lines = [(k, s) for k, line in enumerate(_text(p).splitlines(), start=1)
+             if (s := line.strip()) and not s.startswith("#")]
+    if lines:
+        try:
+            data = np.loadtxt([s for _, s in lines], ndmin=2)
+        except ValueError:  # ragged, commas, a word: the slow path says where
+            data = None
+        if data is not None and data.shape[1] in counts and np.all(np.isfinite(data)):
+            return data, np.array([k for k, _ in lines], dtype=np.int64)
+    numbered = numeric_lines(p)
+    if not numbered:
         raise DatasetError(p, None, f"has no {what} lines (empty, or comments only)")
-    k0, first = lines[0]
+    k0, first = numbered[0]
     if len(first) not in counts:
         raise DatasetError(p, None, f"line {k0}: {len(first)} numbers, expected "
                                     f"{' or '.join(str(c) for c in counts)} ({what})")
-    for k, values in lines:
+    for k, values in numbered:
         if len(values) != len(first):
             raise DatasetError(p, None, f"line {k}: {len(values)} numbers, but line {k0} has {len(first)}")
-    return np.array([v for _, v in lines], dtype=np.float64), np.array([k for k, _ in lines], dtype=np.int64)
+    return (np.array([v for _, v in numbered], dtype=np.float64),
+            np.array([k for k, _ in numbered], dtype=np.int64))
 
 
 def _unpack_triu(c: NDArray) -> NDArray:
