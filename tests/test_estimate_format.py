@@ -75,6 +75,23 @@ def evaluate(capsys, path, truth, *extra) -> tuple[int, str, str]:
     return code, out, err
 
 
+_INTERNAL: dict[str, str] = {}
+
+
+def internal_report(d, truth) -> str:
+    """``visslam eval`` of the internal results.npz (once per module: it does not change)."""
+    import contextlib
+    import io
+
+    key = str(d)
+    if key not in _INTERNAL:
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            assert main(["eval", str(d / "results.npz"), "--truth", str(truth), "--no-plots"]) == 0
+        _INTERNAL[key] = buf.getvalue()
+    return _INTERNAL[key]
+
+
 def body(report: str) -> str:
     """The report without its first line (which names the file and what it is)."""
     return report.split("\n", 1)[1]
@@ -101,8 +118,7 @@ def test_eval_of_an_estimate_in_any_convention_equals_the_internal_results(capsy
     """The same run as visslam's results.npz and as an estimate npz whose covariance is written
     in another convention: the harness converts it back, every number of the report is equal."""
     d, truth, right = case
-    code, internal, _ = evaluate(capsys, d / "results.npz", truth)
-    assert code == 0
+    internal = internal_report(d, truth)
     path = write_estimate(tmp_path / "est.npz", in_convention(right, convention))
     code, external, _ = evaluate(capsys, path, truth)
     assert code == 0
@@ -139,7 +155,7 @@ def test_text_estimate_with_sidecar_reads_as_the_npz(capsys, tmp_path, case):
 
 def test_tum_and_kitti_without_covariance_report_errors_and_no_covariance_rows(capsys, tmp_path, case):
     d, truth, right = case
-    code, internal, _ = evaluate(capsys, d / "results.npz", truth)
+    internal = internal_report(d, truth)
     tum = write_estimate(tmp_path / "traj.txt", Estimate(right.time_stamps, right.world_T_imu))
     code, out, err = evaluate(capsys, tum, truth)
     assert code == 0, err

@@ -17,12 +17,17 @@ POSE_ERRORS, NEES, NIS, LANDMARK_ERRORS = "pose_errors.png", "nees.png", "nis.pn
 PLOT_NAMES = (POSE_ERRORS, NEES, NIS, LANDMARK_ERRORS)  # what eval writes beside a run
 
 
+def _label(result: FilterResult) -> str:
+    """The figures' title: the mode, or "external estimate" for another filter's file."""
+    return "external estimate" if result.info.get("filter") == "external" else result.mode
+
+
 def write_run_plots(result: FilterResult, truth: GroundTruth, ev: RunEvaluation, out_dir: Path,
                     alpha: float = 0.01) -> list[Path]:
     """Write the figures of one evaluated run into ``out_dir``; returns the paths written."""
     out_dir = Path(out_dir)
     written: list[Path] = []
-    title = f"{result.mode} ({result.n_frames} frames)"
+    title = f"{_label(result)} ({result.n_frames} frames)"
     if ev.pose_nees or ev.no_covariance:  # an external run without covariance: errors, no bands
         written.append(save_png(pose_error_figure(result.timestamps_s, result.world_T_imu, truth.world_T_imu,
                                                   result.pose_covariance, title), out_dir / POSE_ERRORS))
@@ -43,7 +48,7 @@ def write_truth_plots(result: FilterResult, ev: TruthEvaluation, out_dir: Path, 
     compared frame at the paired frames, NIS; no landmark figure: no landmark truth)."""
     out_dir = Path(out_dir)
     written: list[Path] = []
-    title = f"{result.mode} ({ev.truth.n_pairs} frames with truth, {ev.truth.body} poses)"
+    title = f"{_label(result)} ({ev.truth.n_pairs} frames with truth, {ev.truth.body} poses)"
     if ev.pose_nees or ev.no_covariance:
         written.append(save_png(pose_error_figure(ev.timestamps_s, ev.est_world_T_body, ev.gt_world_T_body,
                                                   ev.pose_covariance, title), out_dir / POSE_ERRORS))
