@@ -163,3 +163,48 @@ def test_braces_other_than_the_two_reach_the_program_as_typed():
     cmd = parse_command(f"{PY} -c 'print({{1: 2}})' {{input}} {{output}}")
     assert cmd.argv[2] == "print({1: 2})"
     assert parse_command(f"{PY} /some/where/myekf.py --fast {{input}} {{output}}").label == "myekf.py"
+
+
+def tiny_dataset():
+    from visslam.core.stereo import StereoCamera
+    from visslam.io.dataset import Dataset, Observations
+
+    n = 5
+    obs = Observations.from_arrays(np.arange(2), np.arange(2), np.full((2, 4), 100.0), n, 2)
+    cam = StereoCamera(np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]), 0.5, np.eye(4))
+    return Dataset(np.arange(n) * 0.1, np.zeros((n, 3)), np.zeros((n, 3)), cam, obs)
+
+
+def test_an_interrupted_study_stops_the_running_programs(tmp_path):
+    """Workers ignore Ctrl-C and would wait for a hung program: stop_programs kills the process
+    groups the running programs recorded, and a program started after it is killed at once."""
+    import threading
+    import time
+    from dataclasses import replace
+
+    from visslam.eval.external_filter import RunFailed, run_command, stop_programs
+
+    registry = tmp_path / "registry"
+    registry.mkdir()
+    cmd = replace(parse_command("sh -c 'sleep 30' {input} {output}"), registry=str(registry))
+    outcome: list[str] = []
+
+    def run() -> None:
+        try:
+            run_command(cmd, tiny_dataset())
+        except RunFailed as exc:
+            outcome.append(str(exc))
+
+    t0 = time.perf_counter()
+    worker = threading.Thread(target=run)
+    worker.start()
+    while not any(p.name.isdigit() for p in registry.iterdir()):
+        time.sleep(0.01)
+        assert time.perf_counter() - t0 < 10
+    assert stop_programs(registry) == 1
+    worker.join(10)
+    assert outcome == ["killed by signal SIGKILL: (no stderr)"]
+    with pytest.raises(RunFailed, match="SIGKILL"):  # started after the stop: killed by its worker
+        run_command(cmd, tiny_dataset())
+    assert time.perf_counter() - t0 < 5
+    assert [p.name for p in registry.iterdir()] == ["stop"]

@@ -51,11 +51,13 @@ def _submit_uninterrupted(pool: ProcessPoolExecutor, fn: Callable[[T], R], tasks
             raise KeyboardInterrupt
 
 
-def map_local(fn: Callable[[T], R], tasks: list[T], workers: int) -> Iterator[R]:
+def map_local(fn: Callable[[T], R], tasks: list[T], workers: int,
+              on_abort: Callable[[], object] | None = None) -> Iterator[R]:
     """``fn(task)`` for every task in ``workers`` local processes, yielded as they finish.
 
     ``workers == 1`` runs in this process (no pickling; monkeypatches apply). On the first
-    failure (or Ctrl-C) the remaining tasks are cancelled and the error propagates.
+    failure (or Ctrl-C) ``on_abort`` is called (e.g. to stop the programs the running tasks
+    wait for), the remaining tasks are cancelled and the error propagates.
     """
     if workers == 1:  # in-process: no pickling, and test monkeypatches apply
         for t in tasks:
@@ -75,6 +77,8 @@ def map_local(fn: Callable[[T], R], tasks: list[T], workers: int) -> Iterator[R]
                 for fut in as_completed(futures):
                     yield fut.result()
             except BaseException:  # first failure (or Ctrl-C): do not start the remaining runs
+                if on_abort is not None:
+                    on_abort()
                 pool.shutdown(wait=True, cancel_futures=True)
                 raise
     finally:
@@ -85,7 +89,8 @@ def map_local(fn: Callable[[T], R], tasks: list[T], workers: int) -> Iterator[R]
                 os.environ[k] = v
 
 
-def map_dask(fn: Callable[[T], R], tasks: list[T], address: str, workers: int) -> Iterator[R]:
+def map_dask(fn: Callable[[T], R], tasks: list[T], address: str, workers: int,
+             on_abort: Callable[[], object] | None = None) -> Iterator[R]:
     """``fn(task)`` for every task on a Dask cluster, yielded as they finish.
 
     ``address`` is a scheduler address, or "local" for a LocalCluster of ``workers``
@@ -116,6 +121,8 @@ def map_dask(fn: Callable[[T], R], tasks: list[T], address: str, workers: int) -
             for fut in dask_completed(futures):
                 yield fut.result()
         except BaseException:
+            if on_abort is not None:
+                on_abort()
             client.cancel(futures)
             raise
     finally:

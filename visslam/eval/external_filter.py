@@ -45,6 +45,8 @@ class CommandFilter:
     output_name : the file name ``{output}`` stands for (its content tells npz from text)
     text : the template as the user wrote it, for reports
     cwd : the program's working directory (where the command was given)
+    registry : a folder where each running program leaves its process group id, so that an
+        interrupted study can stop them (:func:`stop_programs`); None: not recorded
     """
 
     argv: tuple[str, ...]
@@ -52,6 +54,7 @@ class CommandFilter:
     output_name: str = DEFAULT_OUTPUT_NAME
     text: str = ""
     cwd: str | None = None
+    registry: str | None = None
 
     @property
     def label(self) -> str:
@@ -177,7 +180,10 @@ def run_command(cmd: CommandFilter, dataset: Dataset, env: dict[str, str] | None
                                     start_new_session=True)  # its own group: a timeout kills its children too
         except OSError as exc:  # e.g. a Dask worker on a machine without the program or the folder
             raise RunFailed(f"cannot start {argv[0]!r} in {cmd.cwd}: {exc.strerror or exc}") from None
+        entry = _register(cmd.registry, proc)
         try:
+            if entry is not None and (Path(cmd.registry) / STOP).exists():  # the study was interrupted
+                _kill_group(proc)
             _, err = proc.communicate(timeout=cmd.timeout_s)
         except subprocess.TimeoutExpired:
             _kill_group(proc)
@@ -187,6 +193,9 @@ def run_command(cmd: CommandFilter, dataset: Dataset, env: dict[str, str] | None
             _kill_group(proc)
             proc.wait()
             raise
+        finally:
+            if entry is not None:
+                entry.unlink(missing_ok=True)
         elapsed = time.perf_counter() - t0
         if proc.returncode != 0:
             raise RunFailed(f"{_status(proc.returncode)}: {_last_line(err)}")
@@ -199,6 +208,39 @@ def run_command(cmd: CommandFilter, dataset: Dataset, env: dict[str, str] | None
         return est, elapsed
     finally:
         shutil.rmtree(work, ignore_errors=True)
+
+
+STOP = "stop"  # the marker an interrupted study leaves in the registry
+
+
+def _register(registry: str | None, proc: subprocess.Popen) -> Path | None:
+    """Record the program's process group (= its pid: a new session) in ``registry``; None when
+    there is none or it is not reachable (a Dask worker on another machine)."""
+    if registry is None:
+        return None
+    entry = Path(registry) / str(proc.pid)
+    try:
+        entry.touch()
+    except OSError:
+        return None
+    return entry
+
+
+def stop_programs(registry: str | os.PathLike[str]) -> int:
+    """Kill the process groups of the programs recorded in ``registry`` (an interrupted study;
+    the workers' own interrupts are ignored, so they would wait for them), and mark it so that a
+    program started after this scan is killed by its worker. Returns how many were signalled."""
+    reg = Path(registry)
+    (reg / STOP).touch()
+    n = 0
+    for entry in reg.iterdir():
+        if entry.name.isdigit():
+            try:
+                os.killpg(int(entry.name), signal.SIGKILL)
+                n += 1
+            except (ProcessLookupError, PermissionError):
+                pass
+    return n
 
 
 def _kill_group(proc: subprocess.Popen) -> None:

@@ -34,7 +34,7 @@ from visslam.errors import ConfigError, VisslamError
 from visslam.eval import consistency as C
 from visslam.eval import metrics
 from visslam.eval.executors import map_dask, map_local
-from visslam.eval.external_filter import CommandFilter, PluginFilter, RunFailed
+from visslam.eval.external_filter import CommandFilter, PluginFilter, RunFailed, stop_programs
 from visslam.eval.run_eval import (POSE_DOF, checks_table, clean_landmark_nees, gate_probability, landmark_chart_nees,
                                    pose_nees_blocks)
 from visslam.filter.config import FilterConfig
@@ -429,14 +429,28 @@ def run_montecarlo(scenario_path: str | os.PathLike[str], runs: int, mode: str,
     overrides = tuple(sorted((noise_overrides or {}).items()))
     tasks = [RunTask(i, path, s, map_seed, mode, config, generator, overrides, w_scale, v_scale, tuple(segments_m),
                      external) for i, s in enumerate(run_seeds(seed0, runs))]
+    registry = None
+    if isinstance(external, CommandFilter):  # where running programs say who they are (Ctrl-C stops them)
+        import tempfile
+
+        registry = tempfile.mkdtemp(prefix="visslam-programs-")
+        external = replace(external, registry=registry)
+        tasks = [replace(t, external=external) for t in tasks]
+    on_abort = None if registry is None else (lambda: stop_programs(registry))
     t0 = time.perf_counter()
-    source = (map_local(simulate_and_filter, tasks, min(workers, runs)) if dask is None
-              else map_dask(simulate_and_filter, tasks, dask, workers))
+    source = (map_local(simulate_and_filter, tasks, min(workers, runs), on_abort) if dask is None
+              else map_dask(simulate_and_filter, tasks, dask, workers, on_abort))
     outcomes = []
-    with Progress(runs, f"montecarlo {mode}", enabled=progress) as bar:
-        for outcome in source:
-            outcomes.append(outcome)
-            bar.advance()
+    try:
+        with Progress(runs, f"montecarlo {mode}", enabled=progress) as bar:
+            for outcome in source:
+                outcomes.append(outcome)
+                bar.advance()
+    finally:
+        if registry is not None:
+            import shutil
+
+            shutil.rmtree(registry, ignore_errors=True)
     wall = time.perf_counter() - t0
     gate = config.gate_probability if config.gate_probability < 1.0 else None
     info = {"workers": str(workers), "executor": "local" if dask is None else f"dask {dask}",
