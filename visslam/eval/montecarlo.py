@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from visslam.errors import ConfigError, VisslamError
+from visslam.errors import ConfigError, DatasetError, VisslamError
 from visslam.eval import consistency as C
 from visslam.eval import metrics
 from visslam.eval.executors import map_dask, map_local
@@ -238,7 +238,6 @@ def _external_result(task: RunTask, dataset: Any) -> tuple[Any, float]:
     the filter's wall time (RunFailed: one line for the summary)."""
     from visslam.eval.estimate_result import prepare_for_dataset, result_from_estimate
     from visslam.eval.external_filter import run_external
-    from visslam.errors import DatasetError
 
     est, elapsed = run_external(task.external, dataset, {"VISSLAM_RUN": str(task.index), "VISSLAM_SEED": str(task.seed)})
     where = task.external.output_name if isinstance(task.external, CommandFilter) else task.external.spec

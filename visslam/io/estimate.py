@@ -43,8 +43,8 @@ from scipy.spatial.transform import Rotation
 from visslam.core import perturbation
 from visslam.errors import DatasetError, one_line
 from visslam.io.atomic import atomic_write
-from visslam.io.trajectory_files import (QUATERNION_NORM_TOLERANCE, ROTATION_TOLERANCE, _text, nearest_rotation,
-                                        numeric_lines)
+from visslam.io.trajectory_files import (QUATERNION_NORM_TOLERANCE, ROTATION_TOLERANCE, nearest_rotation,
+                                        numeric_lines, read_text)
 
 
 class CovarianceConvention(str, Enum):
@@ -355,7 +355,7 @@ def sidecar_path(path: str | os.PathLike[str]) -> Path:
 def _declared(p: Path) -> CovarianceConvention | None:
     """The convention of a ``# covariance_convention: NAME`` line, None when there is none."""
     found = None
-    for k, line in enumerate(_text(p).splitlines(), start=1):
+    for k, line in enumerate(read_text(p).splitlines(), start=1):
         s = line.strip()
         if s.lower().startswith(TEXT_CONVENTION_PREFIX):
             c = parse_convention(p, f"line {k}: covariance_convention", s[len(TEXT_CONVENTION_PREFIX):])
@@ -369,7 +369,7 @@ def _rows(p: Path, counts: tuple[int, ...], what: str) -> tuple[NDArray, NDArray
     """(K, n) numbers of a text file whose lines all have one of ``counts`` numbers (the first
     line's), and their line numbers. Well-formed files take numpy's parser; any other goes
     through :func:`numeric_lines` for the message naming the line."""
-    lines = [(k, s) for k, line in enumerate(_text(p).splitlines(), start=1)
+    lines = [(k, s) for k, line in enumerate(read_text(p).splitlines(), start=1)
              if (s := line.strip()) and not s.startswith("#")]
     if lines:
         try:

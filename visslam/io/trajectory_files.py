@@ -80,6 +80,11 @@ def _text(path: Path) -> str:
         raise DatasetError(path, None, "is not UTF-8 text (expected a TUM or KITTI poses file)") from None
 
 
+def read_text(path: str | os.PathLike[str]) -> str:
+    """The text of a file; DatasetError naming it when missing, not a regular file, binary or not UTF-8."""
+    return _text(Path(path))
+
+
 def numeric_lines(path: str | os.PathLike[str]) -> list[tuple[int, list[float]]]:
     """The data lines of a text file as numbers, with their 1-based line numbers.
 
