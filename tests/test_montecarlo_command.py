@@ -149,6 +149,17 @@ def test_bad_command_templates_fail_before_any_run(template, words):
         parse_command(template)
 
 
+@pytest.mark.parametrize("name", ["", "a/b.npz", "input.npz", ".."])
+def test_output_name_must_be_a_plain_other_file_name(name):
+    with pytest.raises(ConfigError, match="--output-name"):
+        parse_command(f"{PY} x.py {{input}} {{output}}", output_name=name)
+
+
+def test_timeout_must_be_positive():
+    with pytest.raises(ConfigError, match="--timeout"):
+        parse_command(f"{PY} x.py {{input}} {{output}}", timeout_s=0.0)
+
+
 def test_command_options_are_checked(scenario, capsys):
     assert main(["montecarlo", str(scenario), "--runs", "1", "--mode", "slam", "--command",
                  f"{PY} x {{input}} {{output}}"]) == 2

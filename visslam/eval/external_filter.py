@@ -95,9 +95,9 @@ def parse_command(template: str, timeout_s: float | None = None,
         raise ConfigError(f"--command {template!r}: {exc}") from None
     if not argv:
         raise ConfigError("--command: empty")
-    for key in (INPUT, OUTPUT):
+    for key, what in ((INPUT, "the dataset npz the program reads"), (OUTPUT, "the estimate file it writes")):
         if not any(key in w for w in argv):
-            raise ConfigError(f"--command {template!r}: has no {key} (the {'dataset npz the program reads' if key == INPUT else 'estimate file it writes'})")
+            raise ConfigError(f"--command {template!r}: has no {key} ({what})")
     if INPUT in argv[0] or OUTPUT in argv[0]:
         raise ConfigError(f"--command {template!r}: the first word must be the program")
     if shutil.which(argv[0]) is None:
