@@ -30,6 +30,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "(docs/estimate-format.md); split like a shell line, no shell")
     p.add_argument("--timeout", type=argtypes.positive_float, default=None, metavar="S",
                    help="with --command: wall-time limit of one run (killed after it; the run counts as failed)")
+    p.add_argument("--input-layout", choices=("dense", "sparse"), default="dense",
+                   help="with --command: observations in {input} as the course's dense features (4, M, N) "
+                        "(default) or as the sparse obs_* keys (linear in the observations, for long runs)")
     p.add_argument("--output-name", default="estimate.npz", metavar="NAME",
                    help="with --command: the file name {output} stands for (default estimate.npz; npz or text, "
                         "told by content)")
@@ -81,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
 
         if args.mode is not None:
             raise ConfigError("--command runs your filter instead of a built-in mode: give one of --mode, --command")
-        external = parse_command(args.user_command, args.timeout, args.output_name)
+        external = parse_command(args.user_command, args.timeout, args.output_name, args.input_layout)
     elif args.mode is None:
         raise ConfigError("give --mode MODE (a built-in filter) or --command 'CMD {input} {output}' (your own)")
     elif args.timeout is not None:

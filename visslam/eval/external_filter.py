@@ -27,6 +27,7 @@ from pathlib import Path
 from visslam.errors import ConfigError, DatasetError, VisslamError, one_line
 from visslam.io.dataset import Dataset
 from visslam.io.estimate import Estimate, read_estimate, validate
+from visslam.io.npz import LAYOUTS
 
 INPUT, OUTPUT = "{input}", "{output}"
 INPUT_NAME = "input.npz"
@@ -47,6 +48,8 @@ class CommandFilter:
     cwd : the program's working directory (where the command was given)
     registry : a folder where each running program leaves its process group id, so that an
         interrupted study can stop them (:func:`stop_programs`); None: not recorded
+    input_layout : "dense" (the course's ``features`` (4, M, N), default) or "sparse" (the
+        ``obs_*`` keys, linear in the observations: for long sequences), see :mod:`visslam.io.npz`
     """
 
     argv: tuple[str, ...]
@@ -55,6 +58,7 @@ class CommandFilter:
     text: str = ""
     cwd: str | None = None
     registry: str | None = None
+    input_layout: str = "dense"
 
     @property
     def label(self) -> str:
@@ -80,7 +84,7 @@ class PluginFilter:
 
 
 def parse_command(template: str, timeout_s: float | None = None,
-                  output_name: str = DEFAULT_OUTPUT_NAME) -> CommandFilter:
+                  output_name: str = DEFAULT_OUTPUT_NAME, input_layout: str = "dense") -> CommandFilter:
     """The :class:`CommandFilter` of a template such as ``"./myekf {input} {output}"``.
 
     Raises
@@ -107,7 +111,9 @@ def parse_command(template: str, timeout_s: float | None = None,
         raise ConfigError(f"--timeout must be > 0 s, got {timeout_s:g}")
     if not output_name or "/" in output_name or output_name in (".", "..", INPUT_NAME):
         raise ConfigError(f"--output-name {output_name!r}: a plain file name other than {INPUT_NAME}")
-    return CommandFilter(argv, timeout_s, output_name, template, cwd)
+    if input_layout not in LAYOUTS:
+        raise ConfigError(f"--input-layout {input_layout!r}: one of {', '.join(LAYOUTS)}")
+    return CommandFilter(argv, timeout_s, output_name, template, cwd, input_layout=input_layout)
 
 
 def parse_plugin(spec: str) -> PluginFilter:
@@ -171,7 +177,8 @@ def run_command(cmd: CommandFilter, dataset: Dataset, env: dict[str, str] | None
     try:
         inp, out = work / INPUT_NAME, work / cmd.output_name
         # stored, not deflated: faster both ways, and readable by npz readers without zlib (cnpy)
-        save_dataset(replace(dataset, ground_truth=None), inp, dataset.format or "B", compresslevel=None)
+        save_dataset(replace(dataset, ground_truth=None), inp, dataset.format or "B", compresslevel=None,
+                     layout=cmd.input_layout)
         argv = [w.replace(INPUT, str(inp)).replace(OUTPUT, str(out)) for w in cmd.argv]
         t0 = time.perf_counter()
         try:
