@@ -302,7 +302,7 @@ def test_validate_projects_rotations_and_symmetrizes():
     T[:, :3, :3] *= 1 + 1e-5  # a rotation read from float32 text: close, not exact
     A = rng.normal(size=(3, 6, 6))
     P = A @ np.swapaxes(A, 1, 2)
-    P[:, 0, 1] += 1e-9 * np.abs(P).max()
+    P[:, 0, 1] += 1e-5 * np.abs(P).max()  # a filter's rounding drift: accepted, symmetrized
     est = validate(Estimate(np.arange(3.0), np.moveaxis(T, 0, -1), np.moveaxis(P, 0, -1)))
     R = est.poses[:, :3, :3]
     np.testing.assert_allclose(np.swapaxes(R, 1, 2) @ R, np.broadcast_to(np.eye(3), (3, 3, 3)), atol=1e-12)

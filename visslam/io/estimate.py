@@ -75,7 +75,7 @@ TEXT_CONVENTION_PREFIX = "# covariance_convention:"
 TRIU = np.triu_indices(6)  # row-major upper triangle: (0,0) (0,1) .. (0,5) (1,1) .. (5,5)
 N_TRIU = 21
 TIME_MATCH_S = 1e-6  # sidecar and pose lines agree to the printed precision of a time stamp
-SYMMETRY_TOLERANCE = 1e-6  # relative: |P - P'| <= tol * max|P|
+SYMMETRY_TOLERANCE = 1e-3  # relative to max|P|: a Joseph-free (I - K H) P drifts ~1e-6; a layout slip is O(1)
 PSD_TOLERANCE = 1e-9  # relative: smallest eigenvalue >= -tol * largest
 
 
