@@ -309,3 +309,15 @@ def test_validate_projects_rotations_and_symmetrizes():
     np.testing.assert_array_equal(est.pose_covariance, np.swapaxes(est.pose_covariance, 0, 1))
     with pytest.raises(DatasetError, match="'world_T_imu'"):
         validate(Estimate(np.arange(3.0), np.zeros((4, 4, 3))))
+
+
+def test_landmarks_without_covariance_are_scored_and_say_so(capsys, tmp_path, case):
+    """Landmarks given without their covariance: the map error is computed, the landmark row reads
+    "no covariance"; the pose rows are tested as usual."""
+    _, truth, right = case
+    est = Estimate(right.time_stamps, right.world_T_imu, right.pose_covariance, m_world=right.m_world)
+    code, out, err = evaluate(capsys, write_estimate(tmp_path / "e.npz", est), truth)
+    assert code == 0, err
+    assert re.search(r"^map\s+10 landmarks: RMSE", out, re.M), out
+    assert re.search(r"^landmark\s+3\s.*no covariance$", out, re.M), out
+    assert re.search(r"^pose\s+6\s+1\s", out, re.M)
