@@ -45,6 +45,28 @@ np.savez(sys.argv[2], time_stamps=t, world_T_imu=T)
 '''
 
 
+# A --serve program: one line per run; answers error for run 1, hangs on 2, dies on 3.
+SERVER = '''
+import os, sys, time
+import numpy as np
+print("starting (not an answer)", flush=True)
+for line in sys.stdin:
+    inp, out, run, seed = line.rstrip("\\n").split("\\t")
+    with open("pids.txt", "a") as fh:
+        fh.write(f"{run} {os.getpid()}\\n")
+    if run == "1":
+        print("error: run 1 is cursed", flush=True)
+        continue
+    if run == "2":
+        time.sleep(60)
+    if run == "3":
+        sys.exit("server: dying")
+    t = np.load(inp)["time_stamps"].ravel()
+    np.savez(out, time_stamps=t, world_T_imu=np.tile(np.eye(4)[:, :, None], (1, 1, t.size)))
+    print("ok", flush=True)
+'''
+
+
 @pytest.fixture(scope="module")
 def scenario(tmp_path_factory):
     p = tmp_path_factory.mktemp("mc_command") / "tiny.toml"
@@ -126,6 +148,30 @@ def test_docs_reference_writer_is_scored(scenario, tmp_path, capsys):
     assert re.search(r"^pose\s+6\s+2\s", out, re.M), out
 
 
+@pytest.mark.slow
+def test_a_served_program_is_started_once_and_again_after_it_fails(scenario, tmp_path, capsys, monkeypatch):
+    """--serve: one program for the runs until it overruns the timeout (killed) or dies, then a
+    fresh one; its error answer, the timeout and its death are one line each; nothing is left
+    running after the study."""
+    import os
+
+    (tmp_path / "server.py").write_text(SERVER)
+    monkeypatch.chdir(tmp_path)
+    code = main(["montecarlo", str(scenario), "--runs", "6", "--command", f"{PY} server.py", "--serve",
+                 "--timeout", "1", "--workers", "1", "-q", "-o", str(tmp_path / "mc.npz")])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    failed = out.split("failed runs (3 of 6, left out of every number above):\n", 1)[1].splitlines()
+    assert re.fullmatch(r"run 1 \(seed \d+\): the program answered 'error: run 1 is cursed'", failed[0])
+    assert re.fullmatch(r"run 2 \(seed \d+\): timed out after 1 s \(killed\): \(no stderr\)", failed[1])
+    assert re.fullmatch(r"run 3 \(seed \d+\): exit status 1 before answering: server: dying", failed[2])
+    pid = dict(line.split() for line in (tmp_path / "pids.txt").read_text().splitlines())
+    assert pid["0"] == pid["1"] == pid["2"] != pid["3"] != pid["4"] == pid["5"]
+    for p in set(pid.values()):
+        with pytest.raises(ProcessLookupError):
+            os.kill(int(p), 0)
+
+
 def test_a_program_failing_every_run_is_one_line_exit_2(scenario, tmp_path, capsys):
     code = main(["montecarlo", str(scenario), "--runs", "2", "--command",
                  f"{PY} -c \"import sys; sys.exit('boom')\" {{input}} {{output}}", "--workers", "1", "-q",
@@ -142,11 +188,12 @@ def test_a_program_failing_every_run_is_one_line_exit_2(scenario, tmp_path, caps
     (f"{PY} x.py {{output}}", "has no {input}"),
     (f"{PY} x.py {{input}}", "has no {output}"),
     ("no-such-program-here {input} {output}", "not found"),
+    (f"{PY} server.py {{input}}", "a --serve program reads {input} from its stdin"),
     (f"{PY} 'unclosed {{input}} {{output}}", "closing quotation"),
 ])
 def test_bad_command_templates_fail_before_any_run(template, words):
     with pytest.raises(ConfigError, match=re.escape(words)):
-        parse_command(template)
+        parse_command(template, serve="--serve" in words)
 
 
 @pytest.mark.parametrize("name", ["", "a/b.npz", "input.npz", ".."])
@@ -168,6 +215,8 @@ def test_command_options_are_checked(scenario, capsys):
     assert "give --mode MODE" in capsys.readouterr().err
     assert main(["montecarlo", str(scenario), "--runs", "1", "--mode", "predict", "--timeout", "3"]) == 2
     assert "only with --command" in capsys.readouterr().err
+    assert main(["montecarlo", str(scenario), "--runs", "1", "--mode", "predict", "--serve"]) == 2
+    assert "--serve: only with --command" in capsys.readouterr().err
 
 
 def test_braces_other_than_the_two_reach_the_program_as_typed():

@@ -9,7 +9,8 @@ after a dead-reckoning pass, so it does not load the shared cores).
 Both studies are run in turn on the same seeds (plugin, command, plugin, command, ... one run
 each, as farm-bench pairs its commands), one worker; it prints the median wall and CPU time per
 run (generation, filter, scoring) of the plugin, of the same filter as a plain numpy script
-(``python``), and as a compiled program (``c++``, ``command_overhead_filter.cpp``, when g++ is
+(``python``), the same kept running (``python --serve``: started once, one run per stdin line;
+its start-up is paid once, in the first run), and as a compiled program (``c++``, ``command_overhead_filter.cpp``, when g++ is
 there), with the overhead against the plugin; the goal is at most 15 % per run. Not part of
 the test suite (tens of seconds).
 """
@@ -77,11 +78,43 @@ time.sleep(max(0.0, FILTER_S - (time.perf_counter() - t0)))
 np.savez(sys.argv[2], time_stamps=t, world_T_imu=T, pose_covariance=P)
 '''
 
+# The same as a --serve program: started once, one run per stdin line.
+SERVER = '''
+import sys, time
+import numpy as np
+for line in sys.stdin:
+    inp, out = line.split("\\t")[:2]
+    t0 = time.perf_counter()
+    d = np.load(inp)
+    t, v, w = d["time_stamps"].ravel(), d["linear_velocity"], d["angular_velocity"]
+    T = np.tile(np.eye(4)[:, :, None], (1, 1, t.size))
+    for k in range(t.size - 1):
+        tau, (a, b, c) = t[k + 1] - t[k], w[:, k]
+        step = np.eye(4) + tau * np.array([[0, -c, b, v[0, k]], [c, 0, -a, v[1, k]], [-b, a, 0, v[2, k]], [0, 0, 0, 0]])
+        T[:, :, k + 1] = T[:, :, k] @ step
+        U, _, Vt = np.linalg.svd(T[:3, :3, k + 1])
+        T[:3, :3, k + 1] = U @ Vt
+    P = np.arange(1, t.size + 1) * 1e-3 * np.eye(6)[:, :, None]
+    time.sleep(max(0.0, FILTER_S - (time.perf_counter() - t0)))
+    np.savez(out, time_stamps=t, world_T_imu=T, pose_covariance=P)
+    print("ok", flush=True)
+'''
+
 
 def _cpu_s() -> float:
-    """CPU seconds of this process and of its finished children so far."""
+    """CPU seconds of this process, of its finished children, and of the --serve programs still
+    running (which getrusage counts only once they are reaped)."""
+    from visslam.eval.external_filter import _SERVERS
+
     me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+    running = 0.0
+    for s in _SERVERS.values():
+        try:
+            fields = Path(f"/proc/{s.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            running += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+        except (OSError, IndexError, ValueError):
+            pass
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime + running
 
 
 def _compile(tmp: Path) -> Path | None:
@@ -111,8 +144,11 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="command-overhead-") as tmp:
         script = Path(tmp) / "filter.py"
         script.write_text(SCRIPT.replace("FILTER_S", repr(args.filter_s)))
+        server = Path(tmp) / "server.py"
+        server.write_text(SERVER.replace("FILTER_S", repr(args.filter_s)))
         filters = {"plugin": PluginFilter(f"{__name__}:one_second_filter"),
-                   "python": parse_command(f"{sys.executable} {script} {{input}} {{output}}")}
+                   "python": parse_command(f"{sys.executable} {script} {{input}} {{output}}"),
+                   "python --serve": parse_command(f"{sys.executable} {server}", serve=True)}
         exe = _compile(Path(tmp))
         if exe is not None:
             filters["c++"] = parse_command(f"{exe} {{input}} {{output}} {args.filter_s!r}", output_name="estimate.txt")
@@ -129,17 +165,20 @@ def main(argv: list[str] | None = None) -> int:
                 assert isinstance(out, RunOutcome), out
                 wall[name].append(out.total_time_s)
                 frames = out.timestamps_s.size
+        from visslam.eval.external_filter import stop_servers
+
+        stop_servers()
     load = os.getloadavg()[0]
     print(f"{args.scenario.name}: {frames} frames; filter {args.filter_s:g} s (sleeping); {args.runs} runs each, "
           f"in turn, one worker; load average {load:.1f} on {os.cpu_count()} cores")
-    print(f"{'filter':<8} {'wall/run [s]':>13} {'overhead':>9} {'cpu/run [s]':>12} {'cpu overhead':>13}")
+    print(f"{'filter':<15} {'wall/run [s]':>13} {'overhead':>9} {'cpu/run [s]':>12} {'cpu overhead':>13}")
     w0, c0 = statistics.median(wall["plugin"]), statistics.median(cpu["plugin"])
     for name in filters:
         ratios = [(a - b) / b for a, b in zip(wall[name], wall["plugin"])]  # pair by pair
         w, c = statistics.median(wall[name]), statistics.median(cpu[name])
         # cpu overhead relative to a run whose filter computes for FILTER_S instead of sleeping
         cpu_over = (c - c0) / (c0 + args.filter_s)
-        print(f"{name:<8} {w:>13.3f} {100 * statistics.median(ratios):>8.1f}% {c:>12.3f} {100 * cpu_over:>12.1f}%")
+        print(f"{name:<15} {w:>13.3f} {100 * statistics.median(ratios):>8.1f}% {c:>12.3f} {100 * cpu_over:>12.1f}%")
     print("overhead: median over runs of (command - plugin) / plugin wall time, paired run by run; cpu overhead: "
           "(command - plugin) cpu / (plugin cpu + the filter's own seconds); goal <= 15 % per run")
     return 0

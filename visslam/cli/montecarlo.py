@@ -30,6 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "(docs/estimate-format.md); split like a shell line, no shell")
     p.add_argument("--timeout", type=argtypes.positive_float, default=None, metavar="S",
                    help="with --command: wall-time limit of one run (killed after it; the run counts as failed)")
+    p.add_argument("--serve", action="store_true",
+                   help="with --command: the program is started once per worker and kept, reading one line "
+                        "'INPUT<TAB>OUTPUT<TAB>RUN<TAB>SEED' per run on stdin and answering one line 'ok' (or "
+                        "'error: WHY') on stdout; spares an interpreter its start-up on every run")
     p.add_argument("--input-layout", choices=("dense", "sparse"), default="dense",
                    help="with --command: observations in {input} as the course's dense features (4, M, N) "
                         "(default) or as the sparse obs_* keys (linear in the observations, for long runs)")
@@ -84,11 +88,12 @@ def run(args: argparse.Namespace) -> int:
 
         if args.mode is not None:
             raise ConfigError("--command runs your filter instead of a built-in mode: give one of --mode, --command")
-        external = parse_command(args.user_command, args.timeout, args.output_name, args.input_layout)
+        external = parse_command(args.user_command, args.timeout, args.output_name, args.input_layout, args.serve)
     elif args.mode is None:
         raise ConfigError("give --mode MODE (a built-in filter) or --command 'CMD {input} {output}' (your own)")
-    elif args.timeout is not None:
-        raise ConfigError("--timeout: only with --command (the built-in filters run in this toolkit)")
+    elif args.timeout is not None or args.serve:
+        raise ConfigError(f"{'--timeout' if args.timeout is not None else '--serve'}: only with --command "
+                          "(the built-in filters run in this toolkit)")
     config = FilterConfig()
     overrides: dict = {}
     if args.config is not None:

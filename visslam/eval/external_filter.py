@@ -8,12 +8,20 @@ folder per run; nothing else is substituted, so other braces reach the program a
 program runs in the directory the command was given in (relative paths in it work), with stdin
 closed and the environment of this process plus ``VISSLAM_RUN`` (the run index) and
 ``VISSLAM_SEED`` (the run's seed); on timeout its whole process group is killed.
+
+With ``serve`` the program is started once per worker and kept: for each run it reads one line
+``INPUT<TAB>OUTPUT<TAB>RUN<TAB>SEED`` on its stdin, writes the estimate to OUTPUT and answers
+with one line on its stdout starting ``ok`` (or ``error: WHY`` for a run it gives up on; other
+lines are skipped); end of stdin means stop. This spares an interpreted program its start-up (Python's numpy import, Julia's
+compilation) on every run. A server that dies or overruns the timeout is a failed run and is
+started afresh for the next one.
 """
 
 from __future__ import annotations
 
 import importlib
 import os
+import select
 import shlex
 import shutil
 import signal
@@ -50,6 +58,8 @@ class CommandFilter:
         interrupted study can stop them (:func:`stop_programs`); None: not recorded
     input_layout : "dense" (the course's ``features`` (4, M, N), default) or "sparse" (the
         ``obs_*`` keys, linear in the observations: for long sequences), see :mod:`visslam.io.npz`
+    serve : the program is a server kept per worker (see the module docstring), its argv
+        without ``{input}`` / ``{output}``
     """
 
     argv: tuple[str, ...]
@@ -59,6 +69,7 @@ class CommandFilter:
     cwd: str | None = None
     registry: str | None = None
     input_layout: str = "dense"
+    serve: bool = False
 
     @property
     def label(self) -> str:
@@ -84,7 +95,8 @@ class PluginFilter:
 
 
 def parse_command(template: str, timeout_s: float | None = None,
-                  output_name: str = DEFAULT_OUTPUT_NAME, input_layout: str = "dense") -> CommandFilter:
+                  output_name: str = DEFAULT_OUTPUT_NAME, input_layout: str = "dense",
+                  serve: bool = False) -> CommandFilter:
     """The :class:`CommandFilter` of a template such as ``"./myekf {input} {output}"``.
 
     Raises
@@ -100,7 +112,10 @@ def parse_command(template: str, timeout_s: float | None = None,
     if not argv:
         raise ConfigError("--command: empty")
     for key, what in ((INPUT, "the dataset npz the program reads"), (OUTPUT, "the estimate file it writes")):
-        if not any(key in w for w in argv):
+        if serve and any(key in w for w in argv):
+            raise ConfigError(f"--command {template!r}: a --serve program reads {key} from its stdin, one "
+                              "line per run; leave it out of the command")
+        if not serve and not any(key in w for w in argv):
             raise ConfigError(f"--command {template!r}: has no {key} ({what})")
     if INPUT in argv[0] or OUTPUT in argv[0]:
         raise ConfigError(f"--command {template!r}: the first word must be the program")
@@ -113,7 +128,7 @@ def parse_command(template: str, timeout_s: float | None = None,
         raise ConfigError(f"--output-name {output_name!r}: a plain file name other than {INPUT_NAME}")
     if input_layout not in LAYOUTS:
         raise ConfigError(f"--input-layout {input_layout!r}: one of {', '.join(LAYOUTS)}")
-    return CommandFilter(argv, timeout_s, output_name, template, cwd, input_layout=input_layout)
+    return CommandFilter(argv, timeout_s, output_name, template, cwd, input_layout=input_layout, serve=serve)
 
 
 def parse_plugin(spec: str) -> PluginFilter:
@@ -179,6 +194,9 @@ def run_command(cmd: CommandFilter, dataset: Dataset, env: dict[str, str] | None
         # stored, not deflated: faster both ways, and readable by npz readers without zlib (cnpy)
         save_dataset(replace(dataset, ground_truth=None), inp, dataset.format or "B", compresslevel=None,
                      layout=cmd.input_layout)
+        if cmd.serve:
+            elapsed = _server(cmd).request(inp, out, env or {})
+            return _estimate(cmd, out, "(a --serve program)"), elapsed
         argv = [w.replace(INPUT, str(inp)).replace(OUTPUT, str(out)) for w in cmd.argv]
         t0 = time.perf_counter()
         try:
@@ -206,15 +224,141 @@ def run_command(cmd: CommandFilter, dataset: Dataset, env: dict[str, str] | None
         elapsed = time.perf_counter() - t0
         if proc.returncode != 0:
             raise RunFailed(f"{_status(proc.returncode)}: {_last_line(err)}")
-        if not out.is_file():
-            raise RunFailed(f"exit status 0 but no estimate written to {{output}} ({cmd.output_name}): {_last_line(err)}")
-        try:
-            est = read_estimate(out)
-        except DatasetError as exc:
-            raise RunFailed(f"bad estimate: {exc}") from None
-        return est, elapsed
+        return _estimate(cmd, out, _last_line(err)), elapsed
     finally:
         shutil.rmtree(work, ignore_errors=True)
+
+
+def _estimate(cmd: CommandFilter, out: Path, stderr_line: str) -> Estimate:
+    """The estimate a program reported done, read and checked (RunFailed otherwise)."""
+    if not out.is_file():
+        raise RunFailed(f"exit status 0 but no estimate written to {{output}} ({cmd.output_name}): {stderr_line}")
+    try:
+        return read_estimate(out)
+    except DatasetError as exc:
+        raise RunFailed(f"bad estimate: {exc}") from None
+
+
+class _Server:
+    """A ``serve`` program kept running in this worker (one line per run on stdin / stdout)."""
+
+    def __init__(self, cmd: CommandFilter) -> None:
+        self.cmd = cmd
+        self.log = tempfile.TemporaryFile()  # its stderr, for the last line of a failure
+        try:
+            self.proc = subprocess.Popen(list(cmd.argv), cwd=cmd.cwd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                         stderr=self.log, bufsize=0, start_new_session=True)
+        except OSError as exc:
+            self.log.close()
+            raise RunFailed(f"cannot start {cmd.argv[0]!r} in {cmd.cwd}: {exc.strerror or exc}") from None
+        self.buf = b""  # what it printed past the last line read
+        self.entry = _register(cmd.registry, self.proc)  # stays while it runs: the study's end stops it
+        if self.entry is not None and (Path(cmd.registry) / STOP).exists():
+            _kill_group(self.proc)
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def last_stderr(self) -> str:
+        self.log.seek(0)
+        return _last_line(self.log.read()[-4096:])
+
+    def request(self, inp: Path, out: Path, env: dict[str, str]) -> float:
+        """Ask for one run's estimate; the wall time to the answer (RunFailed: one line)."""
+        line = f"{inp}\t{out}\t{env.get('VISSLAM_RUN', '')}\t{env.get('VISSLAM_SEED', '')}\n".encode()
+        t0 = time.perf_counter()
+        try:
+            self.proc.stdin.write(line)
+        except (BrokenPipeError, OSError):
+            pass  # it is gone: reading says how
+        deadline = None if self.cmd.timeout_s is None else time.monotonic() + self.cmd.timeout_s
+        try:
+            while True:  # other lines it prints on stdout are not answers: skip them
+                answer = self._readline(deadline)
+                if answer is None or answer == b"" or answer.strip().lower().startswith((b"ok", b"error")):
+                    break
+        except BaseException:
+            self.stop(kill=True)
+            raise
+        if answer is None:
+            last = self.last_stderr()
+            self.stop(kill=True)
+            raise RunFailed(f"timed out after {self.cmd.timeout_s:g} s (killed): {last}")
+        if answer == b"":
+            self.proc.wait()
+            status, last = _status(self.proc.returncode), self.last_stderr()
+            self.stop()
+            raise RunFailed(f"{status} before answering: {last}")
+        text = one_line(answer.decode("utf-8", errors="replace").strip())
+        if text.lower().startswith("error"):
+            raise RunFailed(f"the program answered {text[:STDERR_LINE_CHARS]!r}")
+        return time.perf_counter() - t0
+
+    def _readline(self, deadline: float | None) -> bytes | None:
+        """One line of its stdout (without the newline); b"" at its end, None at ``deadline``
+        (``time.monotonic``)."""
+        fd = self.proc.stdout.fileno()
+        buf = self.buf
+        while b"\n" not in buf:
+            wait = None if deadline is None else deadline - time.monotonic()
+            if wait is not None and wait <= 0:
+                return None
+            ready, _, _ = select.select([fd], [], [], wait)
+            if not ready:
+                return None
+            chunk = os.read(fd, 65536)
+            if not chunk:
+                return b""
+            buf += chunk
+        line, self.buf = buf.split(b"\n", 1)
+        return line
+
+    def stop(self, kill: bool = False, grace_s: float = 2.0) -> None:
+        """End it: close its stdin (its signal to stop) and wait ``grace_s``, else kill its group."""
+        if not kill and self.alive():
+            try:
+                self.proc.stdin.close()
+                self.proc.wait(grace_s)
+            except (OSError, subprocess.TimeoutExpired):
+                kill = True
+        if self.alive() or kill:
+            _kill_group(self.proc)
+            self.proc.wait()
+        for f in (self.proc.stdin, self.proc.stdout):
+            try:
+                f.close()
+            except OSError:
+                pass
+        self.log.close()
+        if self.entry is not None:
+            self.entry.unlink(missing_ok=True)
+        _SERVERS.pop(self.cmd, None)
+
+
+_SERVERS: dict[CommandFilter, _Server] = {}  # this worker's running servers
+
+
+def _server(cmd: CommandFilter) -> _Server:
+    """This worker's server for ``cmd``, started on first use (and after it died)."""
+    s = _SERVERS.get(cmd)
+    if s is not None and not s.alive():
+        s.stop()
+        s = None
+    if s is None:
+        if not _SERVERS:  # a pool worker ends through multiprocessing, which skips atexit
+            import atexit
+            from multiprocessing import util
+
+            util.Finalize(None, stop_servers, exitpriority=10)
+            atexit.register(stop_servers)
+        s = _SERVERS[cmd] = _Server(cmd)
+    return s
+
+
+def stop_servers() -> None:
+    """Stop every server of this process (end of a study, or of a worker)."""
+    for s in list(_SERVERS.values()):
+        s.stop()
 
 
 STOP = "stop"  # the marker an interrupted study leaves in the registry

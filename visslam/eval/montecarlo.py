@@ -449,6 +449,10 @@ def run_montecarlo(scenario_path: str | os.PathLike[str], runs: int, mode: str,
         if registry is not None:
             import shutil
 
+            from visslam.eval.external_filter import stop_servers
+
+            stop_servers()  # the servers of in-process runs (a pool's workers stop theirs on exit)
+            stop_programs(registry)  # and whatever else is still registered (a Dask worker's servers)
             shutil.rmtree(registry, ignore_errors=True)
     wall = time.perf_counter() - t0
     gate = config.gate_probability if config.gate_probability < 1.0 else None
