@@ -75,6 +75,23 @@ def evaluate(capsys, path, truth, *extra) -> tuple[int, str, str]:
     return code, out, err
 
 
+_INTERNAL: dict[str, str] = {}
+
+
+def internal_report(d, truth) -> str:
+    """``visslam eval`` of the internal results.npz (once per module: it does not change)."""
+    import contextlib
+    import io
+
+    key = str(d)
+    if key not in _INTERNAL:
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            assert main(["eval", str(d / "results.npz"), "--truth", str(truth), "--no-plots"]) == 0
+        _INTERNAL[key] = buf.getvalue()
+    return _INTERNAL[key]
+
+
 def body(report: str) -> str:
     """The report without its first line (which names the file and what it is)."""
     return report.split("\n", 1)[1]
@@ -101,8 +118,7 @@ def test_eval_of_an_estimate_in_any_convention_equals_the_internal_results(capsy
     """The same run as visslam's results.npz and as an estimate npz whose covariance is written
     in another convention: the harness converts it back, every number of the report is equal."""
     d, truth, right = case
-    code, internal, _ = evaluate(capsys, d / "results.npz", truth)
-    assert code == 0
+    internal = internal_report(d, truth)
     path = write_estimate(tmp_path / "est.npz", in_convention(right, convention))
     code, external, _ = evaluate(capsys, path, truth)
     assert code == 0
@@ -139,7 +155,7 @@ def test_text_estimate_with_sidecar_reads_as_the_npz(capsys, tmp_path, case):
 
 def test_tum_and_kitti_without_covariance_report_errors_and_no_covariance_rows(capsys, tmp_path, case):
     d, truth, right = case
-    code, internal, _ = evaluate(capsys, d / "results.npz", truth)
+    internal = internal_report(d, truth)
     tum = write_estimate(tmp_path / "traj.txt", Estimate(right.time_stamps, right.world_T_imu))
     code, out, err = evaluate(capsys, tum, truth)
     assert code == 0, err
@@ -270,16 +286,38 @@ def test_sidecar_with_other_time_stamps_names_the_sidecar(capsys, tmp_path, case
     assert code == 2 and str(sidecar_path(tum)) in err and "line 8" in err and "does not match" in err, err
 
 
+def test_course_layout_time_stamps_are_read(tmp_path, case):
+    """time_stamps (1, N) as the course's input files have them (a user copying them over)."""
+    _, _, right = case
+    path = raw_npz(tmp_path / "e.npz", right, time_stamps=right.time_stamps[None, :])
+    np.testing.assert_array_equal(read_estimate(path).time_stamps, right.time_stamps)
+    bad = raw_npz(tmp_path / "b.npz", right, time_stamps=np.tile(right.time_stamps, (2, 1)))
+    with pytest.raises(DatasetError, match="'time_stamps': shape"):
+        read_estimate(bad)
+
+
 def test_validate_projects_rotations_and_symmetrizes():
     rng = np.random.default_rng(3)
     T = se3.exp(rng.normal(size=(3, 6)))
     T[:, :3, :3] *= 1 + 1e-5  # a rotation read from float32 text: close, not exact
     A = rng.normal(size=(3, 6, 6))
     P = A @ np.swapaxes(A, 1, 2)
-    P[:, 0, 1] += 1e-9 * np.abs(P).max()
+    P[:, 0, 1] += 1e-5 * np.abs(P).max()  # a filter's rounding drift: accepted, symmetrized
     est = validate(Estimate(np.arange(3.0), np.moveaxis(T, 0, -1), np.moveaxis(P, 0, -1)))
     R = est.poses[:, :3, :3]
     np.testing.assert_allclose(np.swapaxes(R, 1, 2) @ R, np.broadcast_to(np.eye(3), (3, 3, 3)), atol=1e-12)
     np.testing.assert_array_equal(est.pose_covariance, np.swapaxes(est.pose_covariance, 0, 1))
     with pytest.raises(DatasetError, match="'world_T_imu'"):
         validate(Estimate(np.arange(3.0), np.zeros((4, 4, 3))))
+
+
+def test_landmarks_without_covariance_are_scored_and_say_so(capsys, tmp_path, case):
+    """Landmarks given without their covariance: the map error is computed, the landmark row reads
+    "no covariance"; the pose rows are tested as usual."""
+    _, truth, right = case
+    est = Estimate(right.time_stamps, right.world_T_imu, right.pose_covariance, m_world=right.m_world)
+    code, out, err = evaluate(capsys, write_estimate(tmp_path / "e.npz", est), truth)
+    assert code == 0, err
+    assert re.search(r"^map\s+10 landmarks: RMSE", out, re.M), out
+    assert re.search(r"^landmark\s+3\s.*no covariance$", out, re.M), out
+    assert re.search(r"^pose\s+6\s+1\s", out, re.M)
