@@ -18,7 +18,6 @@ for k in range(1, t.size):  # the twist of frame k-1 moves frame k-1 to k (the d
     e.predict(w[:, k - 1], v[:, k - 1], t[k] - t[k - 1]), e.update(f[:, :, k])
     T.append(e.IMUpose.copy()), P.append(e.COMBOsig[:6, :6].copy())
 C, seen = np.array([e.COMBOsig[6 + 3 * j:9 + 3 * j, 6 + 3 * j:9 + 3 * j] for j in range(M)]), e.initializedAlready
-sym = lambda A, ax: 0.5 * (A + np.swapaxes(A, *ax))  # noqa: E731 -- its (I - K H) Sigma drifts from symmetric by 1e-6
-write_estimate(sys.argv[3], Estimate(t, np.stack(T, -1), sym(np.stack(P, -1), (0, 1)), "right-wv",  # its xi = [w; v]
+write_estimate(sys.argv[3], Estimate(t, np.stack(T, -1), np.stack(P, -1), "right-wv",  # its xi is [w; v]
                                      m_world=np.where(seen[:, None], e.LMpose, np.nan),
-                                     landmark_covariance=np.where(seen[:, None, None], sym(C, (1, 2)), np.nan)))
+                                     landmark_covariance=np.where(seen[:, None, None], C, np.nan)))
