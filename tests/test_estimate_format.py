@@ -321,3 +321,13 @@ def test_landmarks_without_covariance_are_scored_and_say_so(capsys, tmp_path, ca
     assert re.search(r"^map\s+10 landmarks: RMSE", out, re.M), out
     assert re.search(r"^landmark\s+3\s.*no covariance$", out, re.M), out
     assert re.search(r"^pose\s+6\s+1\s", out, re.M)
+
+
+def test_an_estimate_with_no_landmarks_round_trips(tmp_path):
+    """An empty map ((0, 3) points, (0, 3, 3) covariances) is a valid estimate, not a traceback."""
+    n = 4
+    est = Estimate(time_stamps=0.1 * np.arange(n), world_T_imu=np.repeat(np.eye(4)[:, :, None], n, axis=2),
+                   pose_covariance=None, m_world=np.zeros((0, 3)), landmark_covariance=np.zeros((0, 3, 3)))
+    write_estimate(tmp_path / "empty_map.npz", est)
+    back = read_estimate(tmp_path / "empty_map.npz")
+    assert back.m_world.shape == (0, 3) and back.landmark_covariance.shape == (0, 3, 3)

@@ -191,7 +191,7 @@ def _finite(p: Path, key: str, a: NDArray, allow_nan_columns: bool = False) -> N
     """Refuse NaN/Inf; with ``allow_nan_columns`` a stack entry (last axis) may be all NaN."""
     ok = np.isfinite(a)
     if allow_nan_columns:
-        nan_col = np.all(np.isnan(a.reshape(-1, a.shape[-1])), axis=0)
+        nan_col = np.all(np.isnan(a), axis=tuple(range(a.ndim - 1)))  # per entry of the last axis (none: empty)
         ok = ok | nan_col
     if not np.all(ok):
         where = np.argwhere(~ok)[0]
