@@ -53,6 +53,8 @@ class FilterConfig:
         "level" (heading-only, KITTI's OXTS ``vf, vl, vu``) or "auto" (the velocity-frame doctor
         decides, "body" when it cannot tell); see :mod:`visslam.filter.velocity_frame`, resolved
         by :func:`visslam.filter.run.run_filter`
+    msckf_window : clones the ``msckf`` filter keeps (its sliding window), an integer in [2, 100]
+    msckf_min_track : observations a feature track needs to be used by ``msckf``, in [2, 100]
     observation_jacobians : None (:func:`visslam.core.stereo.observation_jacobians`) or another
         stereo measurement function with Jacobians, ``(camera, world_T_imu, m_world) -> (z_hat,
         H_pose, H_m)``, used by the Cartesian chart's filters and by mapping: a model passed in
@@ -74,6 +76,8 @@ class FilterConfig:
     track_policy: str = DEFAULT_TRACK_POLICY
     split_after: int = DEFAULT_SPLIT_AFTER
     velocity_frame: str = "body"
+    msckf_window: int = 10
+    msckf_min_track: int = 3
     observation_jacobians: ObservationJacobians | None = None
 
     def __post_init__(self) -> None:
@@ -111,6 +115,10 @@ class FilterConfig:
 
         if not isinstance(self.velocity_frame, str) or self.velocity_frame not in CHOICES:
             raise ConfigError(f"velocity_frame must be one of {', '.join(CHOICES)}, got {self.velocity_frame!r}")
+        for name in ("msckf_window", "msckf_min_track"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not 2 <= value <= 100:
+                raise ConfigError(f"{name} must be an integer in [2, 100], got {value!r}")
         if self.observation_jacobians is not None and not callable(self.observation_jacobians):
             raise ConfigError(f"observation_jacobians must be callable, got {self.observation_jacobians!r}")
         if not 0.0 <= self.initial_pose_sigma <= 1e3:  # m and rad; beyond, its square overflows nothing useful
@@ -156,7 +164,8 @@ def load_config(path: str | Path, base: FilterConfig) -> FilterConfig:
         [filter]
         gate_probability = 0.999
         min_disparity_px = 1.0
-        variant = "inekf"                  # ekf, fej or inekf
+        variant = "inekf"                  # ekf, fej, inekf or msckf
+        msckf_window = 10                  # msckf only: clones in the sliding window
         velocity_frame = "auto"            # body, level or auto
     """
     doc = read_toml(path)

@@ -125,6 +125,24 @@ class Layout:
         head = np.arange(self.landmarks.start)
         return Layout.of(len(slots), self.n_clones), np.concatenate([head, self.landmark_columns(slots).ravel()])
 
+    def with_clone(self) -> tuple[Layout, NDArray[np.int64]]:
+        """The layout with one more clone, at the end of the clone block, and the old state's
+        column (n + 6,) each new column copies: the new clone's columns copy the pose's (its
+        error is the pose error at cloning, ``x_c = x_pose``), so ``P[np.ix_(idx, idx)]`` is the
+        augmented covariance ``J P J'`` with ``J = [I; [I_6 0]]`` rearranged, cross-covariances
+        included."""
+        idx = np.concatenate([np.arange(self.clones.stop), np.arange(POSE_DIM),
+                              np.arange(self.landmarks.start, self.size)])
+        return Layout.of(self.n_landmarks, self.n_clones + 1), idx
+
+    def keep_clones(self, items: NDArray[np.int64]) -> tuple[Layout, NDArray[np.int64]]:
+        """The layout with only the clones ``items`` (positions in the clone block, in that order)
+        and the state columns (n',) to keep: marginalizing the others."""
+        items = np.asarray(items, dtype=np.int64)
+        idx = np.concatenate([np.arange(POSE_DIM), self.clones.columns(items).ravel(),
+                              np.arange(self.landmarks.start, self.size)])
+        return Layout.of(self.n_landmarks, int(items.size)), idx
+
     def with_landmarks(self, n_new: int) -> Layout:
         """The layout after appending ``n_new`` landmarks at the end."""
         return Layout.of(self.n_landmarks + n_new, self.n_clones)

@@ -100,3 +100,27 @@ class JointState:
         data = {k: v if self.n_active == 0 else np.concatenate([self.landmark_data[k], v]) for k, v in new.items()}
         return JointState(self.world_T_imu, np.concatenate([self.ids, ids]), np.concatenate([self.m_world, m_world]),
                           P, data, self.pose_data, self.clones)
+
+    def add_clone(self) -> JointState:
+        """Clone the current pose into the window (stochastic cloning, Roumeliotis and Burdick
+        2002): the new clone, last in the clone block, has the pose's mean, and its error is the
+        pose error, so its rows of ``P`` copy the pose's (its covariance, its cross-covariance with
+        the pose, the other clones and the landmarks)."""
+        _, idx = self.layout.with_clone()
+        clones = self.world_T_imu[None].copy() if self.clones is None else np.concatenate([self.clones, self.world_T_imu[None]])
+        return JointState(self.world_T_imu, self.ids, self.m_world, self.P[np.ix_(idx, idx)], self.landmark_data,
+                          self.pose_data, clones)
+
+    def keep_clones(self, mask: NDArray[np.bool_]) -> JointState:
+        """Marginalize the clones where ``mask`` (C,) is False (drop their rows and columns)."""
+        if self.clones is None or np.all(mask):
+            return self
+        items = np.flatnonzero(mask)
+        _, idx = self.layout.keep_clones(items)
+        return JointState(self.world_T_imu, self.ids, self.m_world, self.P[np.ix_(idx, idx)], self.landmark_data,
+                          self.pose_data, self.clones[items])
+
+    def drop_oldest_clones(self, window: int) -> JointState:
+        """Marginalize the oldest clones beyond ``window`` (keep the newest ``window``)."""
+        n = 0 if self.clones is None else self.clones.shape[0]
+        return self if n <= window else self.keep_clones(np.arange(n) >= n - window)

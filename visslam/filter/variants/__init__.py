@@ -8,6 +8,9 @@
 ``inekf``   the invariant EKF (InEKF, RI-EKF): right-invariant error over the pose and the
             active landmarks, on SE_{1+K}(3) with Cartesian landmarks (:mod:`.inekf`); called
             ``iekf`` before (the name now refused: IEKF usually means the iterated EKF)
+``msckf``   the multi-state constraint Kalman filter: a sliding window of right-invariant
+            pose clones, features triangulated over their track and projected out; no map
+            (:mod:`visslam.filter.msckf`)
 ==========  ===============================================================================
 
 Every variant reports covariances in the harness's convention (pose: ``T_true = mu exp(xi^)``;
@@ -31,8 +34,10 @@ from visslam.filter.variants.base import SlamVariant
 from visslam.filter.variants.ekf import StandardEKF
 from visslam.filter.variants.fej import FirstEstimateEKF
 from visslam.filter.variants.inekf import InvariantEKF
+from visslam.filter.msckf.variant import MultiStateEKF
 
-VARIANTS: dict[str, type[SlamVariant]] = {"ekf": StandardEKF, "fej": FirstEstimateEKF, "inekf": InvariantEKF}
+VARIANTS: dict[str, type[SlamVariant]] = {"ekf": StandardEKF, "fej": FirstEstimateEKF, "inekf": InvariantEKF,
+                                          "msckf": MultiStateEKF}
 DEFAULT_VARIANT = "inekf"
 # The variant names as an enum (its values are the registry's names, the CLI's choices).
 VariantName = Enum("VariantName", {name.upper(): name for name in VARIANTS}, type=str)

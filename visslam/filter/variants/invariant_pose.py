@@ -54,6 +54,7 @@ class InvariantPoseEKF(SlamVariant):
         A = se3.adjoint(world_T_imu)
         G = np.empty((state.P.shape[0], POSE_DIM))
         G[POSE] = A
+        G[state.layout.clones.slice] = 0.0  # clones are past poses: the step's noise does not move them
         if state.n_active:
             M = self.chart.motion_jacobian(state.m_world, state.anchors)  # (A, 3, 6)
             G[state.layout.landmarks.slice] = -(M @ A).reshape(-1, POSE_DIM)

@@ -1,0 +1,174 @@
+"""The maths of an MSCKF feature: triangulation over its clones, Jacobians, null-space projection.
+
+A feature seen by n clones (right-invariant pose errors ``T_c = exp(xi_c^) T_hat_c``) has the
+stereo observations ``z_i = M pi(cam_T_imu T_c(i)^-1 m) + n_i``. To first order,
+``T^-1 m = T_hat^-1 exp(-xi^) m = T_hat^-1 (m - rho + m^ phi)``, so with ``H_m = dz/dm``:
+
+    r = z - h(m_hat) = H_x x + H_f e_m + n,   H_x = H_m [-I, m_hat^] (clone columns),  H_f = H_m
+
+A global translation ``(rho, e_m) = (t, t)`` and rotation ``(phi, e_m) = (phi, -m_hat^ phi)``
+are in the null space of ``[H_x, H_f]`` at *any* estimate: the invariant error keeps the 6
+unobservable directions without first estimates. The feature's error is removed by the left
+null space of H_f (Mourikis and Roumeliotis 2007): with ``H_f = [Q1 Q2] [T; 0]`` (QR),
+``Q2' r = Q2' H_x x + Q2' n``, and ``Q2' n`` is white when the rows were whitened first
+(:func:`project_out`).
+
+Every function is batched over F features of the same track length n.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from visslam.core import so3
+from visslam.core.stereo import StereoCamera, triangulate
+from visslam.filter.measurement import fuse_rows
+
+
+def project(camera: StereoCamera, world_T_imu: NDArray, m_world: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """Stereo observations of points from poses, and ``dz/dm``, batched.
+
+    Parameters
+    ----------
+    world_T_imu : (..., n, 4, 4) clone poses, m_world : (..., 3) one point per row of poses
+
+    Returns
+    -------
+    z : (..., n, 4), H_m : (..., n, 4, 3) ``M dpi(q) cam_R_imu R'``, depth : (..., n) in the left camera
+    """
+    cam_T_imu, M = _rig(camera)
+    R = world_T_imu[..., :3, :3]
+    p_imu = np.einsum("...ji,...j->...i", R, m_world[..., None, :] - world_T_imu[..., :3, 3])  # R'(m - p)
+    q = p_imu @ cam_T_imu[:3, :3].T + cam_T_imu[:3, 3]  # left-camera point (..., n, 3)
+    inv_z = 1.0 / q[..., 2]
+    x, y = q[..., 0] * inv_z, q[..., 1] * inv_z
+    fsu, fsv, cu, cv, fb = M[0, 0], M[1, 1], M[0, 2], M[1, 2], -M[2, 3]
+    uL, v = fsu * x + cu, fsv * y + cv
+    z = np.stack([uL, v, uL - fb * inv_z, v], axis=-1)  # z = M pi([q; 1])
+    # dz/dq (..., 4, 3): rows uL, vL, uR, vR of M dpi(q)
+    Jq = np.zeros(q.shape[:-1] + (4, 3))
+    Jq[..., 0, 0] = Jq[..., 2, 0] = fsu * inv_z
+    Jq[..., 1, 1] = Jq[..., 3, 1] = fsv * inv_z
+    Jq[..., 0, 2] = -fsu * x * inv_z
+    Jq[..., 1, 2] = Jq[..., 3, 2] = -fsv * y * inv_z
+    Jq[..., 2, 2] = (-fsu * x + fb * inv_z) * inv_z
+    H_m = Jq @ (cam_T_imu[:3, :3] @ np.swapaxes(R, -1, -2))  # dz/dm = dz/dq cam_R_imu R'
+    return z, H_m, q[..., 2]
+
+
+def _rig(camera: StereoCamera) -> tuple[NDArray, NDArray]:
+    """``cam_T_imu`` and ``M`` of the camera, computed once per camera (both are properties that
+    build new arrays)."""
+    key = id(camera)
+    if _RIG.get(key, (None,))[0] is not camera:
+        _RIG.clear()
+        _RIG[key] = (camera, camera.cam_T_imu, camera.M)
+    return _RIG[key][1:]
+
+
+_RIG: dict[int, tuple] = {}
+
+
+def triangulate_track(camera: StereoCamera, world_T_imu: NDArray, z: NDArray, mask: NDArray, sigma_px: NDArray,
+                      min_disparity_px: float, iterations: int = 5, tol_m: float = 1e-6) -> tuple[NDArray, NDArray, NDArray]:
+    """Gauss-Newton triangulation of F features over their clone poses (stereo model).
+
+    Started from the stereo triangulation of the observation with the largest disparity,
+    it minimizes ``sum_i |(z_i - h_i(m)) / sigma|^2`` over the world point, until no step
+    exceeds ``tol_m`` or ``iterations``.
+
+    Parameters
+    ----------
+    world_T_imu : (F, N, 4, 4) clone poses, z : (F, N, 4) observations, mask : (F, N) bool, the
+        real observations (the others are padding, any finite values: they get weight 0)
+    sigma_px : (4,) pixel standard deviations
+
+    Returns
+    -------
+    m_world : (F, 3), cost : (F,) the whitened squared residual at the optimum (chi-square with
+    4n - 3 dof if the poses were exact; inf where invalid), valid : (F,) a start existed and
+    the optimum is finite
+    """
+    F, N = z.shape[:2]
+    rows = np.arange(F)
+    best = np.argmax(np.where(mask, z[..., 0] - z[..., 2], -np.inf), axis=1)
+    tri = triangulate(camera, z[rows, best], min_disparity_px)
+    T0 = world_T_imu[rows, best] @ camera.imu_T_cam  # world_T_cam
+    m = np.einsum("fij,fj->fi", T0[:, :3, :3], np.where(tri.valid[:, None], tri.m_cam, 1.0)) + T0[:, :3, 3]
+    w = mask[..., None] / np.asarray(sigma_px, dtype=np.float64)  # (F, N, 4); 0 on padding
+    for _ in range(iterations):
+        z_hat, H_m, _ = project(camera, world_T_imu, m)
+        r = ((z - z_hat) * w).reshape(F, 4 * N)
+        J = (H_m * w[..., None]).reshape(F, 4 * N, 3)
+        JtJ = np.swapaxes(J, 1, 2) @ J  # Gauss-Newton: (J'J) dm = J' r
+        try:
+            step = np.linalg.solve(JtJ, (r[:, None, :] @ J)[:, 0, :, None])[..., 0]
+        except np.linalg.LinAlgError:
+            step = np.array([np.linalg.lstsq(A, b, rcond=None)[0] for A, b in zip(JtJ, (r[:, None, :] @ J)[:, 0])])
+        m = m + step
+        if not np.any(np.abs(step) > tol_m):  # NaN steps stop too: those features are invalid
+            break
+    z_hat, _, _ = project(camera, world_T_imu, m)
+    cost = np.sum(((z - z_hat) * w) ** 2, axis=(1, 2))
+    valid = tri.valid & np.all(np.isfinite(m), axis=1) & np.isfinite(cost)
+    return m, np.where(valid, cost, np.inf), valid
+
+
+def feature_jacobians(camera: StereoCamera, world_T_imu: NDArray, m_world: NDArray, z: NDArray, mask: NDArray,
+                      pixel_variance: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """Whitened, row-fused residuals and Jacobians of F features of up to N observations each.
+
+    Rows ``vL`` and ``vR`` are fused (:func:`visslam.filter.measurement.fuse_rows`, exact), then
+    every row divided by its standard deviation, so the noise of the rows is ``I``; the rows of
+    padding (``mask`` False) are exactly zero.
+
+    Returns
+    -------
+    r : (F, 3N), H_x : (F, 3N, 6) against each row's own clone (rows 3i..3i+2: clone i),
+    H_f : (F, 3N, 3), depth : (F, N)
+    """
+    F, N = z.shape[:2]
+    z_hat, H_m, depth = project(camera, world_T_imu, m_world)
+    z3, var3, _ = fuse_rows(z.reshape(-1, 4), pixel_variance)
+    w = mask[..., None] / np.sqrt(var3)  # (F, N, 3)
+    r = ((z3.reshape(F, N, 3) - z_hat[..., :3]) * w).reshape(F, 3 * N)
+    H_f = H_m[..., :3, :] * w[..., None]  # (F, N, 3, 3); rows vL and vR of H are equal
+    D = np.zeros((F, 1, 3, 6))  # [-I, m^]: d(T^-1 m) per unit of the right-invariant clone error
+    D[..., :3] = -np.eye(3)
+    D[:, 0, :, 3:] = so3.hat(m_world)
+    H_x = H_f @ D
+    return r, H_x.reshape(F, 3 * N, 6), H_f.reshape(F, 3 * N, 3), depth
+
+
+def project_out(H_f: NDArray, H_x: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:
+    """Remove the feature error: the rows projected onto the left null space of ``H_f``.
+
+    With ``H_f = [Q1 Q2] [T; 0]`` (QR; F, m, 3) the null-space rows are ``Q2' H_x`` and ``Q2' r``
+    (Mourikis and Roumeliotis 2007). This returns ``Pi H_x`` and ``Pi r`` (m rows) with the
+    projector ``Pi = Q2 Q2' = I - Q1 Q1'`` (thin QR: no m x m factor): the same information
+    (``(Pi H)'(Pi H) = (Q2' H)'(Q2' H)``, ``(Pi H)' Pi r = (Q2' H)' Q2' r``) and the same NIS
+    under noise ``I``, so an update with them equals the textbook one, at a fraction of the
+    cost. Rows of padding (zero in ``H_f``, ``H_x`` and ``r``) stay zero.
+
+    Parameters
+    ----------
+    H_f : (F, m, 3), H_x : (F, m, k), r : (F, m)
+
+    Returns
+    -------
+    H_o : (F, m, k), r_o : (F, m), both with ``H_f' H_o = 0`` and ``H_f' r_o = 0``
+    """
+    Q1, _ = np.linalg.qr(H_f, mode="reduced")  # (F, m, 3)
+    Q1t = np.swapaxes(Q1, 1, 2)
+    return H_x - Q1 @ (Q1t @ H_x), r - (Q1 @ (Q1t @ r[..., None]))[..., 0]
+
+
+def compress(H: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:
+    """Measurement compression: with ``H = Q1 T`` (thin QR) the update with ``(T, Q1' r)`` and
+    noise ``I`` equals the one with ``(H, r)`` and noise ``I`` (same information ``T'T = H'H`` and
+    ``T' Q1' r = H' r``). H (m, k), r (m,) -> (min(m, k), k), (min(m, k),)."""
+    if H.shape[0] <= H.shape[1]:
+        return H, r
+    Q1, T = np.linalg.qr(H, mode="reduced")
+    return T, Q1.T @ r
