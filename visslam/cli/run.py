@@ -79,7 +79,7 @@ def add_filter_options(p: argparse.ArgumentParser, *, choose_variant: bool = Tru
 
 
 def add_track_policy_options(p: argparse.ArgumentParser) -> None:
-    """``--track-policy`` and ``--split-after``: shared by run, bench and montecarlo."""
+    """``--track-policy``, ``--split-after`` and the msckf window options: shared by run, bench and montecarlo."""
     from visslam.filter.track_policy import DEFAULT_SPLIT_AFTER, DEFAULT_TRACK_POLICY, TRACK_POLICIES
 
     p.add_argument("--track-policy", choices=TRACK_POLICIES, default=None,
@@ -87,6 +87,10 @@ def add_track_policy_options(p: argparse.ArgumentParser) -> None:
                         f"feature: end the landmark, start a new one) or keep; default {DEFAULT_TRACK_POLICY}")
     p.add_argument("--split-after", type=argtypes.positive_int, default=None, metavar="N",
                    help=f"consecutive rejections that split a column (default {DEFAULT_SPLIT_AFTER})")
+    p.add_argument("--msckf-window", dest="msckf_window", type=argtypes.positive_int, default=None, metavar="N",
+                   help="msckf only: pose clones in the sliding window, 2-100 (default 10)")
+    p.add_argument("--msckf-min-track", dest="msckf_min_track", type=argtypes.positive_int, default=None,
+                   metavar="N", help="msckf only: observations a feature track needs to be used, 2-100 (default 3)")
 
 
 def add_variant_options(p: argparse.ArgumentParser, *, choose_variant: bool = True) -> None:
@@ -101,7 +105,8 @@ def add_variant_options(p: argparse.ArgumentParser, *, choose_variant: bool = Tr
         p.add_argument("--filter", dest="variant", choices=argtypes.Renamed([v.value for v in VariantName], RENAMED_VARIANTS),
                        action=argtypes.RefuseRenamed, hint=renamed_variant_hint, default=None,
                        help=f"SLAM filter variant: ekf (standard), fej (first-estimate Jacobians), inekf "
-                            f"(invariant EKF); default {DEFAULT_VARIANT} or the config file's [filter] variant")
+                            f"(invariant EKF), msckf (sliding window, no map); default {DEFAULT_VARIANT} or the "
+                            f"config file's [filter] variant")
     p.add_argument("--covariance-update", choices=COVARIANCE_FORMS, default=None,
                    help="covariance form of the SLAM update (default symmetric; joseph is the reference form)")
     if choose_variant:
@@ -112,7 +117,8 @@ def add_variant_options(p: argparse.ArgumentParser, *, choose_variant: bool = Tr
 
 def variant_options(args: argparse.Namespace) -> dict[str, object]:
     """The variant and track-policy flags that were given, as FilterConfig options."""
-    return {k: v for k in ("variant", "covariance_update", "landmark_chart", "track_policy", "split_after")
+    return {k: v for k in ("variant", "covariance_update", "landmark_chart", "track_policy", "split_after",
+                           "msckf_window", "msckf_min_track")
             if (v := getattr(args, k, None)) is not None}
 
 

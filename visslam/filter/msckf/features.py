@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from visslam.core import so3
+from visslam.core import se3, so3
 from visslam.core.stereo import StereoCamera, triangulate
 from visslam.filter.measurement import fuse_rows
 
@@ -71,12 +71,16 @@ _RIG: dict[int, tuple] = {}
 
 
 def triangulate_track(camera: StereoCamera, world_T_imu: NDArray, z: NDArray, mask: NDArray, sigma_px: NDArray,
-                      min_disparity_px: float, iterations: int = 5, tol_m: float = 1e-6) -> tuple[NDArray, NDArray, NDArray]:
+                      min_disparity_px: float, iterations: int = 3, tol: float = 1e-10) -> tuple[NDArray, NDArray, NDArray]:
     """Gauss-Newton triangulation of F features over their clone poses (stereo model).
 
-    Started from the stereo triangulation of the observation with the largest disparity,
-    it minimizes ``sum_i |(z_i - h_i(m)) / sigma|^2`` over the world point, until no step
-    exceeds ``tol_m`` or ``iterations``.
+    The point is parametrized by inverse depth in an anchor camera, the clone of the
+    observation with the largest disparity: ``p_a = [alpha, beta, 1] / rho`` (Mourikis and
+    Roumeliotis 2007), where the stereo model is nearly linear even for distant points; started
+    from the anchor's stereo triangulation, it minimizes ``sum_i |(z_i - h_i) / sigma|^2`` until
+    no step exceeds ``tol`` or ``iterations``. In clone i (``c_T_a = [R | t]``):
+    ``q_i / rho = h_i = R [alpha, beta, 1] + rho t``, ``uL = fsu h0/h2 + cu``,
+    ``uR = fsu (h0 - b rho)/h2 + cu``, ``v = fsv h1/h2 + cv``.
 
     Parameters
     ----------
@@ -87,31 +91,58 @@ def triangulate_track(camera: StereoCamera, world_T_imu: NDArray, z: NDArray, ma
     Returns
     -------
     m_world : (F, 3), cost : (F,) the whitened squared residual at the optimum (chi-square with
-    4n - 3 dof if the poses were exact; inf where invalid), valid : (F,) a start existed and
-    the optimum is finite
+    4n - 3 dof if the poses were exact; inf where invalid), valid : (F,) the anchor had a
+    disparity above ``min_disparity_px`` and the optimum is finite and in front of the anchor
     """
     F, N = z.shape[:2]
     rows = np.arange(F)
+    _, M = _rig(camera)
+    fsu, fsv, cu, cv, fb = M[0, 0], M[1, 1], M[0, 2], M[1, 2], -M[2, 3]
     best = np.argmax(np.where(mask, z[..., 0] - z[..., 2], -np.inf), axis=1)
     tri = triangulate(camera, z[rows, best], min_disparity_px)
-    T0 = world_T_imu[rows, best] @ camera.imu_T_cam  # world_T_cam
-    m = np.einsum("fij,fj->fi", T0[:, :3, :3], np.where(tri.valid[:, None], tri.m_cam, 1.0)) + T0[:, :3, 3]
+    world_T_cam = world_T_imu @ camera.imu_T_cam  # (F, N, 4, 4)
+    world_T_a = world_T_cam[rows, best]  # the anchor cameras (F, 4, 4)
+    c_T_a = se3.inverse(world_T_cam) @ world_T_a[:, None]  # (F, N, 4, 4)
+    R, t = c_T_a[..., :3, :3], c_T_a[..., :3, 3]
+    p = np.where(tri.valid[:, None], tri.m_cam, [0.0, 0.0, 1.0])
+    x = np.stack([p[:, 0] / p[:, 2], p[:, 1] / p[:, 2], 1.0 / p[:, 2]], axis=1)  # [alpha, beta, rho]
     w = mask[..., None] / np.asarray(sigma_px, dtype=np.float64)  # (F, N, 4); 0 on padding
+    fb_row = np.array([0.0, 0.0, fb, 0.0])
+
+    def residual(x: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        h = R[..., 0] * x[:, None, 0:1] + R[..., 1] * x[:, None, 1:2] + R[..., 2] + t * x[:, None, 2:3]
+        inv = 1.0 / h[..., 2]
+        hx, hy = h[..., 0] * inv, h[..., 1] * inv
+        uL, v = fsu * hx + cu, fsv * hy + cv
+        z_hat = np.stack([uL, v, uL - fb * x[:, None, 2] * inv, v], axis=-1)
+        return (z - z_hat) * w, h, inv
+
+    r, h, inv = residual(x)
     for _ in range(iterations):
-        z_hat, H_m, _ = project(camera, world_T_imu, m)
-        r = ((z - z_hat) * w).reshape(F, 4 * N)
-        J = (H_m * w[..., None]).reshape(F, 4 * N, 3)
-        JtJ = np.swapaxes(J, 1, 2) @ J  # Gauss-Newton: (J'J) dm = J' r
+        # dz/dh (F, N, 4, 3) and dh/dx = [R0, R1, t] (F, N, 3, 3)
+        Jh = np.zeros(h.shape[:-1] + (4, 3))
+        Jh[..., 0, 0] = Jh[..., 2, 0] = fsu * inv
+        Jh[..., 1, 1] = Jh[..., 3, 1] = fsv * inv
+        Jh[..., 0, 2] = -fsu * h[..., 0] * inv**2
+        Jh[..., 1, 2] = Jh[..., 3, 2] = -fsv * h[..., 1] * inv**2
+        Jh[..., 2, 2] = -(fsu * h[..., 0] - fb * x[:, None, 2]) * inv**2
+        J = Jh @ np.stack([R[..., 0], R[..., 1], t], axis=-1)
+        J[..., 2] -= fb_row * inv[..., None]  # uR's own dependence on rho
+        J = (J * w[..., None]).reshape(F, 4 * N, 3)
+        g = (r.reshape(F, 1, 4 * N) @ J)[:, 0, :, None]
+        JtJ = np.swapaxes(J, 1, 2) @ J  # Gauss-Newton: (J'J) dx = J' r
         try:
-            step = np.linalg.solve(JtJ, (r[:, None, :] @ J)[:, 0, :, None])[..., 0]
+            step = np.linalg.solve(JtJ, g)[..., 0]
         except np.linalg.LinAlgError:
-            step = np.array([np.linalg.lstsq(A, b, rcond=None)[0] for A, b in zip(JtJ, (r[:, None, :] @ J)[:, 0])])
-        m = m + step
-        if not np.any(np.abs(step) > tol_m):  # NaN steps stop too: those features are invalid
+            step = (np.linalg.pinv(JtJ) @ g)[..., 0]
+        x = x + step
+        r, h, inv = residual(x)
+        if not np.any(np.abs(step) > tol):  # NaN steps stop too: those features are invalid
             break
-    z_hat, _, _ = project(camera, world_T_imu, m)
-    cost = np.sum(((z - z_hat) * w) ** 2, axis=(1, 2))
-    valid = tri.valid & np.all(np.isfinite(m), axis=1) & np.isfinite(cost)
+    cost = np.sum(r**2, axis=(1, 2))
+    p_a = np.c_[x[:, :2], np.ones(F)] / x[:, 2:3]  # the anchor-camera point [alpha, beta, 1] / rho
+    m = np.einsum("fij,fj->fi", world_T_a[:, :3, :3], p_a) + world_T_a[:, :3, 3]
+    valid = tri.valid & (x[:, 2] > 0) & np.all(np.isfinite(m), axis=1) & np.isfinite(cost)
     return m, np.where(valid, cost, np.inf), valid
 
 
@@ -139,6 +170,15 @@ def feature_jacobians(camera: StereoCamera, world_T_imu: NDArray, m_world: NDArr
     D[:, 0, :, 3:] = so3.hat(m_world)
     H_x = H_f @ D
     return r, H_x.reshape(F, 3 * N, 6), H_f.reshape(F, 3 * N, 3), depth
+
+
+def clone_jacobian(H_x: NDArray, pos: NDArray, n_clones: int) -> NDArray:
+    """(F, 3N, 6C) the rows' Jacobians against the whole clone block: ``H_x`` (F, 3N, 6), each
+    observation's rows against its own clone, placed at its clone ``pos`` (F, N)."""
+    F, N = pos.shape
+    H = np.zeros((F, N, 3, n_clones, 6))
+    H[np.arange(F)[:, None], np.arange(N), :, pos, :] = H_x.reshape(F, N, 3, 6)
+    return H.reshape(F, 3 * N, 6 * n_clones)
 
 
 def project_out(H_f: NDArray, H_x: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:

@@ -170,9 +170,7 @@ def feature_residuals(camera, cfg, s: JointState, pos: NDArray, z: NDArray, mask
     # the cost alone (4n - 3 dof, exact poses) rejects good features of a window with pose uncertainty
     good = valid & np.all((depth > cfg.min_depth_m) | ~mask, axis=1)
     clones = s.layout.clones
-    H = np.zeros((F, N, 3, s.layout.n_clones, CLONE_DIM))
-    H[np.arange(F)[:, None], np.arange(N), :, pos, :] = Hx.reshape(F, N, 3, CLONE_DIM)  # each row at its clone
-    H = H.reshape(F, 3 * N, clones.size)
+    H = features.clone_jacobian(Hx, pos, s.layout.n_clones)
     dof = 3 * n
     if project_out:  # r_o = Q2' r = Q2' H_x x + Q2' n, as Pi r (features.project_out)
         H, r = features.project_out(Hf, H, r)
