@@ -150,3 +150,68 @@ def test_ekf_nullspace_dimensions_measured():
     dims = {name: nullspace_dimension(linearized_system(name, 11, 8, 6, 1.0, 0.2)[0]) for name in names}
     assert all(dims[n] == 6 for n in names if not n.startswith("ekf")), dims
     assert dims["ekf:cartesian"] == dims["ekf:inverse_depth"] == 0, dims  # all six gain spurious information
+
+
+def msckf_linearized_system(seed: int, n_frames: int, n_landmarks: int, sigma_px: float, sigma_twist: float):
+    """Run ``msckf`` over the window (its prediction, clones and updates), recording the feature
+    Jacobians ``[H_x, H_f]`` it linearizes at when a track ends (landmark j's at frame
+    ``2 + j mod (n_frames - 2)``, so the estimates move between them).
+
+    Returns the observability matrix over ``[xi_0; e_1..e_L]`` (the clones' errors are
+    ``Phi(c, 0) xi_0``, ``Phi`` the product of the variant's pose transitions) and the analytic
+    null space at the estimates used: every clone ``xi_0``, feature j ``[I, -m_j^] xi_0``.
+    """
+    from types import SimpleNamespace
+
+    from visslam.core import so3
+    from visslam.filter.config import FilterConfig
+    from visslam.filter.msckf import features
+    from visslam.filter.noise import NoiseConfig
+    from visslam.filter.slam import FrameCounts
+
+    cam, T, m_true, z, u, tau, W = simulate_window(seed, n_frames, n_landmarks, sigma_px, sigma_twist)
+    var = get_variant("msckf")
+    policy = var.frame_policy()
+    policy.window, policy.min_track = n_frames, 2
+    cfg = FilterConfig(noise=NoiseConfig(sigma_pixel=sigma_px), gate_probability=1.0, variant="msckf")
+    flt = SimpleNamespace(cfg=cfg, counts=FrameCounts(n_frames), ds=SimpleNamespace(camera=cam))
+    V = np.full(4, sigma_px**2)
+    s = var.start(JointState.initial(T[0], 1e-12 * np.eye(6)))
+    end = 2 + np.arange(n_landmarks) % (n_frames - 2)
+    Phi = [np.eye(6)]  # Phi(c, 0) per clone
+    rows, N_rows = [], {}
+    for k in range(n_frames):
+        if k > 0:
+            Phi.append(var.pose_transition(s, u[k - 1], tau) @ Phi[-1])
+            s = var.predict(s, u[k - 1], tau, W)
+        s = s.add_clone()
+        policy.frames = np.arange(k + 1)
+        for j in np.flatnonzero(end == k):
+            pos = np.arange(k + 1)[None]
+            Zj, mask = z[:k + 1, j][None], np.ones((1, k + 1), bool)
+            m, _, _ = features.triangulate_track(cam, s.clones[pos], Zj, mask, np.sqrt(V), 1.0)
+            _, H_x, H_f, _ = features.feature_jacobians(cam, s.clones[pos], m, Zj, mask, V)
+            H = np.zeros((H_x.shape[1], 6 + 3 * n_landmarks))
+            Hc = features.clone_jacobian(H_x, pos, k + 1)[0]
+            H[:, :6] = sum(Hc[:, 6 * c:6 * c + 6] @ Phi[c] for c in range(k + 1))
+            H[:, 6 + 3 * j:9 + 3 * j] = H_f[0]
+            rows.append(H)
+            N_rows[j] = np.hstack([np.eye(3), -so3.hat(m[0])])
+            s = policy.update(flt, k, s, np.full(k + 1, j), np.arange(k + 1), z[:k + 1, j])  # the filter's update
+    return np.vstack(rows), np.vstack([np.eye(6)] + [N_rows[j] for j in range(n_landmarks)])
+
+
+@pytest.mark.slow
+@settings(max_examples=25, deadline=None)
+@given(windows)
+def test_msckf_keeps_exactly_the_six_unobservable_directions(w):
+    """The sliding window's right-invariant clones: 6 at every estimate, no first estimates."""
+    O, N = msckf_linearized_system(*w)
+    assert nullspace_dimension(O) == 6
+    assert np.linalg.norm(O @ N) <= 1e-9 * np.linalg.norm(O) * np.linalg.norm(N)
+
+
+def test_msckf_nullspace_dimension_measured():
+    O, N = msckf_linearized_system(11, 8, 6, 1.0, 0.2)
+    assert nullspace_dimension(O) == 6
+    assert np.linalg.norm(O @ N) <= 1e-9 * np.linalg.norm(O) * np.linalg.norm(N)
