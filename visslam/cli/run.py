@@ -88,7 +88,7 @@ def add_track_policy_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--split-after", type=argtypes.positive_int, default=None, metavar="N",
                    help=f"consecutive rejections that split a column (default {DEFAULT_SPLIT_AFTER})")
     p.add_argument("--msckf-window", dest="msckf_window", type=argtypes.positive_int, default=None, metavar="N",
-                   help="msckf only: pose clones in the sliding window, 2-100 (default 10)")
+                   help="msckf only: pose clones in the sliding window, 2-100 (default 20)")
     p.add_argument("--msckf-min-track", dest="msckf_min_track", type=argtypes.positive_int, default=None,
                    metavar="N", help="msckf only: observations a feature track needs to be used, 2-100 (default 3)")
 

@@ -76,7 +76,7 @@ class FilterConfig:
     track_policy: str = DEFAULT_TRACK_POLICY
     split_after: int = DEFAULT_SPLIT_AFTER
     velocity_frame: str = "body"
-    msckf_window: int = 10
+    msckf_window: int = 20
     msckf_min_track: int = 3
     observation_jacobians: ObservationJacobians | None = None
 
@@ -165,7 +165,7 @@ def load_config(path: str | Path, base: FilterConfig) -> FilterConfig:
         gate_probability = 0.999
         min_disparity_px = 1.0
         variant = "inekf"                  # ekf, fej, inekf or msckf
-        msckf_window = 10                  # msckf only: clones in the sliding window
+        msckf_window = 20                  # msckf only: clones in the sliding window
         velocity_frame = "auto"            # body, level or auto
     """
     doc = read_toml(path)

@@ -29,7 +29,7 @@ from scipy.special import chdtrc, chdtri
 from visslam.core import se3
 from visslam.filter.frame_policy import FrameContext, FramePolicy
 from visslam.filter.gate import mahalanobis
-from visslam.filter.layout import CLONE_DIM, POSE
+from visslam.filter.layout import CLONE_DIM
 from visslam.filter.measurement import MeasurementPrediction
 from visslam.filter.msckf import features
 from visslam.filter.state import JointState
@@ -184,6 +184,5 @@ def feature_residuals(camera, cfg, s: JointState, pos: NDArray, z: NDArray, mask
 
 def correct(s: JointState, dx: NDArray, P: NDArray) -> JointState:
     """Left-multiplicative correction of the pose and every clone: ``T <- exp((dx)^) T``."""
-    dxc = dx[s.layout.clones.slice].reshape(-1, CLONE_DIM)
-    return JointState(se3.exp(dx[POSE]) @ s.world_T_imu, s.ids, s.m_world, P, s.landmark_data, s.pose_data,
-                      se3.exp(dxc) @ s.clones)
+    E = se3.exp(dx[:s.layout.clones.stop].reshape(-1, CLONE_DIM))  # the pose's, then each clone's (one batch)
+    return JointState(E[0] @ s.world_T_imu, s.ids, s.m_world, P, s.landmark_data, s.pose_data, E[1:] @ s.clones)
