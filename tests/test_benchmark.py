@@ -205,7 +205,7 @@ def test_a_failure_leaves_no_partial_folder_and_an_old_set_untouched(loop, tmp_p
 def test_every_row_by_default_with_the_default_filter_first():
     names = [r.name for r in B.select_rows(None)]
     assert names == ["predict", "inekf-inverse_depth", "inekf-cartesian", "fej-inverse_depth", "fej-cartesian",
-                     "ekf-inverse_depth", "ekf-cartesian", "course-ekf", "batch"]
+                     "ekf-inverse_depth", "ekf-cartesian", "msckf-inverse_depth", "course-ekf", "batch"]
     assert [r.name for r in B.select_rows(None, batch=False)] == names[:-1]
     assert [r.name for r in B.select_rows("ekf-cartesian, predict,ekf-cartesian")] == ["ekf-cartesian", "predict"]
 

@@ -56,3 +56,38 @@ def test_invariant_ekf_is_consistent_where_the_standard_ekf_is_optimistic():
     assert ekf["pose"].verdict == "optimistic" and ekf["position"].verdict == "optimistic"
     for q in ("pose", "position", "rotation"):
         assert inekf[q].verdict == "consistent", (q, inekf[q].anees)
+
+
+MSCKF_RUNS = 20
+MSCKF_COMPANION_RUNS = 5
+
+
+def msckf_checks(runs: int, w_scale: float = 1.0):
+    mc = run_montecarlo(NEAR_FIELD, runs, "slam", FilterConfig(variant="msckf", landmark_chart="inverse_depth"),
+                        workers=1, progress=False, w_scale=w_scale)
+    return {c.quantity: c for c in consistency_checks(mc, 0.01)}
+
+
+def test_msckf_is_consistent_on_the_near_field_run():
+    """The same near-field run through ``msckf`` (20 clones), worst-checkpoint ANEES, 99 %
+    Bonferroni interval (10 checkpoints):
+
+    ====  ==========================  ==========  ==========================  ==========
+    runs  pose (6)                    margin      position / rotation (3)     margins
+    ====  ==========================  ==========  ==========================  ==========
+    20    4.906 in [3.773, 8.880]     22 %        2.386 / 1.876 in [1.517, 5.135]  24 / 10 %
+    40    5.285 in [4.360, 7.967]     26 %        3.603 / 2.256 in [1.887, 4.440]  33 / 14 %
+    ====  ==========================  ==========  ==========================  ==========
+
+    NIS (mapped to 4 dof by tail probability): 3.975 in [3.78, 4.187] (20 runs), 4.043 (40).
+    """
+    v = msckf_checks(MSCKF_RUNS)
+    for q in ("pose", "position", "rotation"):
+        assert v[q].verdict == "consistent", (q, v[q].anees)
+
+
+def test_companion_msckf_with_process_noise_x0_1_is_caught():
+    """The same filter assuming a tenth of the process noise W (0.1 x; a filter that trusts its
+    prediction too much): optimistic. 20 runs: pose 52.9 against the upper bound 8.88, NIS 6.85."""
+    v = msckf_checks(MSCKF_COMPANION_RUNS, w_scale=0.1)
+    assert v["pose"].verdict == "optimistic" and v["nis"].verdict == "optimistic"

@@ -19,7 +19,8 @@ from visslam.filter.slam import SlamFilter
 from visslam.filter.variants import VARIANTS, get_variant
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "loop_small.toml"
-NAMES = tuple(VARIANTS) + ("ekf:inverse_depth", "fej:inverse_depth", "inekf:inverse_depth")  # filter[:chart]
+# the variants with landmarks in their state, filter[:chart] (msckf has none: tests/test_msckf.py)
+NAMES = tuple(v for v in VARIANTS if v != "msckf") + ("ekf:inverse_depth", "fej:inverse_depth", "inekf:inverse_depth")
 
 
 def config(dataset, name: str, **kw) -> FilterConfig:

@@ -214,6 +214,10 @@ def test_compression_keeps_the_information():
     H, r = rng.normal(size=(40, 12)), rng.normal(size=40)
     T, b = features.compress(H, r)
     assert T.shape == (12, 12) and np.allclose(T.T @ T, H.T @ H) and np.allclose(T.T @ b, H.T @ r)
+    Hd = H.copy()
+    Hd[:, 3] = 0.0  # rank deficient (an unobserved clone): still the same information
+    T, b = features.compress(Hd, r)
+    assert np.allclose(T.T @ T, Hd.T @ Hd) and np.allclose(T.T @ b, Hd.T @ r)
     assert features.compress(H[:5], r[:5])[0] is not None and features.compress(H[:5], r[:5])[0].shape == (5, 12)
 
 
@@ -266,7 +270,7 @@ def test_msckf_refuses_another_measurement_model():
     from visslam.core.stereo import observation_jacobians
 
     with pytest.raises(ConfigError, match="msckf"):
-        get_variant("msckf", "cartesian", observation_jacobians)
+        get_variant("msckf", "inverse_depth", observation_jacobians)
 
 
 def test_example_config_file_loads():

@@ -82,6 +82,11 @@ def cases() -> list[Case]:
                     "slam", TV.RUNS, q, expected, variant=v)
             for v, qs, expected in (("ekf", ("pose", "position"), "optimistic"),
                                     ("inekf", ("pose", "position", "rotation"), "consistent")) for q in qs]
+    out += [mc_case("test_msckf_is_consistent_on_the_near_field_run", TV.NEAR_FIELD, "slam", TV.MSCKF_RUNS, q,
+                    "consistent", variant="msckf:inverse_depth") for q in ("pose", "position", "rotation")]
+    out += [mc_case("test_companion_msckf_with_process_noise_x0_1_is_caught", TV.NEAR_FIELD, "slam",
+                    TV.MSCKF_COMPANION_RUNS, q, "optimistic", w_scale=0.1, variant="msckf:inverse_depth")
+            for q in ("pose", "nis")]
     return out
 
 

@@ -81,10 +81,10 @@ def _variant_order() -> list[str]:
 
 
 def slam_rows() -> tuple[Row, ...]:
-    """Every SLAM variant x landmark chart, the default (``inekf-inverse_depth``) first."""
+    """Every SLAM variant x the landmark charts it declares, the default (``inekf-inverse_depth``) first."""
     return tuple(Row(f"{v}-{c}", "slam", {"variant": v, "landmark_chart": c}, "all",
                      f"visslam run --mode slam --filter {v} --landmark-chart {c}")
-                 for v in _variant_order() for c in _ordered(CHARTS, DEFAULT_CHART))
+                 for v in _variant_order() for c in _ordered(CHARTS, DEFAULT_CHART) if c in VARIANTS[v].charts)
 
 
 PREDICT = Row("predict", "predict", {}, "all", "visslam run --mode predict")

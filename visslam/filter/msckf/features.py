@@ -181,7 +181,12 @@ def clone_jacobian(H_x: NDArray, pos: NDArray, n_clones: int) -> NDArray:
     return H.reshape(F, 3 * N, 6 * n_clones)
 
 
-def project_out(H_f: NDArray, H_x: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:
+def column_basis(H_f: NDArray) -> NDArray:
+    """(F, m, 3) orthonormal bases ``Q1`` of the column spaces of H_f (F, m, 3) (thin QR)."""
+    return np.linalg.qr(H_f, mode="reduced")[0]
+
+
+def project_out(H_f: NDArray, H_x: NDArray, r: NDArray, Q1: NDArray | None = None) -> tuple[NDArray, NDArray]:
     """Remove the feature error: the rows projected onto the left null space of ``H_f``.
 
     With ``H_f = [Q1 Q2] [T; 0]`` (QR; F, m, 3) the null-space rows are ``Q2' H_x`` and ``Q2' r``
@@ -193,22 +198,24 @@ def project_out(H_f: NDArray, H_x: NDArray, r: NDArray) -> tuple[NDArray, NDArra
 
     Parameters
     ----------
-    H_f : (F, m, 3), H_x : (F, m, k), r : (F, m)
+    H_f : (F, m, 3), H_x : (F, m, k), r : (F, m), Q1 : :func:`column_basis` of H_f if already formed
 
     Returns
     -------
     H_o : (F, m, k), r_o : (F, m), both with ``H_f' H_o = 0`` and ``H_f' r_o = 0``
     """
-    Q1, _ = np.linalg.qr(H_f, mode="reduced")  # (F, m, 3)
+    Q1 = column_basis(H_f) if Q1 is None else Q1
     Q1t = np.swapaxes(Q1, 1, 2)
     return H_x - Q1 @ (Q1t @ H_x), r - (Q1 @ (Q1t @ r[..., None]))[..., 0]
 
 
 def compress(H: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:
-    """Measurement compression: with ``H = Q1 T`` (thin QR) the update with ``(T, Q1' r)`` and
-    noise ``I`` equals the one with ``(H, r)`` and noise ``I`` (same information ``T'T = H'H`` and
-    ``T' Q1' r = H' r``). H (m, k), r (m,) -> (min(m, k), k), (min(m, k),)."""
-    if H.shape[0] <= H.shape[1]:
+    """Measurement compression: the update with ``(T, b)`` and noise ``I`` equals the one with
+    ``(H, r)`` and noise ``I`` (the same information ``T'T = H'H`` and ``T'b = H'r``), in at most
+    k rows. ``T`` and ``b`` are the first k rows of the triangular factor of ``[H r] = Q [T b; 0 c]``
+    (QR without forming Q). H (m, k), r (m,) -> (min(m, k), k), (min(m, k),)."""
+    m, k = H.shape
+    if m <= k:
         return H, r
-    Q1, T = np.linalg.qr(H, mode="reduced")
-    return T, Q1.T @ r
+    R = np.linalg.qr(np.column_stack([H, r]), mode="r")
+    return R[:k, :k], R[:k, k]

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from visslam.core import se3
 from visslam.core.stereo import ObservationJacobians, StereoCamera
 from visslam.errors import ConfigError
-from visslam.filter.charts import CHARTS
+from visslam.filter.charts import DEFAULT_CHART
 from visslam.filter.layout import POSE, POSE_DIM
 from visslam.filter.msckf.window import SlidingWindowFrame, correct
 from visslam.filter.predict import predict_mean, propagate_twist_error
@@ -44,7 +44,8 @@ class MultiStateEKF(SlamVariant):
 
     Parameters
     ----------
-    chart : accepted for every chart name: the MSCKF keeps no landmark, so it uses none
+    chart : the default chart's name (the only one it declares): the MSCKF keeps no landmark in
+        its state, so it uses no chart
     jacobians : must be None: the features' batched stereo model is :func:`.features.project`
     window, min_track : the frame policy's (:class:`.window.SlidingWindowFrame`); None: the
         run's config (``[filter] msckf_window``, ``msckf_min_track``)
@@ -52,9 +53,9 @@ class MultiStateEKF(SlamVariant):
     """
 
     name = "msckf"
-    charts = tuple(CHARTS)
+    charts = (DEFAULT_CHART,)
 
-    def __init__(self, chart: str = "inverse_depth", jacobians: ObservationJacobians | None = None,
+    def __init__(self, chart: str = DEFAULT_CHART, jacobians: ObservationJacobians | None = None,
                  window: int | None = None, min_track: int | None = None, project_out: bool = True) -> None:
         if jacobians is not None:
             raise ConfigError("filter msckf: another observation_jacobians is not supported (its features use "
