@@ -88,6 +88,7 @@ def test_msckf_is_consistent_on_the_near_field_run():
 
 def test_companion_msckf_with_process_noise_x0_1_is_caught():
     """The same filter assuming a tenth of the process noise W (0.1 x; a filter that trusts its
-    prediction too much): optimistic. 20 runs: pose 52.9 against the upper bound 8.88, NIS 6.85."""
+    prediction too much): optimistic. Pose 58.0 against the upper bound 12.43 and NIS 6.83
+    against 4.40 at 5 runs; 58.6 (bound 10.27) and 6.98 (4.28) at 10."""
     v = msckf_checks(MSCKF_COMPANION_RUNS, w_scale=0.1)
     assert v["pose"].verdict == "optimistic" and v["nis"].verdict == "optimistic"
