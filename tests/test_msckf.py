@@ -257,6 +257,9 @@ def test_window_options_are_checked(tmp_path):
             FilterConfig(msckf_window=bad)
         with pytest.raises(ConfigError, match="msckf_min_track"):
             FilterConfig(msckf_min_track=bad)
+    with pytest.raises(ConfigError, match="msckf_min_track must be at most msckf_window"):
+        FilterConfig(msckf_window=4, msckf_min_track=6)  # no track could ever be used
+    assert FilterConfig(msckf_window=4, msckf_min_track=5).msckf_min_track == 5
     f = tmp_path / "c.toml"
     f.write_text('[filter]\nvariant = "msckf"\nmsckf_window = 5\nmsckf_min_track = 4\n')
     cfg = load_config(f, FilterConfig())

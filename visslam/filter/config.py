@@ -119,6 +119,9 @@ class FilterConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 2 <= value <= 100:
                 raise ConfigError(f"{name} must be an integer in [2, 100], got {value!r}")
+        if self.msckf_min_track > self.msckf_window + 1:  # a track spans at most the window and the new clone
+            raise ConfigError(f"msckf_min_track must be at most msckf_window + 1 = {self.msckf_window + 1}, "
+                              f"got {self.msckf_min_track}")
         if self.observation_jacobians is not None and not callable(self.observation_jacobians):
             raise ConfigError(f"observation_jacobians must be callable, got {self.observation_jacobians!r}")
         if not 0.0 <= self.initial_pose_sigma <= 1e3:  # m and rad; beyond, its square overflows nothing useful

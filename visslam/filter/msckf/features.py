@@ -181,12 +181,7 @@ def clone_jacobian(H_x: NDArray, pos: NDArray, n_clones: int) -> NDArray:
     return H.reshape(F, 3 * N, 6 * n_clones)
 
 
-def column_basis(H_f: NDArray) -> NDArray:
-    """(F, m, 3) orthonormal bases ``Q1`` of the column spaces of H_f (F, m, 3) (thin QR)."""
-    return np.linalg.qr(H_f, mode="reduced")[0]
-
-
-def project_out(H_f: NDArray, H_x: NDArray, r: NDArray, Q1: NDArray | None = None) -> tuple[NDArray, NDArray]:
+def project_out(H_f: NDArray, H_x: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:
     """Remove the feature error: the rows projected onto the left null space of ``H_f``.
 
     With ``H_f = [Q1 Q2] [T; 0]`` (QR; F, m, 3) the null-space rows are ``Q2' H_x`` and ``Q2' r``
@@ -198,13 +193,13 @@ def project_out(H_f: NDArray, H_x: NDArray, r: NDArray, Q1: NDArray | None = Non
 
     Parameters
     ----------
-    H_f : (F, m, 3), H_x : (F, m, k), r : (F, m), Q1 : :func:`column_basis` of H_f if already formed
+    H_f : (F, m, 3), H_x : (F, m, k), r : (F, m)
 
     Returns
     -------
     H_o : (F, m, k), r_o : (F, m), both with ``H_f' H_o = 0`` and ``H_f' r_o = 0``
     """
-    Q1 = column_basis(H_f) if Q1 is None else Q1
+    Q1 = np.linalg.qr(H_f, mode="reduced")[0]  # (F, m, 3): the column space of H_f
     Q1t = np.swapaxes(Q1, 1, 2)
     return H_x - Q1 @ (Q1t @ H_x), r - (Q1 @ (Q1t @ r[..., None]))[..., 0]
 

@@ -49,21 +49,20 @@ class MultiStateEKF(SlamVariant):
     jacobians : must be None: the features' batched stereo model is :func:`.features.project`
     window, min_track : the frame policy's (:class:`.window.SlidingWindowFrame`); None: the
         run's config (``[filter] msckf_window``, ``msckf_min_track``)
-    project_out : False: the broken companion without the null-space projection (tests only)
     """
 
     name = "msckf"
     charts = (DEFAULT_CHART,)
 
     def __init__(self, chart: str = DEFAULT_CHART, jacobians: ObservationJacobians | None = None,
-                 window: int | None = None, min_track: int | None = None, project_out: bool = True) -> None:
+                 window: int | None = None, min_track: int | None = None) -> None:
         if jacobians is not None:
             raise ConfigError("filter msckf: another observation_jacobians is not supported (its features use "
                               "their own batched stereo model)")
-        self.window, self.min_track, self.project_out = window, min_track, project_out
+        self.window, self.min_track = window, min_track
 
     def frame_policy(self) -> SlidingWindowFrame:
-        return SlidingWindowFrame(self.window, self.min_track, self.project_out)
+        return SlidingWindowFrame(self.window, self.min_track)
 
     def start(self, state: JointState) -> JointState:
         if state.n_active:

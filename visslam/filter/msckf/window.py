@@ -74,14 +74,12 @@ class SlidingWindowFrame(FramePolicy):
     ----------
     window : clones kept after each frame (>= 2), min_track : observations a track needs (>= 2);
         None: the run's ``cfg.msckf_window`` and ``cfg.msckf_min_track``
-    project_out : False drops the null-space projection (the feature error is ignored and the
-        rows used as they are): a deliberately broken filter for the tests' companion cases
     """
 
     name = "sliding_window"
 
-    def __init__(self, window: int | None = None, min_track: int | None = None, project_out: bool = True) -> None:
-        self.window, self.min_track, self.project_out = window, min_track, project_out
+    def __init__(self, window: int | None = None, min_track: int | None = None) -> None:
+        self.window, self.min_track = window, min_track
         self.tracks = TrackBuffer()
         self.frames = np.zeros(0, np.int64)  # frame of each clone, oldest first
 
@@ -124,7 +122,7 @@ class SlidingWindowFrame(FramePolicy):
         idx = starts[:, None] + np.minimum(np.arange(N), length[:, None] - 1)  # (F, N)
         mask = np.arange(N) < length[:, None]
         pos = np.searchsorted(self.frames, frame[idx])  # each observation's clone
-        nis, H, r, dof = feature_residuals(flt.ds.camera, cfg, s, pos, z[idx], mask, self.project_out)
+        nis, H, r, dof = feature_residuals(flt.ds.camera, cfg, s, pos, z[idx], mask)
         accept = nis <= chi2_quantile(cfg.gate_probability, dof)
         n_used = int(length[accept].sum())
         counts.n_updates[k], counts.n_rejected[k] = n_used, int(length[~accept].sum())
@@ -142,8 +140,8 @@ class SlidingWindowFrame(FramePolicy):
         return correct(s, *step)
 
 
-def feature_residuals(camera, cfg, s: JointState, pos: NDArray, z: NDArray, mask: NDArray,
-                      project_out: bool = True) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+def feature_residuals(camera, cfg, s: JointState, pos: NDArray, z: NDArray,
+                      mask: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     """Triangulate F features and project their residuals onto the left null space of H_f.
 
     Parameters
@@ -151,14 +149,13 @@ def feature_residuals(camera, cfg, s: JointState, pos: NDArray, z: NDArray, mask
     camera : StereoCamera, cfg : FilterConfig (noise, gate probability, disparity and depth limits)
     s : the state (clone poses and covariance), pos : (F, N) clone of each observation
     z : (F, N, 4) observations, mask : (F, N) the real ones (each row's first n)
-    project_out : False: the broken companion, the rows used without the projection
 
     Returns
     -------
     nis : (F,) ``r_o' (H_o P H_o' + I)^-1 r_o`` (inf for a rejected triangulation; equal to the
     NIS of the 3n - 3 null-space rows),
     H_o : (F, 3N, 6C) against the clone block, r_o : (F, 3N) (``Pi H_x``, ``Pi r``: rank 3n - 3;
-    padding rows zero), dof : (F,) 3n - 3 (3n without the projection)
+    padding rows zero), dof : (F,) 3n - 3
     """
     V = np.asarray(cfg.noise.pixel_variance, float)
     F, N = mask.shape
@@ -171,10 +168,8 @@ def feature_residuals(camera, cfg, s: JointState, pos: NDArray, z: NDArray, mask
     good = valid & np.all((depth > cfg.min_depth_m) | ~mask, axis=1)
     clones = s.layout.clones
     H = features.clone_jacobian(Hx, pos, s.layout.n_clones)
-    dof = 3 * n
-    if project_out:  # r_o = Q2' r = Q2' H_x x + Q2' n, as Pi r (features.project_out)
-        H, r = features.project_out(Hf, H, r)
-        dof = dof - 3
+    H, r = features.project_out(Hf, H, r)  # r_o = Q2' r = Q2' H_x x + Q2' n, as Pi r (features.project_out)
+    dof = 3 * n - 3
     P_cc = s.P[clones.slice, clones.slice]
     S = H @ P_cc @ np.swapaxes(H, 1, 2)  # S = H P H' + I
     S[:, np.arange(S.shape[1]), np.arange(S.shape[1])] += 1.0
