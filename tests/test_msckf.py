@@ -21,7 +21,7 @@ from visslam.filter.state import JointState
 from visslam.filter.variants import get_variant
 from visslam.filter.variants.ekf import StandardEKF
 from visslam.filter.variants.invariant_pose import InvariantPoseEKF
-from tests.test_filter_observability import camera, simulate_window
+from tests.test_filter_observability import simulate_window
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -54,7 +54,7 @@ def check_name(name: object) -> str:
 
 
 def get_variant(name: str, chart: str = DEFAULT_CHART, jacobians: ObservationJacobians | None = None) -> SlamVariant:
-    """A new variant component by name ("ekf", "fej", "inekf") with a landmark chart by name
+    """A new variant component by name ("ekf", "fej", "inekf", "msckf") with a landmark chart by name
     (one of the variant's ``charts``, see :mod:`visslam.filter.charts`) and, optionally, another
     stereo measurement function (``jacobians``, see :class:`visslam.filter.charts.cartesian.CartesianChart`)."""
     cls = VARIANTS[check_name(name)]
