@@ -87,6 +87,29 @@ def add_track_policy_options(p: argparse.ArgumentParser) -> None:
                         f"feature: end the landmark, start a new one) or keep; default {DEFAULT_TRACK_POLICY}")
     p.add_argument("--split-after", type=argtypes.positive_int, default=None, metavar="N",
                    help=f"consecutive rejections that split a column (default {DEFAULT_SPLIT_AFTER})")
+    add_observation_options(p)
+
+
+def add_observation_options(p: argparse.ArgumentParser) -> None:
+    """``--landmark-init``, ``--robust`` (``--huber-k``, ``--student-nu``), ``--observation-noise``
+    (``--age-step-px``): shared by run, bench and montecarlo."""
+    from visslam.filter.gate import ROBUST_WEIGHTS
+    from visslam.filter.landmark_init import DEFAULT_LANDMARK_INIT, LANDMARK_INITS
+    from visslam.filter.observation_noise import OBSERVATION_NOISES
+
+    p.add_argument("--landmark-init", choices=LANDMARK_INITS, default=None,
+                   help="when a new landmark enters the state: immediate (its first observation) or two-view "
+                        f"(held until a second observation agrees); default {DEFAULT_LANDMARK_INIT}")
+    p.add_argument("--robust", choices=ROBUST_WEIGHTS, default=None,
+                   help="robust weights of the accepted observations: none (Gaussian; default), huber, student-t")
+    p.add_argument("--huber-k", type=argtypes.positive_float, default=None, metavar="K",
+                   help="Huber threshold in standard deviations of the whitened innovation (default 3)")
+    p.add_argument("--student-nu", type=argtypes.positive_float, default=None, metavar="NU",
+                   help="Student-t degrees of freedom (default 5)")
+    p.add_argument("--observation-noise", choices=OBSERVATION_NOISES, default=None,
+                   help="each observation's pixel noise: constant (default) or age (V + age * step^2)")
+    p.add_argument("--age-step-px", type=argtypes.floats, default=None, metavar="S[,S,S,S]",
+                   help="drift step per frame (px) of uL,vL,uR,vR for --observation-noise age, 1 or 4 values")
 
 
 def add_variant_options(p: argparse.ArgumentParser, *, choose_variant: bool = True) -> None:
@@ -112,7 +135,8 @@ def add_variant_options(p: argparse.ArgumentParser, *, choose_variant: bool = Tr
 
 def variant_options(args: argparse.Namespace) -> dict[str, object]:
     """The variant and track-policy flags that were given, as FilterConfig options."""
-    return {k: v for k in ("variant", "covariance_update", "landmark_chart", "track_policy", "split_after")
+    return {k: v for k in ("variant", "covariance_update", "landmark_chart", "track_policy", "split_after",
+                           "landmark_init", "robust", "huber_k", "student_nu", "observation_noise", "age_step_px")
             if (v := getattr(args, k, None)) is not None}
 
 
@@ -187,7 +211,7 @@ def summary_lines(result: FilterResult, dataset: Dataset, dead_reckoning: np.nda
     ]
     if result.nis.size:
         lines.append(f"mean NIS {float(np.mean(result.nis)):.2f} (4 expected when consistent)")
-    for key in ("noise", "fix_extrinsic", "velocity_frame", "track_policy"):
+    for key in ("noise", "fix_extrinsic", "velocity_frame", "track_policy", "landmark_init", "robust", "observation_noise"):
         if key in result.info:
             lines.append(f"{key}: {result.info[key]}")
             if result.info[key].startswith("auto") and f"{key}_s" in result.info:

@@ -9,8 +9,9 @@ from typing import Any, Literal
 
 from visslam.core.stereo import ObservationJacobians
 from visslam.errors import ConfigError
-from visslam.filter import track_policy
-from visslam.filter.gate import ChiSquareGate
+from visslam.filter import landmark_init, observation_noise, track_policy
+from visslam.filter.gate import ChiSquareGate, RobustWeights, robust_weights
+from visslam.filter.landmark_init import DEFAULT_LANDMARK_INIT
 from visslam.filter.noise import NoiseConfig, noise_overrides_from_toml, read_toml
 from visslam.filter.track_policy import DEFAULT_SPLIT_AFTER, DEFAULT_TRACK_POLICY
 
@@ -53,6 +54,16 @@ class FilterConfig:
         "level" (heading-only, KITTI's OXTS ``vf, vl, vu``) or "auto" (the velocity-frame doctor
         decides, "body" when it cannot tell); see :mod:`visslam.filter.velocity_frame`, resolved
         by :func:`visslam.filter.run.run_filter`
+    landmark_init : when a new landmark enters the state, "immediate" (its first usable
+        observation) or "two-view" (held until a second observation agrees with it;
+        :mod:`visslam.filter.landmark_init`)
+    robust : robust weights of the accepted observations (:mod:`visslam.filter.gate`), "none"
+        (the Gaussian model), "huber" (``huber_k``, in standard deviations of the whitened
+        innovation, > 0) or "student-t" (``student_nu`` degrees of freedom, > 0)
+    observation_noise : each observation's pixel noise, "constant" (the noise's sigma_pixel) or
+        "age" (``V + a diag(age_step_px^2)`` at track age ``a`` frames, a random-walk drift of
+        the tracker; :mod:`visslam.filter.observation_noise`)
+    age_step_px : (4,) drift step per frame of ``uL, vL, uR, vR`` (px) for "age", >= 0
     observation_jacobians : None (:func:`visslam.core.stereo.observation_jacobians`) or another
         stereo measurement function with Jacobians, ``(camera, world_T_imu, m_world) -> (z_hat,
         H_pose, H_m)``, used by the Cartesian chart's filters and by mapping: a model passed in
@@ -74,6 +85,12 @@ class FilterConfig:
     track_policy: str = DEFAULT_TRACK_POLICY
     split_after: int = DEFAULT_SPLIT_AFTER
     velocity_frame: str = "body"
+    landmark_init: str = DEFAULT_LANDMARK_INIT
+    robust: str = "none"
+    huber_k: float = 3.0
+    student_nu: float = 5.0
+    observation_noise: str = "constant"
+    age_step_px: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     observation_jacobians: ObservationJacobians | None = None
 
     def __post_init__(self) -> None:
@@ -107,6 +124,14 @@ class FilterConfig:
             raise ConfigError(f"covariance_update must be one of {', '.join(COVARIANCE_FORMS)}, "
                               f"got {self.covariance_update!r}")
         track_policy.check(self.track_policy, self.split_after)
+        landmark_init.check(self.landmark_init)
+        for name in ("huber_k", "student_nu"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f"{name} must be a number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        robust_weights(self.robust, self.huber_k, self.student_nu)  # validates the name and its parameter
+        object.__setattr__(self, "age_step_px", observation_noise.check(self.observation_noise, self.age_step_px))
         from visslam.filter.velocity_frame import CHOICES
 
         if not isinstance(self.velocity_frame, str) or self.velocity_frame not in CHOICES:
@@ -120,6 +145,11 @@ class FilterConfig:
     def gate(self) -> ChiSquareGate:
         """The per-landmark gate: chi-square (4 dof, the stereo observation's rows) at ``gate_probability``."""
         return ChiSquareGate.from_probability(self.gate_probability, dof=4)
+
+    @property
+    def robust_weights(self) -> RobustWeights:
+        """The RobustWeights component named by ``robust`` with its parameter."""
+        return robust_weights(self.robust, self.huber_k, self.student_nu)
 
     @property
     def gate_threshold(self) -> float:

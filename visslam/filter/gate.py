@@ -16,6 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import chdtri  # chi-square quantile without importing scipy.stats (~1 s)
 
+from visslam.errors import ConfigError
+
 
 def mahalanobis(r: NDArray[np.float64], S_blocks: NDArray[np.float64]) -> NDArray[np.float64]:
     """(L,) ``r' S^-1 r`` of innovations r (L, d) with covariances S_blocks (L, d, d); inf where
@@ -76,3 +78,50 @@ class IdentityWeights(RobustWeights):
 
 
 IDENTITY_WEIGHTS = IdentityWeights()
+
+
+@dataclass(frozen=True)
+class HuberWeights(RobustWeights):
+    """Huber's M-estimator on the whitened innovation's length ``e = sqrt(NIS)``: ``w = 1`` for
+    ``e <= k``, else ``k / e`` (the IRLS weight of the Huber loss; the noise grows linearly with
+    the residual beyond ``k`` standard deviations)."""
+
+    k: float = 3.0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.k, bool) or not isinstance(self.k, (int, float)) or not 0.0 < self.k < 1e6:
+            raise ConfigError(f"huber_k must be a number in (0, 1e6), got {self.k!r}")
+
+    def weights(self, nis: NDArray[np.float64], dof: int) -> NDArray[np.float64]:
+        e = np.sqrt(np.maximum(nis, 0.0))
+        return np.where(e <= self.k, 1.0, self.k / np.maximum(e, self.k))
+
+
+@dataclass(frozen=True)
+class StudentTWeights(RobustWeights):
+    """A Student-t noise model with ``nu`` degrees of freedom: the EM weight of a d-variate t,
+    ``w = (nu + d) / (nu + NIS)``, capped at 1 (the nominal noise is the inliers' covariance, the
+    weight only inflates it). ``nu -> inf`` is the Gaussian (identity weights)."""
+
+    nu: float = 5.0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.nu, bool) or not isinstance(self.nu, (int, float)) or not 0.0 < self.nu <= 1e12:
+            raise ConfigError(f"student_nu must be a number in (0, 1e12], got {self.nu!r}")
+
+    def weights(self, nis: NDArray[np.float64], dof: int) -> NDArray[np.float64]:
+        return np.minimum(1.0, (self.nu + dof) / (self.nu + np.maximum(nis, 0.0)))
+
+
+ROBUST_WEIGHTS = ("none", "huber", "student-t")
+
+
+def robust_weights(name: str, huber_k: float = 3.0, student_nu: float = 5.0) -> RobustWeights:
+    """The RobustWeights component named ``name`` ("none", "huber" or "student-t") with its parameter."""
+    if name == "none":
+        return IDENTITY_WEIGHTS
+    if name == "huber":
+        return HuberWeights(huber_k)
+    if name == "student-t":
+        return StudentTWeights(student_nu)
+    raise ConfigError(f"robust must be one of {', '.join(ROBUST_WEIGHTS)}, got {name!r}")

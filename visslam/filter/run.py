@@ -161,6 +161,13 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
     flt.finish()
     if mode == "slam":
         info["track_policy"] = flt.track_policy.describe()
+        info["landmark_init"] = flt.landmark_init.describe()
+        if config.robust != "none":
+            info["robust"] = {"huber": f"huber (k = {config.huber_k:g})",
+                              "student-t": f"student-t (nu = {config.student_nu:g})"}[config.robust]
+        if config.observation_noise != "constant":
+            info["observation_noise"] = ("age: V + a diag(s^2), s = "
+                                         + "/".join(f"{x:g}" for x in config.age_step_px) + " px per frame")
     check_finite(poses, pose_cov, dataset)
     nis, nis_frame, nis_landmark = flt.counts.nis_arrays()
     c = flt.counts

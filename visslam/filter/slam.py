@@ -23,6 +23,8 @@ from numpy.typing import NDArray
 
 from visslam.filter import velocity_frame
 from visslam.filter.config import FilterConfig
+from visslam.filter.landmark_init import LandmarkInit
+from visslam.filter.observation_noise import age_variance
 from visslam.filter.state import JointState
 from visslam.filter.track_policy import TrackPolicy
 from visslam.filter.update import UpdateOutcome
@@ -78,6 +80,7 @@ class SlamFilter:
     variant : the SlamVariant component
     frame_policy : the variant's FramePolicy (its per-frame rule)
     track_policy : the TrackPolicy component
+    landmark_init : the LandmarkInit component (when a new landmark enters the state)
     """
 
     def __init__(self, dataset: Dataset, config: FilterConfig, world_T_imu0: NDArray[np.float64],
@@ -112,6 +115,10 @@ class SlamFilter:
         self._twists, self._tau = dataset.twists_imu, dataset.tau_s
         self._v = config.noise.pixel_variance
         self._gate = config.gate
+        self._robust = config.robust_weights
+        self._first_seen = np.full(M, -1, np.int64)  # landmark id -> frame of its first usable observation
+        self.landmark_init = LandmarkInit(config.landmark_init, dataset.camera, self._gate, self._v,
+                                          config.min_disparity_px, M)
 
     def _set_state(self, state: JointState) -> None:
         self._slot[self.state.ids] = -1
@@ -122,6 +129,10 @@ class SlamFilter:
         """Copy the active landmarks where ``mask`` into the map (their final estimate), each
         into its column unless the column already holds a landmark with more accepted updates."""
         s = self.state
+        if self.landmark_init.on_probation:  # a landmark without an accepted update is not mapped
+            unconfirmed = mask & (self._n_accepted[s.ids] == 0)
+            self.landmark_init.n_unconfirmed += int(np.count_nonzero(unconfirmed))
+            mask = mask & ~unconfirmed
         ids = s.ids[mask]
         cols = self._column[ids]
         better = self._n_accepted[ids] >= self._mapped_updates[cols]
@@ -142,10 +153,11 @@ class SlamFilter:
             return
         extra = max(n_ids - size, size // 2)
         for name, fill in (("_column", -1), ("_last", -1), ("_slot", -1), ("_started", False),
-                           ("_start_frame", -1), ("_n_accepted", 0)):
+                           ("_start_frame", -1), ("_n_accepted", 0), ("_first_seen", -1)):
             a = getattr(self, name)
             setattr(self, name, np.concatenate([a, np.full(extra, fill, a.dtype)]))
         self.track_policy.grow(size + extra)
+        self.landmark_init.grow(size + extra)
 
     def _split(self, columns: NDArray[np.int64]) -> None:
         """End the current landmarks of ``columns`` (marginalize, map) and give each column a new
@@ -161,6 +173,15 @@ class SlamFilter:
         self._last[new] = self._last[self._lid[columns]]
         self._lid[columns] = new
 
+    def _drop(self, ids: NDArray[np.int64]) -> None:
+        """Remove the landmarks ``ids`` (never updated) from the state unmapped; their columns
+        start again (initialized this frame from the rejected observation)."""
+        s = self.state
+        self._set_state(self.variant.marginalize(s, ~np.isin(s.ids, ids)))
+        self._started[ids] = False
+        self.track_policy.reset(ids)
+        self.landmark_init.n_refused += int(ids.size)
+
     def pose_covariance(self) -> NDArray[np.float64]:
         """(6, 6) current pose covariance in the harness's convention ``T_true = mu exp(xi^)``."""
         return self.variant.pose_covariance(self.state)
@@ -172,9 +193,9 @@ class SlamFilter:
             cfg, s = self.cfg, self.state
             u, tau, mu = self._twists[k - 1], float(self._tau[k - 1]), s.world_T_imu
             frame = cfg.velocity_frame  # the body twist at the current mean (the measured one in "body")
-            self.state = self.variant.predict(s, velocity_frame.body_twist(frame, mu, u), tau,
-                                              velocity_frame.body_noise(frame, mu, cfg.noise.process_noise(tau)),
-                                              velocity_frame.jacobian_function(frame, u, tau))
+            u_body, W_body = velocity_frame.body_twist(frame, mu, u), velocity_frame.body_noise(frame, mu, cfg.noise.process_noise(tau))
+            self.state = self.variant.predict(s, u_body, tau, W_body, velocity_frame.jacobian_function(frame, u, tau))
+            self.landmark_init.after_predict(u_body, tau, W_body)
         self.frame_policy.process(self, k)
 
     # --- the operations a frame policy uses (visslam.filter.frame_policy.FrameContext) -----
@@ -208,8 +229,11 @@ class SlamFilter:
         """The variant's gated update with observations z (L, 4) of the landmarks at ``slots``
         (of ``columns``), counted for frame k."""
         c = self.counts
-        self.state, out = self.variant.update(self.ds.camera, self.state, slots, z, self._v, self._gate,
-                                              self.cfg.covariance_update)
+        v = self._v
+        if self.cfg.observation_noise == "age":  # V + a diag(s^2) at track age a
+            v = age_variance(v, k - self._first_seen[self._lid[columns]], self.cfg.age_step_px)
+        self.state, out = self.variant.update(self.ds.camera, self.state, slots, z, v, self._gate,
+                                              self.cfg.covariance_update, self._robust)
         c.n_updates[k] = int(np.count_nonzero(out.accepted))
         c.n_rejected[k] = slots.size - c.n_updates[k]
         c.record_nis(k, columns[out.accepted], out.nis[out.accepted])
@@ -219,17 +243,29 @@ class SlamFilter:
     def split(self, k: int, columns: NDArray[np.int64], accepted: NDArray[np.bool_]) -> bool:
         """Ask the track policy about the update of ``columns`` (L,); split the columns it names
         (their last observation initializes the new landmark: counted there). True if any."""
-        split = self.track_policy.after_update(self._lid[columns], accepted)
+        ids = self._lid[columns]
+        dropped = False
+        if self.landmark_init.on_probation:  # a rejected first update: the views disagree
+            drop = ~accepted & (self._n_accepted[ids] == 0)
+            if np.any(drop):
+                self._drop(ids[drop])
+                columns, ids, accepted, dropped = columns[~drop], ids[~drop], accepted[~drop], True
+        split = self.track_policy.after_update(ids, accepted)
         if not np.any(split):
-            return False
+            return dropped
         self._split(columns[split])
         self.counts.n_rejected[k] -= int(np.count_nonzero(split))
         self.counts.n_split[k] = int(np.count_nonzero(split))
         return True
 
     def initialize(self, k: int, columns: NDArray[np.int64], z: NDArray[np.float64]) -> None:
-        """Initialize the columns' current landmarks from z (L, 4) at frame k (the valid ones)."""
+        """Initialize the columns' current landmarks from z (L, 4) at frame k (the valid ones
+        the landmark-initialization policy admits; it holds the others)."""
         ids = self._lid[columns]
+        self._first_seen[ids] = np.where(self._first_seen[ids] < 0, k, self._first_seen[ids])
+        admit = self.landmark_init.admit(k, ids, z)
+        if not np.all(admit):
+            columns, z, ids = columns[admit], z[admit], ids[admit]
         s_new, valid = self.variant.initialize(self.ds.camera, self.state, ids, z, self._v, self.cfg.min_disparity_px)
         self.counts.n_skipped[k] += int(np.count_nonzero(~valid))
         self._set_state(s_new)
@@ -242,3 +278,5 @@ class SlamFilter:
         """Store the landmarks still active at the end into the map."""
         if self.state.n_active:
             self._store(np.ones(self.state.n_active, bool))
+        if self.landmark_init.on_probation:  # columns whose landmarks were all unconfirmed
+            self.initialized &= np.isfinite(self.m_world[:, 0])

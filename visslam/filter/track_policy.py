@@ -62,6 +62,10 @@ class TrackPolicy:
         if n_ids > self._streak.shape[0]:
             self._streak = np.concatenate([self._streak, np.zeros(n_ids - self._streak.shape[0], np.int64)])
 
+    def reset(self, ids: NDArray[np.int64]) -> None:
+        """Forget the rejections of the landmarks ``ids`` (their column starts again)."""
+        self._streak[ids] = 0
+
     def after_update(self, ids: NDArray[np.int64], accepted: NDArray[np.bool_]) -> NDArray[np.bool_]:
         """Record one gated update of the landmarks ``ids`` (L,); returns (L,) True where the
         landmark's column is to start a new landmark (always False for ``keep``)."""

@@ -167,6 +167,7 @@ def kalman_update(
 def gated_update(
     P: NDArray[np.float64], pred: MeasurementPrediction, r: NDArray[np.float64], nis_offset: NDArray[np.float64],
     gate: Gate, covariance_form: str = "symmetric", robust: RobustWeights = IDENTITY_WEIGHTS,
+    nis_dof: int | None = None,
 ) -> tuple[NDArray | None, NDArray, UpdateOutcome]:
     """Gate each observation on its NIS, weight the accepted ones, then one batched
     :func:`kalman_update` of them.
@@ -178,6 +179,7 @@ def gated_update(
         NIS then has ``d`` + those rows' degrees of freedom)
     gate : the Gate on the NIS, covariance_form : "symmetric" or "joseph"
     robust : RobustWeights of the accepted observations (identity: their noise as predicted)
+    nis_dof : degrees of freedom of the NIS the weights see (default ``d``; the rows set aside add theirs)
 
     Returns
     -------
@@ -191,7 +193,7 @@ def gated_update(
     if a.size == 0:
         return None, P, UpdateOutcome(accept, nis)
     pred_a, inn_a = pred.take(a), inn.take(a)
-    w = robust.weights(nis[a], pred.rows)
+    w = robust.weights(nis[a], pred.rows if nis_dof is None else nis_dof)
     if w is not None:  # R_i / w_i: S changes, C does not
         pred_a = pred_a.with_noise(np.broadcast_to(pred_a.R, (a.size, pred.rows)) / np.asarray(w, np.float64)[:, None])
         inn_a = innovation_covariance(P, pred_a)

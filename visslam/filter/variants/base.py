@@ -126,7 +126,8 @@ class SlamVariant(ABC):
         model = StereoMeasurement(pixel_variance)
         pred = self.measurement_prediction(camera, state, slots, model)
         r, nis_row = model.residual(z, pred)
-        dx, P, out = _update.gated_update(state.P, pred, r, nis_row, gate, covariance_form, robust)
+        dx, P, out = _update.gated_update(state.P, pred, r, nis_row, gate, covariance_form, robust,
+                                          nis_dof=pred.rows + 1)  # the fused rows + the row difference
         if dx is None:
             return state, out
         return self.correct(state, dx, P), out
