@@ -37,7 +37,9 @@ def test_every_mode_recovers_the_truth(noiseless, mode, poses):
         assert not r.landmark_initialized.any()
         return
     ok = r.landmark_initialized
-    assert ok.sum() > 0.9 * noiseless.n_landmarks
+    # SLAM's default (landmark_init two-view) maps a column once a second observation confirms it
+    seen = noiseless.observations.track_lengths() >= (2 if mode == "slam" else 1)
+    assert ok.sum() > 0.9 * np.count_nonzero(seen)
     assert np.linalg.norm(r.m_world[ok] - gt.m_world[ok], axis=1).max() < 1e-6
     assert r.n_rejected.sum() == 0 and r.n_updates.sum() > 0
 
@@ -50,11 +52,17 @@ def test_slam_with_inflated_noise_still_recovers(noiseless):
     assert np.abs(r.positions_xyz - gt.world_T_imu[:, :3, 3]).max() < 1e-6
 
 
-def test_counts_add_up(noiseless):
-    r = run_filter(noiseless, "slam", FilterConfig(noise=from_dataset(noiseless)))
+@pytest.mark.parametrize("landmark_init", ["two-view", "immediate"])
+def test_counts_add_up(noiseless, landmark_init):
+    r = run_filter(noiseless, "slam", FilterConfig(noise=from_dataset(noiseless), landmark_init=landmark_init))
     total = r.n_updates + r.n_rejected + r.n_skipped + r.n_initialized
     assert np.array_equal(total, noiseless.observations.per_frame_counts())
-    assert r.n_initialized.sum() == r.landmark_initialized.sum()
+    if landmark_init == "immediate":
+        assert r.n_initialized.sum() == r.landmark_initialized.sum()
+    else:  # noiseless: every column seen twice is confirmed by its second view, no single view is mapped
+        lengths = noiseless.observations.track_lengths()
+        assert np.array_equal(r.landmark_initialized, lengths >= 2)
+        assert r.n_initialized.sum() == np.count_nonzero(lengths >= 1)
 
 
 def test_process_noise_matches_generator_convention():

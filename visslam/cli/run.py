@@ -28,7 +28,8 @@ def add_noise_options(p: argparse.ArgumentParser) -> None:
                    help="config file: [noise] sigma_linear_velocity, sigma_angular_velocity, sigma_pixel "
                         "(1 or 3/4 values); [filter] variant, landmark_chart, covariance_update, "
                         "gate_probability, min_disparity_px, min_depth_m, fix_extrinsic, velocity_frame, "
-                        "initial_pose_sigma. "
+                        "initial_pose_sigma, track_policy, split_after, landmark_init, robust, huber_k, student_nu, "
+                        "observation_noise, age_step_px. "
                         f"Files without noise parameters (the real ones) default to {_defaults()}")
     p.add_argument("--sigma-v", type=argtypes.floats, default=None, metavar="S[,S,S]",
                    help="linear velocity noise std per sample (m/s), 1 or 3 values")

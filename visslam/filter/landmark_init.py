@@ -51,7 +51,7 @@ from visslam.filter.gate import Gate, mahalanobis
 from visslam.filter.initialize import triangulation_covariance
 
 LANDMARK_INITS = ("immediate", "two-view", "delayed")
-DEFAULT_LANDMARK_INIT = "immediate"
+DEFAULT_LANDMARK_INIT = "two-view"
 MAX_GAP = 5  # frames a held observation waits for a second one
 
 

@@ -249,6 +249,7 @@ class SlamFilter:
             drop = ~accepted & (self._n_accepted[ids] == 0)
             if np.any(drop):
                 self._drop(ids[drop])
+                self.counts.n_rejected[k] -= int(np.count_nonzero(drop))  # counted where they start again
                 columns, ids, accepted, dropped = columns[~drop], ids[~drop], accepted[~drop], True
         split = self.track_policy.after_update(ids, accepted)
         if not np.any(split):
