@@ -153,7 +153,8 @@ def runs(corrupted):
            for li in ("two-view", "delayed")}
     # the course's rule (with the track policy split, the mismatch's landmark is mostly ended by
     # the next two rejections and the column's next landmark mapped instead: keep shows the rule)
-    out["immediate"] = run_filter(ds, "slam", FilterConfig(noise=from_dataset(ds), track_policy="keep"))
+    out["immediate"] = run_filter(ds, "slam", FilterConfig(noise=from_dataset(ds), landmark_init="immediate",
+                                                            track_policy="keep"))
     return out
 
 
