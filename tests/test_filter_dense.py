@@ -36,7 +36,9 @@ def small():
 @pytest.mark.slow
 def test_marginalizing_filter_equals_dense_reference(small):
     # the dense reference is the standard EKF, which keeps a landmark whatever its gate says
-    cfg = FilterConfig(noise=from_dataset(small), variant="ekf", landmark_chart="cartesian", track_policy="keep")
+    # (and initializes every landmark at its first observation: landmark_init immediate)
+    cfg = FilterConfig(noise=from_dataset(small), variant="ekf", landmark_chart="cartesian", track_policy="keep",
+                       landmark_init="immediate")
     r = run_filter(small, "slam", cfg)
     T, C, _, _ = run_dense_reference(small, cfg, initial_pose(small))
     assert r.n_rejected.sum() > 0  # the gate was exercised, identically in both
@@ -153,10 +155,12 @@ def test_default_filter_equals_its_dense_reference(small):
     """The default filter (invariant pose error, inverse-depth landmarks, marginalizing, fused
     rows, symmetric covariance form) against the same filter written densely over every
     landmark with 4-row updates in Joseph form. The references keep one landmark per column, so
-    the track policy is ``keep`` here (its ``split`` bookkeeping: tests/test_track_policy.py)."""
+    the track policy is ``keep`` here (its ``split`` bookkeeping: tests/test_track_policy.py) and
+    every landmark enters at its first observation (``landmark_init`` immediate; the default
+    two-view drops a landmark whose first update is rejected: tests/test_robust_observations.py)."""
     from tests.dense_reference import run_dense_invariant_reference
 
-    cfg = FilterConfig(noise=from_dataset(small), track_policy="keep")
+    cfg = FilterConfig(noise=from_dataset(small), track_policy="keep", landmark_init="immediate")
     assert (cfg.variant, cfg.landmark_chart) == ("inekf", "inverse_depth")
     r = run_filter(small, "slam", cfg)
     T, C, theta = run_dense_invariant_reference(small, cfg, initial_pose(small))

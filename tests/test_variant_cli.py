@@ -120,7 +120,8 @@ def test_no_note_when_no_filter_was_asked_for(gen, capsys):
 @pytest.mark.slow
 def test_outlier_initialized_landmarks_are_the_ones_born_of_a_flagged_observation(tmp_path):
     """eval's 'lm clean' row leaves out exactly the landmarks whose initializing observation the
-    ground truth flags as an outlier (checked against a plain loop over the observations)."""
+    ground truth flags as an outlier (checked against a plain loop over the observations); with
+    the course's rule (``landmark_init`` immediate: the default two-view leaves no such landmark)."""
     from visslam.eval.run_eval import evaluate_run, outlier_initialized
     from visslam.filter.config import FilterConfig
     from visslam.filter.noise import from_dataset
@@ -128,7 +129,7 @@ def test_outlier_initialized_landmarks_are_the_ones_born_of_a_flagged_observatio
 
     ds = generate(override(load_scenario(SCENARIO), trajectory__n_frames=120, camera__outlier_fraction=0.05), seed=2)
     gt = ds.ground_truth
-    r = run_filter(ds, "slam", FilterConfig(noise=from_dataset(ds)))
+    r = run_filter(ds, "slam", FilterConfig(noise=from_dataset(ds), landmark_init="immediate"))
     flagged = outlier_initialized(r, gt, ds.observations)
     obs = ds.observations
     expected = np.zeros_like(flagged)
@@ -139,6 +140,8 @@ def test_outlier_initialized_landmarks_are_the_ones_born_of_a_flagged_observatio
     assert expected.sum() > 0 and np.array_equal(flagged, expected)
     quantities = [c.quantity for c in evaluate_run(r, gt, observations=obs).checks]
     assert "lm clean" in quantities
+    default = run_filter(ds, "slam", FilterConfig(noise=from_dataset(ds)))  # two-view: none of them is mapped
+    assert not outlier_initialized(default, gt, obs).any()
     clean = generate(override(load_scenario(SCENARIO), trajectory__n_frames=120, camera__outlier_fraction=0.0), seed=2)
     rc = run_filter(clean, "slam", FilterConfig(noise=from_dataset(clean)))
     assert not outlier_initialized(rc, clean.ground_truth, clean.observations).any()
