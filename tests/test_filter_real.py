@@ -48,10 +48,12 @@ def test_real_file_every_mode(real_data_dir, name, mode):
 
 
 def test_flipped_extrinsic_makes_vision_agree_with_the_imu(real_data_dir):
-    """On 03.npz the doctor's fix turns most gate rejections into updates."""
+    """On 03.npz the doctor's fix turns most gate rejections into updates. With the course's
+    landmark rule (``immediate``): the default two-view counts a landmark whose first update
+    fails as a new initialization, which hides the rejections this test counts."""
     ds = dataset(real_data_dir, "03.npz")
-    fixed = _cache.get("slam-03.npz") or run_filter(ds, "slam", FilterConfig(fix_extrinsic="flip"))
-    raw = run_filter(ds, "slam", FilterConfig(fix_extrinsic="none"))
+    fixed = run_filter(ds, "slam", FilterConfig(fix_extrinsic="flip", landmark_init="immediate"))
+    raw = run_filter(ds, "slam", FilterConfig(fix_extrinsic="none", landmark_init="immediate"))
     assert rejection_rate(fixed) < 0.5 * rejection_rate(raw)
 
 
