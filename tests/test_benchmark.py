@@ -237,7 +237,8 @@ def test_rows_take_the_options_they_should(loop, tmp_path):
     plain = _config(loop, {}, by_name["course-ekf"])
     assert course == plain
     assert (course.variant, course.landmark_chart, course.fix_extrinsic, course.gate_probability,
-            course.track_policy, course.velocity_frame) == ("ekf", "cartesian", "none", 0.999, "keep", "body")
+            course.track_policy, course.velocity_frame, course.landmark_init) == \
+        ("ekf", "cartesian", "none", 0.999, "keep", "body", "immediate")
     # the companion: the same user options do change a row that takes them
     assert _config(loop, user, by_name["ekf-cartesian"]) != course
 

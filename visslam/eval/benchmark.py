@@ -91,9 +91,9 @@ PREDICT = Row("predict", "predict", {}, "all", "visslam run --mode predict")
 # the course's filter as a student runs it on the file as given: no fix, default noise and gate,
 # every column one landmark
 COURSE_EKF = Row("course-ekf", "slam", {"variant": "ekf", "landmark_chart": "cartesian", "fix_extrinsic": "none",
-                                        "track_policy": "keep", "velocity_frame": "body"},
+                                        "track_policy": "keep", "velocity_frame": "body", "landmark_init": "immediate"},
                  "none", "visslam run --mode slam --filter ekf --landmark-chart cartesian --fix-extrinsic none "
-                 "--track-policy keep --velocity-frame body (none of the other options)")
+                 "--track-policy keep --velocity-frame body --landmark-init immediate (none of the other options)")
 BATCH = Row("batch", "batch", {}, "noise", "visslam smooth (default solver options)")
 ROWS: tuple[Row, ...] = (PREDICT, *slam_rows(), COURSE_EKF, BATCH)
 ROW_NAMES: tuple[str, ...] = tuple(r.name for r in ROWS)
