@@ -214,3 +214,20 @@ def test_validated_init_leaves_no_landmark_tail(corrupted, runs, policy):
 @pytest.mark.slow
 def test_companion_the_course_rule_has_the_tail(corrupted, runs):
     assert tail_share(runs["immediate"], corrupted[0].ground_truth) > 0.15
+
+
+def test_the_flags_reach_the_config_and_bad_values_name_the_flag():
+    from types import SimpleNamespace
+
+    from visslam.cli.main import build_parser
+    from visslam.cli.run import build_config
+
+    args = build_parser().parse_args(["run", "x.npz", "--robust", "huber", "--huber-k", "2", "--landmark-init",
+                                      "delayed", "--observation-noise", "age", "--age-step-px", "0.1,0.2,0.1,0.2"])
+    c = build_config(args, SimpleNamespace(noise=None))
+    assert (c.robust, c.huber_k, c.landmark_init, c.observation_noise, c.age_step_px) == \
+        ("huber", 2.0, "delayed", "age", (0.1, 0.2, 0.1, 0.2))
+    assert build_config(build_parser().parse_args(["run", "x.npz"]), SimpleNamespace(noise=None)).landmark_init == "two-view"
+    bad = build_parser().parse_args(["run", "x.npz", "--age-step-px", "1,2"])
+    with pytest.raises(ConfigError, match="^--age-step-px: "):
+        build_config(bad, SimpleNamespace(noise=None))

@@ -55,7 +55,7 @@ def _check_writable(folder: Path, what: str) -> None:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from visslam.cli.run import variant_options, velocity_frame_choice
+    from visslam.cli.run import variant_options, velocity_frame_choice, with_observation_options
     from visslam.eval.consistency import default_checkpoints
     from visslam.eval.montecarlo import consistency_checks, format_summary, run_montecarlo, save_montecarlo
     from visslam.filter.config import FilterConfig, load_config
@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         overrides = noise_overrides_from_toml(read_toml(args.config), args.config)  # on each run's own noise
     if args.poses is not None:
         config = replace(config, poses=args.poses)
-    config = config.with_options(variant_options(args), source="command line")
+    config = with_observation_options(config.with_options(variant_options(args), source="command line"), args)
     config = config.with_options({"velocity_frame": velocity_frame_choice(args, args.config)}, source="--velocity-frame")
     stem = f"montecarlo_{args.scenario.stem}_{args.mode}" + (f"_{config.variant}_{config.landmark_chart}"
                                                                if args.mode == "slam" else "")

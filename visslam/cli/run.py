@@ -136,9 +136,22 @@ def add_variant_options(p: argparse.ArgumentParser, *, choose_variant: bool = Tr
 
 def variant_options(args: argparse.Namespace) -> dict[str, object]:
     """The variant and track-policy flags that were given, as FilterConfig options."""
-    return {k: v for k in ("variant", "covariance_update", "landmark_chart", "track_policy", "split_after",
-                           "landmark_init", "robust", "huber_k", "student_nu", "observation_noise", "age_step_px")
+    return {k: v for k in ("variant", "covariance_update", "landmark_chart", "track_policy", "split_after")
             if (v := getattr(args, k, None)) is not None}
+
+
+OBSERVATION_FLAGS = (("landmark_init", "--landmark-init"), ("robust", "--robust"), ("huber_k", "--huber-k"),
+                     ("student_nu", "--student-nu"), ("observation_noise", "--observation-noise"),
+                     ("age_step_px", "--age-step-px"))
+
+
+def with_observation_options(config, args: argparse.Namespace):
+    """``config`` with the flags of :func:`add_observation_options` that were given, one at a
+    time so that an error names the flag."""
+    for field_name, flag in OBSERVATION_FLAGS:
+        if (value := getattr(args, field_name, None)) is not None:
+            config = config.with_options({field_name: value}, source=flag)
+    return config
 
 
 def build_config(args: argparse.Namespace, dataset: Dataset):
@@ -169,7 +182,7 @@ def build_config(args: argparse.Namespace, dataset: Dataset):
                                     ("poses", "--poses", getattr(args, "poses", None))):
         if value is not None:  # one at a time, so an error names the flag that was typed
             config = config.with_options({field_name: value}, source=flag)
-    return config.with_options(variant_options(args), source="command line")
+    return with_observation_options(config.with_options(variant_options(args), source="command line"), args)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
