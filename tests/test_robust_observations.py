@@ -231,3 +231,36 @@ def test_the_flags_reach_the_config_and_bad_values_name_the_flag():
     bad = build_parser().parse_args(["run", "x.npz", "--age-step-px", "1,2"])
     with pytest.raises(ConfigError, match="^--age-step-px: "):
         build_config(bad, SimpleNamespace(noise=None))
+
+
+def _prediction(rng, L=5):
+    from visslam.filter.measurement import MeasurementPrediction
+
+    H = rng.normal(size=(L, 3, 6))
+    return MeasurementPrediction(np.zeros((L, 3)), H, slice(0, 6), None, None, np.array([1.0, 0.5, 1.0]))
+
+
+def test_weights_scale_the_noise_in_the_update():
+    """Huber beyond every NIS is the Gaussian update exactly; a Student-t weight shrinks an
+    outlier's pull; the update with weights w equals the Gaussian update with R / w."""
+    from visslam.filter.update import gated_update
+
+    rng = np.random.default_rng(1)
+    A = rng.normal(size=(6, 6))
+    P = A @ A.T + np.eye(6)
+    pred = _prediction(rng)
+    r = rng.normal(size=(5, 3))
+    r[0] *= 30.0  # one outlier
+    gate, zero = ChiSquareGate(float("inf")), np.zeros(5)
+    dx0, P0, out = gated_update(P, pred, r, zero, gate)
+    dx1, P1, _ = gated_update(P, pred, r, zero, gate, robust=HuberWeights(1e5))
+    np.testing.assert_array_equal(dx0, dx1)
+    np.testing.assert_array_equal(P0, P1)
+    t = StudentTWeights(3.0)
+    dxt, Pt, _ = gated_update(P, pred, r, zero, gate, robust=t, nis_dof=3)
+    w = t.weights(out.nis, 3)
+    assert w[0] < 0.1 and np.all(w[1:] > w[0])
+    dxr, Pr, _ = gated_update(P, pred.with_noise(np.broadcast_to(pred.R, (5, 3)) / w[:, None]), r, zero, gate)
+    np.testing.assert_allclose(dxt, dxr, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(Pt, Pr, rtol=1e-10, atol=1e-12)
+    assert np.linalg.norm(dxt) < np.linalg.norm(dx0)  # the outlier pulls less
