@@ -4,7 +4,9 @@ Per frame k: predict with twist k-1, then the variant's frame policy
 (:mod:`visslam.filter.frame_policy`; for EKF-SLAM: marginalize landmarks whose track ended,
 update with the landmarks in the state, initialize the newly seen ones). The track policy
 (:mod:`visslam.filter.track_policy`) may end a landmark whose observations keep failing the
-gate and start a new one of the same column from the last of them.
+gate and start a new one of the same column from the last of them. The landmark-initialization
+policy (:mod:`visslam.filter.landmark_init`) decides when a newly seen landmark enters the state
+and the map (by default once its first update passes the gate).
 
 Landmarks have internal ids: a column's first landmark has the column's index, landmarks
 started by the track policy get ids from M on; the map (``m_world`` ...) stays per column and
