@@ -52,7 +52,7 @@ def test_slam_with_inflated_noise_still_recovers(noiseless):
     assert np.abs(r.positions_xyz - gt.world_T_imu[:, :3, 3]).max() < 1e-6
 
 
-@pytest.mark.parametrize("landmark_init", ["two-view", "immediate"])
+@pytest.mark.parametrize("landmark_init", ["two-view", "immediate", "delayed"])
 def test_counts_add_up(noiseless, landmark_init):
     r = run_filter(noiseless, "slam", FilterConfig(noise=from_dataset(noiseless), landmark_init=landmark_init))
     total = r.n_updates + r.n_rejected + r.n_skipped + r.n_initialized
@@ -62,7 +62,8 @@ def test_counts_add_up(noiseless, landmark_init):
     else:  # noiseless: every column seen twice is confirmed by its second view, no single view is mapped
         lengths = noiseless.observations.track_lengths()
         assert np.array_equal(r.landmark_initialized, lengths >= 2)
-        assert r.n_initialized.sum() == np.count_nonzero(lengths >= 1)
+        initialized = lengths >= (1 if landmark_init == "two-view" else 2)  # delayed: from the second view
+        assert r.n_initialized.sum() == np.count_nonzero(initialized)
 
 
 def test_process_noise_matches_generator_convention():

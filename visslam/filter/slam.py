@@ -195,7 +195,8 @@ class SlamFilter:
             cfg, s = self.cfg, self.state
             u, tau, mu = self._twists[k - 1], float(self._tau[k - 1]), s.world_T_imu
             frame = cfg.velocity_frame  # the body twist at the current mean (the measured one in "body")
-            u_body, W_body = velocity_frame.body_twist(frame, mu, u), velocity_frame.body_noise(frame, mu, cfg.noise.process_noise(tau))
+            u_body = velocity_frame.body_twist(frame, mu, u)
+            W_body = velocity_frame.body_noise(frame, mu, cfg.noise.process_noise(tau))
             self.state = self.variant.predict(s, u_body, tau, W_body, velocity_frame.jacobian_function(frame, u, tau))
             self.landmark_init.after_predict(u_body, tau, W_body)
         self.frame_policy.process(self, k)
@@ -267,7 +268,8 @@ class SlamFilter:
         ids = self._lid[columns]
         self._first_seen[ids] = np.where(self._first_seen[ids] < 0, k, self._first_seen[ids])
         admit = self.landmark_init.admit(k, ids, z)
-        if not np.all(admit):
+        if not np.all(admit):  # held observations are not used: counted as skipped
+            self.counts.n_skipped[k] += int(np.count_nonzero(~admit))
             columns, z, ids = columns[admit], z[admit], ids[admit]
         s_new, valid = self.variant.initialize(self.ds.camera, self.state, ids, z, self._v, self.cfg.min_disparity_px)
         self.counts.n_skipped[k] += int(np.count_nonzero(~valid))
