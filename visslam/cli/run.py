@@ -28,7 +28,8 @@ def add_noise_options(p: argparse.ArgumentParser) -> None:
                    help="config file: [noise] sigma_linear_velocity, sigma_angular_velocity, sigma_pixel "
                         "(1 or 3/4 values); [filter] variant, landmark_chart, covariance_update, "
                         "gate_probability, min_disparity_px, min_depth_m, fix_extrinsic, velocity_frame, "
-                        "initial_pose_sigma. "
+                        "initial_pose_sigma, track_policy, split_after, landmark_init, robust, huber_k, student_nu, "
+                        "observation_noise, age_step_px. "
                         f"Files without noise parameters (the real ones) default to {_defaults()}")
     p.add_argument("--sigma-v", type=argtypes.floats, default=None, metavar="S[,S,S]",
                    help="linear velocity noise std per sample (m/s), 1 or 3 values")
@@ -91,6 +92,29 @@ def add_track_policy_options(p: argparse.ArgumentParser) -> None:
                    help="msckf only: pose clones in the sliding window, 2-100 (default 20)")
     p.add_argument("--msckf-min-track", dest="msckf_min_track", type=argtypes.positive_int, default=None,
                    metavar="N", help="msckf only: observations a feature track needs to be used, 2-100 (default 3)")
+    add_observation_options(p)
+
+
+def add_observation_options(p: argparse.ArgumentParser) -> None:
+    """``--landmark-init``, ``--robust`` (``--huber-k``, ``--student-nu``), ``--observation-noise``
+    (``--age-step-px``): shared by run, bench and montecarlo."""
+    from visslam.filter.gate import ROBUST_WEIGHTS
+    from visslam.filter.landmark_init import DEFAULT_LANDMARK_INIT, LANDMARK_INITS
+    from visslam.filter.observation_noise import OBSERVATION_NOISES
+
+    p.add_argument("--landmark-init", choices=LANDMARK_INITS, default=None,
+                   help="when a new landmark enters the state: immediate (its first observation) or two-view "
+                        f"(held until a second observation agrees); default {DEFAULT_LANDMARK_INIT}")
+    p.add_argument("--robust", choices=ROBUST_WEIGHTS, default=None,
+                   help="robust weights of the accepted observations: none (Gaussian; default), huber, student-t")
+    p.add_argument("--huber-k", type=argtypes.positive_float, default=None, metavar="K",
+                   help="Huber threshold in standard deviations of the whitened innovation (default 3)")
+    p.add_argument("--student-nu", type=argtypes.positive_float, default=None, metavar="NU",
+                   help="Student-t degrees of freedom (default 5)")
+    p.add_argument("--observation-noise", choices=OBSERVATION_NOISES, default=None,
+                   help="each observation's pixel noise: constant (default) or age (V + age * step^2)")
+    p.add_argument("--age-step-px", type=argtypes.floats, default=None, metavar="S[,S,S,S]",
+                   help="drift step per frame (px) of uL,vL,uR,vR for --observation-noise age, 1 or 4 values")
 
 
 def add_variant_options(p: argparse.ArgumentParser, *, choose_variant: bool = True) -> None:
@@ -122,6 +146,20 @@ def variant_options(args: argparse.Namespace) -> dict[str, object]:
             if (v := getattr(args, k, None)) is not None}
 
 
+OBSERVATION_FLAGS = (("landmark_init", "--landmark-init"), ("robust", "--robust"), ("huber_k", "--huber-k"),
+                     ("student_nu", "--student-nu"), ("observation_noise", "--observation-noise"),
+                     ("age_step_px", "--age-step-px"))
+
+
+def with_observation_options(config, args: argparse.Namespace):
+    """``config`` with the flags of :func:`add_observation_options` that were given, one at a
+    time so that an error names the flag."""
+    for field_name, flag in OBSERVATION_FLAGS:
+        if (value := getattr(args, field_name, None)) is not None:
+            config = config.with_options({field_name: value}, source=flag)
+    return config
+
+
 def build_config(args: argparse.Namespace, dataset: Dataset):
     """Noise from the dataset (or defaults) <- TOML file <- command-line flags."""
     from visslam.filter.config import FilterConfig, load_config
@@ -150,7 +188,7 @@ def build_config(args: argparse.Namespace, dataset: Dataset):
                                     ("poses", "--poses", getattr(args, "poses", None))):
         if value is not None:  # one at a time, so an error names the flag that was typed
             config = config.with_options({field_name: value}, source=flag)
-    return config.with_options(variant_options(args), source="command line")
+    return with_observation_options(config.with_options(variant_options(args), source="command line"), args)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -193,7 +231,7 @@ def summary_lines(result: FilterResult, dataset: Dataset, dead_reckoning: np.nda
     ]
     if result.nis.size:
         lines.append(f"mean NIS {float(np.mean(result.nis)):.2f} (4 expected when consistent)")
-    for key in ("noise", "fix_extrinsic", "velocity_frame", "track_policy"):
+    for key in ("noise", "fix_extrinsic", "velocity_frame", "track_policy", "landmark_init", "robust", "observation_noise"):
         if key in result.info:
             lines.append(f"{key}: {result.info[key]}")
             if result.info[key].startswith("auto") and f"{key}_s" in result.info:
