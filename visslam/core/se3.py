@@ -61,8 +61,9 @@ def exp(u: ArrayLike) -> NDArray[np.float64]:
     """
     u = np.asarray(u, dtype=np.float64)
     T = np.zeros(u.shape[:-1] + (4, 4))
-    T[..., :3, :3] = so3.exp(u[..., 3:])
-    T[..., :3, 3] = np.einsum("...ij,...j->...i", so3.left_jacobian(u[..., 3:]), u[..., :3])
+    R, J = so3.exp_and_left_jacobian(u[..., 3:])
+    T[..., :3, :3] = R
+    T[..., :3, 3] = np.einsum("...ij,...j->...i", J, u[..., :3])
     T[..., 3, 3] = 1.0
     return T
 

@@ -53,10 +53,11 @@ def _coefficients(theta: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray
     small = theta < SMALL_ANGLE
     t = np.where(small, 1.0, theta)  # placeholder where the series is used
     t2 = theta * theta
-    A = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, np.sin(t) / t)
+    sin_t = np.sin(t)
+    A = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, sin_t / t)
     # half-angle form of (1 - cos t) / t^2: no cancellation just above SMALL_ANGLE
     B = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, 0.5 * (np.sin(0.5 * t) / (0.5 * t)) ** 2)
-    C = np.where(small, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0, (t - np.sin(t)) / (t * t * t))
+    C = np.where(small, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0, (t - sin_t) / (t * t * t))
     return A, B, C
 
 
@@ -140,6 +141,19 @@ def left_jacobian(w: ArrayLike) -> NDArray[np.float64]:
     _, B, C = _coefficients(theta)
     W = hat(w)
     return np.eye(3) + B[..., None, None] * W + C[..., None, None] * (W @ W)
+
+
+def exp_and_left_jacobian(w: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(exp(w), left_jacobian(w))``, (..., 3, 3) each, sharing the angle, its coefficients and
+    ``W^2`` (the same numbers as the two calls; SE(3)'s exp needs both)."""
+    w = np.asarray(w, dtype=np.float64)
+    theta = np.linalg.norm(w, axis=-1)
+    A, B, C = _coefficients(theta)
+    W = hat(w)
+    WW = W @ W
+    I = np.eye(3)
+    B = B[..., None, None]
+    return I + A[..., None, None] * W + B * WW, I + B * W + C[..., None, None] * WW
 
 
 def left_jacobian_inverse(w: ArrayLike) -> NDArray[np.float64]:

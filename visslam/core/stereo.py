@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,15 +34,22 @@ class StereoCamera:
     baseline_m: float
     imu_T_cam: NDArray[np.float64]
 
-    @property
+    # Derived once per camera (the filter asks several times a frame); read-only, so a caller
+    # cannot change the cached value. A camera with another extrinsic is a new camera (replace).
+    @cached_property
     def cam_T_imu(self) -> NDArray[np.float64]:
-        """(4, 4) inverse extrinsic, IMU frame -> left camera frame."""
-        return se3.inverse(self.imu_T_cam)
+        """(4, 4) inverse extrinsic, IMU frame -> left camera frame (read-only)."""
+        return _read_only(se3.inverse(self.imu_T_cam))
 
-    @property
+    @cached_property
     def M(self) -> NDArray[np.float64]:
-        """(4, 4) stereo matrix ``[[fsu,0,cu,0],[0,fsv,cv,0],[fsu,0,cu,-fsu b],[0,fsv,cv,0]]``."""
-        return stereo_matrix(self.K, self.baseline_m)
+        """(4, 4) stereo matrix ``[[fsu,0,cu,0],[0,fsv,cv,0],[fsu,0,cu,-fsu b],[0,fsv,cv,0]]`` (read-only)."""
+        return _read_only(stereo_matrix(self.K, self.baseline_m))
+
+
+def _read_only(a: NDArray) -> NDArray:
+    a.setflags(write=False)
+    return a
 
 
 def stereo_matrix(K: ArrayLike, baseline_m: float) -> NDArray[np.float64]:
@@ -134,14 +142,14 @@ def observation_jacobians(
 
 
 def observation_jacobians_homogeneous(
-    camera: StereoCamera, world_T_imu: ArrayLike, s_world: ArrayLike
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    camera: StereoCamera, world_T_imu: ArrayLike, s_world: ArrayLike, pose_jacobian: bool = True
+) -> tuple[NDArray[np.float64], NDArray[np.float64] | None, NDArray[np.float64]]:
     """As :func:`observation_jacobians` for homogeneous world points ``s = [w m; w]`` (any scale
     ``w``, including points at infinity, ``w = 0``): the projection is scale invariant.
 
     Returns
     -------
-    z : (L, 4), H_pose : (L, 4, 6), H_s : (L, 4, 4) ``dz/ds``
+    z : (L, 4), H_pose : (L, 4, 6) (None without ``pose_jacobian``), H_s : (L, 4, 4) ``dz/ds``
     """
     s = np.asarray(s_world, dtype=np.float64)
     imu_T_world = se3.inverse(world_T_imu)
@@ -149,7 +157,7 @@ def observation_jacobians_homogeneous(
     q = np.einsum("ij,...j->...i", camera.cam_T_imu, s_imu)
     MJ = camera.M @ dpi_dq(q)  # (L, 4, 4)
     z = np.einsum("ij,...j->...i", camera.M, pi(q))
-    H_pose = -MJ @ camera.cam_T_imu @ se3.odot(s_imu)
+    H_pose = -MJ @ camera.cam_T_imu @ se3.odot(s_imu) if pose_jacobian else None
     H_s = MJ @ (camera.cam_T_imu @ imu_T_world)
     return z, H_pose, H_s
 

@@ -128,12 +128,15 @@ class SlamFilter:
         rows, cols, ids = np.flatnonzero(mask)[better], cols[better], ids[better]
         self._mapped_updates[cols] = self._n_accepted[ids]
         self.init_frame[cols] = self._start_frame[ids]
-        self.m_world[cols] = self.variant.landmark_points(s)[rows]
-        self.landmark_covariance[cols] = self.variant.landmark_covariances(s)[rows]
-        self.landmark_chart_coordinates[cols] = s.m_world[rows]
-        self.landmark_chart_covariance[cols] = self.variant.landmark_chart_covariances(s)[rows]
+        stored = np.zeros(s.n_active, bool)
+        stored[rows] = True
+        s = s.keep(stored)  # the stored landmarks only (each one's numbers are its own: the same)
+        self.m_world[cols] = self.variant.landmark_points(s)
+        self.landmark_covariance[cols] = self.variant.landmark_covariances(s)
+        self.landmark_chart_coordinates[cols] = s.m_world
+        self.landmark_chart_covariance[cols] = self.variant.landmark_chart_covariances(s)
         if s.anchors is not None:
-            self.landmark_anchors[cols] = s.anchors[rows]
+            self.landmark_anchors[cols] = s.anchors
 
     def _grow(self, n_ids: int) -> None:
         """Make room for landmark ids below ``n_ids`` (amortized: at least half again)."""

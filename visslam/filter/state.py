@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visslam.filter.layout import Layout
+from visslam.filter.submatrix import take_rows_cols
 
 
 @dataclass(frozen=True)
@@ -86,7 +87,7 @@ class JointState:
             return self
         slots = np.flatnonzero(mask)
         _, idx = self.layout.keep_landmarks(slots)
-        return JointState(self.world_T_imu, self.ids[slots], self.m_world[slots], self.P[np.ix_(idx, idx)],
+        return JointState(self.world_T_imu, self.ids[slots], self.m_world[slots], take_rows_cols(self.P, idx),
                           {k: v[slots] for k, v in self.landmark_data.items()}, self.pose_data, self.clones)
 
     def append(self, ids: NDArray[np.int64], m_world: NDArray[np.float64], P: NDArray[np.float64],

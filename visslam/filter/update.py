@@ -82,16 +82,28 @@ def innovation_covariance(P: NDArray[np.float64], pred: MeasurementPrediction) -
     n, L, d = P.shape[0], pred.n_obs, pred.rows
     k = pred.shared.stop - pred.shared.start
     Hs = pred.H_shared.reshape(d * L, k)
-    C = P[:, pred.shared] @ Hs.T  # C = P H' (n, dL): shared columns plus each observation's own
+    # A zero shared Jacobian (the invariant pose error's observations) adds exact zeros: skipped
+    shared = pred.H_own is None or bool(np.any(Hs))
     if pred.H_own is not None:
         q = pred.own_cols.shape[1]
         # the own columns' part H_i P[own_i, :] (L, d, n), from P's rows (contiguous; P is symmetric):
         # half the time of gathering its columns, the same numbers
-        C += np.matmul(pred.H_own, P[pred.own_cols]).reshape(d * L, n).T
-    S = Hs @ C[pred.shared]  # S = H P H' + R (dL, dL)
+        C_own = np.matmul(pred.H_own, P[pred.own_cols]).reshape(d * L, n).T
+    if shared:
+        C = P[:, pred.shared] @ Hs.T  # C = P H' (n, dL): shared columns plus each observation's own
+        if pred.H_own is not None:
+            C += C_own
+        S = Hs @ C[pred.shared]  # S = H P H' + R (dL, dL)
+    else:
+        C = np.ascontiguousarray(C_own)
+        S = None
     if pred.H_own is not None:
-        S += np.matmul(pred.H_own, C[pred.own_cols.ravel()].reshape(L, q, d * L)).reshape(d * L, d * L)
-    S[np.diag_indices(d * L)] += pred.noise_rows()
+        S_own = np.matmul(pred.H_own, C[pred.own_cols.ravel()].reshape(L, q, d * L)).reshape(d * L, d * L)
+        if S is None:
+            S = S_own
+        else:
+            S += S_own
+    np.einsum("ii->i", S)[...] += pred.noise_rows()  # the diagonal, a view: + R
     return InnovationCovariance(C, S, d)
 
 

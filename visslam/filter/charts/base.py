@@ -38,6 +38,15 @@ class LandmarkChart(ABC):
     ) -> tuple[NDArray, NDArray, NDArray]:
         """z_hat (L, 4), H_pose (L, 4, 6) (right perturbation), H_theta (L, 4, 3)."""
 
+    def landmark_observation(
+        self, camera: StereoCamera, world_T_imu: NDArray, theta: NDArray, anchors: NDArray | None
+    ) -> tuple[NDArray, NDArray]:
+        """z_hat (L, 4) and H_theta (L, 4, 3) of :meth:`observation` without the pose Jacobian
+        (for an error whose observation does not depend on the pose error); a chart that can
+        skip computing it overrides this."""
+        z_hat, _, H_theta = self.observation(camera, world_T_imu, theta, anchors)
+        return z_hat, H_theta
+
     @abstractmethod
     def in_front(self, camera: StereoCamera, world_T_imu: NDArray, theta: NDArray, anchors: NDArray | None,
                  min_depth_m: float) -> NDArray[np.bool_]:

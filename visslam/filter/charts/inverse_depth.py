@@ -34,6 +34,15 @@ def _dtheta_dq(q: NDArray) -> NDArray:
     return J
 
 
+def _homogeneous_anchor(theta: NDArray) -> NDArray:
+    """(L, 4) ``h = [a, b, 1, rho]`` of coordinates theta (L, 3)."""
+    h = np.empty((theta.shape[0], 4))
+    h[:, :2] = theta[:, :2]
+    h[:, 2] = 1.0
+    h[:, 3] = theta[:, 2]
+    return h
+
+
 def homogeneous_camera_point(camera: StereoCamera, z: NDArray) -> tuple[NDArray, NDArray]:
     """``h = [a, b, 1, rho]`` (L, 4) of observations z (L, 4) in their own left camera, and
     ``dh/dz`` (4, 4) (the same for every observation: the map is linear)."""
@@ -74,12 +83,16 @@ class InverseDepthChart(LandmarkChart):
     @staticmethod
     def homogeneous_world(theta: NDArray, anchors: NDArray) -> NDArray:
         """(L, 4) ``s = A [a, b, 1, rho]``."""
-        h = np.column_stack([theta[:, 0], theta[:, 1], np.ones(theta.shape[0]), theta[:, 2]])
-        return np.einsum("lij,lj->li", anchors, h)
+        return np.einsum("lij,lj->li", anchors, _homogeneous_anchor(theta))
 
     def observation(self, camera, world_T_imu, theta, anchors):
         z, H_pose, H_s = observation_jacobians_homogeneous(camera, world_T_imu, self.homogeneous_world(theta, anchors))
         return z, H_pose, H_s @ anchors[:, :, _COLS]  # dz/dtheta = dz/ds ds/dtheta
+
+    def landmark_observation(self, camera, world_T_imu, theta, anchors):
+        z, _, H_s = observation_jacobians_homogeneous(camera, world_T_imu, self.homogeneous_world(theta, anchors),
+                                                      pose_jacobian=False)
+        return z, H_s @ anchors[:, :, _COLS]
 
     def in_front(self, camera, world_T_imu, theta, anchors, min_depth_m):
         s = self.homogeneous_world(theta, anchors)
@@ -104,7 +117,7 @@ class InverseDepthChart(LandmarkChart):
         return np.where(ok[:, None, None], J, np.nan)
 
     def motion_jacobian(self, theta, anchors):
-        h = np.column_stack([theta[:, 0], theta[:, 1], np.ones(theta.shape[0]), theta[:, 2]])
+        h = _homogeneous_anchor(theta)
         s = np.einsum("lij,lj->li", anchors, h)
         # the homogeneous point moves by v^ s = odot(s) v; in the anchor, h moves by A^-1 odot(s) v
         return _dtheta_dq(h) @ se3.inverse(anchors) @ se3.odot(s)

@@ -76,9 +76,9 @@ class InvariantPoseEKF(SlamVariant):
         return np.eye(6)
 
     def observation_model(self, camera: StereoCamera, state: JointState, slots: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-        z_hat, H_body, H_lm = self.chart.observation(camera, state.world_T_imu, state.m_world[slots],
-                                                     state.anchors[slots])
-        return z_hat, np.zeros_like(H_body), H_lm  # y does not depend on the pose error
+        z_hat, H_lm = self.chart.landmark_observation(camera, state.world_T_imu, state.m_world[slots],
+                                                      state.anchors[slots])
+        return z_hat, np.zeros(H_lm.shape[:-1] + (POSE_DIM,)), H_lm  # y does not depend on the pose error
 
     def correct(self, state: JointState, dx: NDArray, P: NDArray) -> JointState:
         E = se3.exp(dx[POSE])
