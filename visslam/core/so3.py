@@ -29,6 +29,9 @@ def hat(w: ArrayLike) -> NDArray[np.float64]:
     (..., 3, 3) array with ``hat(w) @ x == cross(w, x)``.
     """
     w = np.asarray(w, dtype=np.float64)
+    if w.ndim == 1:  # one vector: built from floats (indexing 0-d arrays costs ~10x more), the same numbers
+        x, y, z = w.tolist()
+        return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
     W = np.zeros(w.shape[:-1] + (3, 3))
     W[..., 0, 1] = -w[..., 2]
     W[..., 0, 2] = w[..., 1]
@@ -50,6 +53,8 @@ def vee(W: ArrayLike) -> NDArray[np.float64]:
 
 def _coefficients(theta: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
     """A = sin t / t, B = (1 - cos t) / t^2, C = (t - sin t) / t^3 with Taylor branches."""
+    if np.ndim(theta) == 0:  # one angle: the branch taken only (np.where on 0-d arrays is slow), the same numbers
+        return _scalar_coefficients(theta)
     small = theta < SMALL_ANGLE
     t = np.where(small, 1.0, theta)  # placeholder where the series is used
     t2 = theta * theta
@@ -59,6 +64,18 @@ def _coefficients(theta: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray
     B = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, 0.5 * (np.sin(0.5 * t) / (0.5 * t)) ** 2)
     C = np.where(small, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0, (t - sin_t) / (t * t * t))
     return A, B, C
+
+
+def _scalar_coefficients(theta: np.float64) -> tuple[np.float64, np.float64, np.float64]:
+    """:func:`_coefficients` of one angle, by the same operations on numpy scalars."""
+    theta = np.float64(theta)
+    if theta < SMALL_ANGLE:
+        t2 = theta * theta
+        return (1.0 - t2 / 6.0 + t2 * t2 / 120.0, 0.5 - t2 / 24.0 + t2 * t2 / 720.0,
+                1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0)
+    t = theta
+    sin_t = np.sin(t)
+    return sin_t / t, 0.5 * (np.sin(0.5 * t) / (0.5 * t)) ** 2, (t - sin_t) / (t * t * t)
 
 
 def exp(w: ArrayLike) -> NDArray[np.float64]:
@@ -147,7 +164,7 @@ def exp_and_left_jacobian(w: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np
     """``(exp(w), left_jacobian(w))``, (..., 3, 3) each, sharing the angle, its coefficients and
     ``W^2`` (the same numbers as the two calls; SE(3)'s exp needs both)."""
     w = np.asarray(w, dtype=np.float64)
-    theta = np.linalg.norm(w, axis=-1)
+    theta = np.sqrt(np.add.reduce(w * w, axis=-1))  # np.linalg.norm(w, axis=-1), without its dispatch
     A, B, C = _coefficients(theta)
     W = hat(w)
     WW = W @ W

@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from visslam.filter import velocity_frame
 from visslam.filter.config import FilterConfig
+from visslam.filter.layout import POSE
 from visslam.filter.state import JointState
 from visslam.filter.track_policy import TrackPolicy
 from visslam.filter.update import UpdateOutcome
@@ -70,8 +71,8 @@ class SlamFilter:
     Attributes
     ----------
     state : JointState after the last step
-    m_world : (M, 3) map so far (marginalized landmarks final; NaN where not initialized)
-    landmark_covariance : (M, 3, 3) marginal covariances at marginalization
+    m_world : (M, 3) map (NaN where not initialized), filled by :meth:`finish`
+    landmark_covariance : (M, 3, 3) marginal covariances at marginalization, filled by :meth:`finish`
     initialized : (M,) bool, columns with an initialized landmark
     init_frame : (M,) frame whose observation initialized the column's mapped landmark (-1: none)
     counts : FrameCounts
@@ -94,6 +95,7 @@ class SlamFilter:
         self.landmark_chart_coordinates = np.full((M, 3), np.nan)  # chart data at marginalization
         self.landmark_chart_covariance = np.full((M, 3, 3), np.nan)
         self.landmark_anchors = np.full((M, 4, 4), np.nan)
+        self._snapshots: list[tuple] = []  # stored landmarks still to convert (see _store)
         self.init_frame = np.full(M, -1, np.int64)  # frame whose observation initialized each landmark
         self.initialized = np.zeros(M, bool)
         self.counts = FrameCounts(dataset.n_frames)
@@ -120,7 +122,11 @@ class SlamFilter:
 
     def _store(self, mask: NDArray[np.bool_]) -> None:
         """Copy the active landmarks where ``mask`` into the map (their final estimate), each
-        into its column unless the column already holds a landmark with more accepted updates."""
+        into its column unless the column already holds a landmark with more accepted updates.
+
+        The chart coordinates and anchors go in at once; what the variant converts (world points
+        and covariances) is kept as a snapshot of the landmark's blocks and converted for every
+        landmark at once by :meth:`finish` (one batched call instead of one per frame)."""
         s = self.state
         ids = s.ids[mask]
         cols = self._column[ids]
@@ -128,15 +134,32 @@ class SlamFilter:
         rows, cols, ids = np.flatnonzero(mask)[better], cols[better], ids[better]
         self._mapped_updates[cols] = self._n_accepted[ids]
         self.init_frame[cols] = self._start_frame[ids]
-        stored = np.zeros(s.n_active, bool)
-        stored[rows] = True
-        s = s.keep(stored)  # the stored landmarks only (each one's numbers are its own: the same)
-        self.m_world[cols] = self.variant.landmark_points(s)
-        self.landmark_covariance[cols] = self.variant.landmark_covariances(s)
-        self.landmark_chart_coordinates[cols] = s.m_world
-        self.landmark_chart_covariance[cols] = self.variant.landmark_chart_covariances(s)
+        if rows.size == 0:
+            return
+        self.landmark_chart_coordinates[cols] = s.m_world[rows]
         if s.anchors is not None:
-            self.landmark_anchors[cols] = s.anchors
+            self.landmark_anchors[cols] = s.anchors[rows]
+        P, lm = s.P, s.layout.landmark_columns(rows)  # (r, 3) their state columns
+        self._snapshots.append((cols, s.world_T_imu, s.m_world[rows], {k: v[rows] for k, v in s.landmark_data.items()},
+                                P[POSE, POSE].copy(), P[POSE][:, lm].transpose(1, 0, 2), P[lm[:, :, None], lm[:, None, :]]))
+
+    def _convert_stored(self) -> None:
+        """Convert the stored snapshots (the last of each column: a later one replaced an earlier
+        one only when better) into the map: world points, covariances, chart covariances."""
+        if not self._snapshots:
+            return
+        cols, mu, theta, data, P_pose, P_cross, P_lm = zip(*self._snapshots)
+        self._snapshots = []
+        counts = [c.size for c in cols]
+        cols = np.concatenate(cols)
+        _, last_reversed = np.unique(cols[::-1], return_index=True)
+        sel = cols.size - 1 - last_reversed  # each column's last snapshot
+        per_call = np.repeat(np.arange(len(counts)), counts)[sel]  # the store call each comes from
+        m, C, C_chart = self.variant.landmark_moments(
+            np.stack(mu)[per_call], np.concatenate(theta)[sel], {k: np.concatenate([d[k] for d in data])[sel] for k in data[0]},
+            np.stack(P_pose)[per_call], np.concatenate(P_cross)[sel], np.concatenate(P_lm)[sel])
+        cols = cols[sel]
+        self.m_world[cols], self.landmark_covariance[cols], self.landmark_chart_covariance[cols] = m, C, C_chart
 
     def _grow(self, n_ids: int) -> None:
         """Make room for landmark ids below ``n_ids`` (amortized: at least half again)."""
@@ -242,6 +265,8 @@ class SlamFilter:
         self.counts.n_initialized[k] = int(np.count_nonzero(valid))
 
     def finish(self) -> None:
-        """Store the landmarks still active at the end into the map."""
+        """Store the landmarks still active at the end into the map, and convert the map's
+        points and covariances (:meth:`_store`)."""
         if self.state.n_active:
             self._store(np.ones(self.state.n_active, bool))
+        self._convert_stored()

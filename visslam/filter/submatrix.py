@@ -3,7 +3,8 @@
 Marginalizing landmarks keeps the sorted columns of the others: a few long runs, since only the
 few landmarks whose tracks ended are dropped. Copying those runs as slices (rows first, then
 columns) moves the same numbers as fancy indexing in about a third of its time on the filter's
-matrices (a few hundred columns); with many short runs fancy indexing is used.
+matrices (a few hundred columns); with many short runs fancy indexing is used. The same for
+the columns of the observations an update keeps after its gate (``C[:, idx]``).
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-MAX_RUNS = 32  # beyond, a slice copy per run costs more than one fancy-indexing pass
+MAX_RUNS = 32  # beyond (or under 16 indices per run), slice copies cost more than fancy indexing
 
 
 def runs(idx: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -21,21 +22,40 @@ def runs(idx: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     return np.concatenate([[0], breaks]), np.concatenate([breaks, [idx.shape[0]]])
 
 
+def _run_slices(idx: NDArray[np.int64]) -> list[tuple[slice, slice]] | None:
+    """(source, destination) slices of the runs of ``idx``, or None when fancy indexing is
+    cheaper (many runs for the size)."""
+    start, stop = runs(idx)
+    if start.shape[0] > MAX_RUNS or start.shape[0] * 16 > idx.shape[0]:
+        return None
+    first, last = idx[start].tolist(), idx[stop - 1].tolist()
+    return [(slice(f, l + 1), slice(a, b)) for f, l, a, b in zip(first, last, start.tolist(), stop.tolist())]
+
+
 def take_rows_cols(P: NDArray[np.float64], idx: NDArray[np.int64]) -> NDArray[np.float64]:
     """``P[np.ix_(idx, idx)]`` (k, k), a new array, for strictly increasing indices ``idx`` (k,)
     into the square ``P`` (n, n)."""
     idx = np.asarray(idx, dtype=np.int64)
     k = idx.shape[0]
-    if k == 0:
-        return np.empty((0, 0), dtype=P.dtype)
-    start, stop = runs(idx)
-    if start.shape[0] > MAX_RUNS:
+    pairs = _run_slices(idx) if k else None
+    if pairs is None:
         return P[np.ix_(idx, idx)]
-    pairs = [(slice(int(idx[a]), int(idx[b - 1]) + 1), slice(int(a), int(b))) for a, b in zip(start, stop)]
     rows = np.empty((k, P.shape[1]), dtype=P.dtype)
     for src, dst in pairs:
         rows[dst] = P[src]
     out = np.empty((k, k), dtype=P.dtype)
     for src, dst in pairs:
         out[:, dst] = rows[:, src]
+    return out
+
+
+def take_cols(C: NDArray[np.float64], idx: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``C[:, idx]`` (m, k), a new array, for strictly increasing indices ``idx`` (k,)."""
+    idx = np.asarray(idx, dtype=np.int64)
+    pairs = _run_slices(idx) if idx.shape[0] else None
+    if pairs is None:
+        return C[:, idx]
+    out = np.empty((C.shape[0], idx.shape[0]), dtype=C.dtype)
+    for src, dst in pairs:
+        out[:, dst] = C[:, src]
     return out

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from visslam.core.stereo import ObservationJacobians, StereoCamera, camera_points, observation_jacobians
 from visslam.filter.gate import IDENTITY_WEIGHTS, ChiSquareGate, Gate, RobustWeights, mahalanobis
 from visslam.filter.measurement import MeasurementPrediction
+from visslam.filter.submatrix import take_cols, take_rows_cols
 
 
 def usable(z: NDArray[np.float64], min_disparity_px: float) -> NDArray[np.bool_]:
@@ -68,7 +69,7 @@ class InnovationCovariance:
         if a.size * self.d == self.S.shape[0]:
             return self
         rows = (self.d * a[:, None] + np.arange(self.d)).ravel()
-        return InnovationCovariance(self.C[:, rows], self.S[np.ix_(rows, rows)], self.d)
+        return InnovationCovariance(take_cols(self.C, rows), take_rows_cols(self.S, rows), self.d)
 
 
 def innovation_covariance(P: NDArray[np.float64], pred: MeasurementPrediction) -> InnovationCovariance:
@@ -143,7 +144,7 @@ def kalman_update(
         L_S = scipy.linalg.cholesky(inn.S, lower=True, overwrite_a=True, check_finite=False)
     except (np.linalg.LinAlgError, ValueError):  # numerically indefinite S: skip the update
         return None
-    if not np.all(np.isfinite(L_S)):
+    if not np.isfinite(L_S).all():
         return None
     B = scipy.linalg.solve_triangular(L_S, inn.C.T, lower=True, check_finite=False)  # B = L^-1 C' (dL, n)
     dx = B.T @ scipy.linalg.solve_triangular(L_S, r.ravel(), lower=True, check_finite=False)  # K r = C S^-1 r
@@ -169,7 +170,7 @@ def kalman_update(
     P_new += P_new.T  # P = (P + P') / 2, in place (numpy buffers the overlapping transpose)
     P_new *= 0.5
 
-    if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(P_new))):  # never let NaN/Inf in
+    if not (np.isfinite(dx).all() and np.isfinite(P_new).all()):  # never let NaN/Inf in
         return None
     if not _stays_positive_definite(P_new, pred):  # an indefinite update (round-off, absurd data): refuse it
         return None
@@ -216,7 +217,7 @@ def gated_update(
 def _stays_positive_definite(P: NDArray[np.float64], pred: MeasurementPrediction) -> bool:
     """Cheap necessary checks on an updated covariance: a positive diagonal, and positive
     definite shared block and own blocks of the observations just used."""
-    if not np.all(np.diagonal(P) > 0):
+    if not (np.diagonal(P) > 0).all():
         return False
     try:
         np.linalg.cholesky(P[pred.shared, pred.shared])

@@ -21,6 +21,7 @@ from visslam.filter import update as _update
 from visslam.filter.frame_policy import EkfSlamFrame, FramePolicy
 from visslam.filter.gate import IDENTITY_WEIGHTS, Gate, RobustWeights
 from visslam.filter.initialize import augment
+from visslam.filter.layout import POSE_DIM
 from visslam.filter.measurement import MeasurementPrediction, StereoMeasurement
 from visslam.filter.state import JointState
 from visslam.filter.velocity_frame import TwistJacobian
@@ -106,6 +107,40 @@ class SlamVariant(ABC):
         """(A, 3, 3) covariance of ``theta(m_true) - theta_hat`` in the landmarks' chart (where a
         non-Cartesian chart's Gaussian lives); the additive chart error by default."""
         return state.landmark_blocks().copy()
+
+    def landmark_moments(
+        self, world_T_imu: NDArray, m_world: NDArray, landmark_data: dict[str, NDArray], P_pose: NDArray,
+        P_cross: NDArray, P_landmark: NDArray,
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """What the map keeps of K landmarks, each from its own snapshot at marginalization:
+        :meth:`landmark_points`, :meth:`landmark_covariances` and :meth:`landmark_chart_covariances`
+        of a state holding that landmark alone.
+
+        Parameters
+        ----------
+        world_T_imu : (K, 4, 4) the pose mean at each one's marginalization
+        m_world : (K, 3) chart coordinates, landmark_data : name -> (K, ...) their data
+        P_pose : (K, 6, 6) the pose block, P_cross : (K, 6, 3) pose x landmark, P_landmark : (K, 3, 3)
+            the landmark's own block, each at its marginalization
+
+        Returns
+        -------
+        points (K, 3), covariances (K, 3, 3), chart covariances (K, 3, 3)
+
+        This default asks the state methods landmark by landmark; the variants here override it
+        with the same numbers, batched (the filter converts every marginalized landmark at once).
+        """
+        K = m_world.shape[0]
+        out = np.full((K, 3), np.nan), np.full((K, 3, 3), np.nan), np.full((K, 3, 3), np.nan)
+        for k in range(K):
+            P = np.empty((POSE_DIM + 3, POSE_DIM + 3))
+            P[:POSE_DIM, :POSE_DIM], P[:POSE_DIM, POSE_DIM:] = P_pose[k], P_cross[k]
+            P[POSE_DIM:, :POSE_DIM], P[POSE_DIM:, POSE_DIM:] = P_cross[k].T, P_landmark[k]
+            s = JointState(world_T_imu[k], np.zeros(1, np.int64), m_world[k:k + 1], P,
+                           {name: v[k:k + 1] for name, v in landmark_data.items()})
+            out[0][k], out[1][k], out[2][k] = (self.landmark_points(s)[0], self.landmark_covariances(s)[0],
+                                               self.landmark_chart_covariances(s)[0])
+        return out
 
     # --- shared ------------------------------------------------------------------------
     def frame_policy(self) -> FramePolicy:

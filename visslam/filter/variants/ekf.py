@@ -68,8 +68,16 @@ class StandardEKF(SlamVariant):
         return state.P[POSE, POSE].copy()
 
     def landmark_covariances(self, state: JointState) -> NDArray:
-        J = self.chart.point_jacobian(state.m_world, state.anchors)  # e_m = dm/dtheta e_theta
-        return J @ state.landmark_blocks() @ np.swapaxes(J, 1, 2)
+        return self._point_covariances(state.m_world, state.anchors, state.landmark_blocks())
+
+    def landmark_moments(self, world_T_imu, m_world, landmark_data, P_pose, P_cross, P_landmark):
+        anchors = landmark_data.get("anchors")
+        return (self.chart.points(m_world, anchors), self._point_covariances(m_world, anchors, P_landmark),
+                P_landmark.copy())
+
+    def _point_covariances(self, m_world: NDArray, anchors: NDArray | None, P_landmark: NDArray) -> NDArray:
+        J = self.chart.point_jacobian(m_world, anchors)  # e_m = dm/dtheta e_theta
+        return J @ P_landmark @ np.swapaxes(J, 1, 2)
 
 
 def pose_rows(n: int) -> NDArray:

@@ -109,20 +109,29 @@ class RightInvariantEKF(SlamVariant):
         if A == 0:
             return np.zeros((0, 3, 3))
         P, lm = state.P, state.layout.landmarks
-        Mh = so3.hat(state.m_world)  # (A, 3, 3)
-        P_ff = P[PHI, PHI]
         P_fj = P[PHI, lm.slice].reshape(3, A, 3).transpose(1, 0, 2)  # (A, 3, 3): cov(phi, rho_j)
-        X = Mh @ P_fj  # m^ P_phi,j
-        # J P J' with J = [-m^, I] over (phi, rho_j); m^' = -m^
-        cov = state.landmark_blocks() - X - np.swapaxes(X, 1, 2) - Mh @ P_ff @ Mh
-        return 0.5 * (cov + np.swapaxes(cov, 1, 2))
+        return _point_covariances(state.m_world, P[PHI, PHI], P_fj, state.landmark_blocks())
 
     def landmark_chart_covariances(self, state: JointState) -> NDArray:
         return self.landmark_covariances(state)  # the Cartesian chart: the world point itself
 
+    def landmark_moments(self, world_T_imu, m_world, landmark_data, P_pose, P_cross, P_landmark):
+        cov = _point_covariances(m_world, P_pose[:, PHI, PHI], P_cross[:, PHI, :], P_landmark)
+        return m_world.copy(), cov, cov.copy()
+
+
+def _point_covariances(m_world: NDArray, P_ff: NDArray, P_fj: NDArray, P_jj: NDArray) -> NDArray:
+    """(A, 3, 3) ``J P J'`` with ``J = [-m^, I]`` over (phi, rho_j) from the blocks: P_ff (3, 3)
+    shared or (A, 3, 3), P_fj (A, 3, 3) ``cov(phi, rho_j)``, P_jj (A, 3, 3)."""
+    Mh = so3.hat(m_world)  # (A, 3, 3)
+    X = Mh @ P_fj  # m^ P_phi,j
+    cov = P_jj - X - np.swapaxes(X, 1, 2) - Mh @ P_ff @ Mh  # m^' = -m^
+    return 0.5 * (cov + np.swapaxes(cov, 1, 2))
+
 
 _FORWARDED = ("start", "predict", "pose_transition", "observation_model", "correct", "initialization_jacobians",
-              "in_front", "landmark_points", "pose_covariance", "landmark_covariances", "landmark_chart_covariances")
+              "in_front", "landmark_points", "pose_covariance", "landmark_covariances", "landmark_chart_covariances",
+              "landmark_moments")
 
 
 class InvariantEKF(SlamVariant):
@@ -185,3 +194,6 @@ class InvariantEKF(SlamVariant):
 
     def landmark_chart_covariances(self, state):
         return self.error.landmark_chart_covariances(state)
+
+    def landmark_moments(self, world_T_imu, m_world, landmark_data, P_pose, P_cross, P_landmark):
+        return self.error.landmark_moments(world_T_imu, m_world, landmark_data, P_pose, P_cross, P_landmark)

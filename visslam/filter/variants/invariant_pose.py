@@ -102,27 +102,40 @@ class InvariantPoseEKF(SlamVariant):
         return right_perturbation_covariance(state.world_T_imu, state.P[POSE, POSE])
 
     def landmark_covariances(self, state: JointState) -> NDArray:
-        n_a = state.n_active
-        if n_a == 0:
+        if state.n_active == 0:
             return np.zeros((0, 3, 3))
-        m = self.chart.points(state.m_world, state.anchors)
-        J = self.chart.point_jacobian(state.m_world, state.anchors)  # (A, 3, 3)
-        Mx = np.zeros((n_a, 3, 6))
-        Mx[:, :, :3] = np.eye(3)
-        Mx[:, :, 3:] = -so3.hat(m)  # e_m = [I, -m^] xi + J e
         P = state.P
         P_xe = state.layout.landmarks.cross(P, state.layout.pose)  # (A, 6, 3)
-        X = Mx @ P_xe @ np.swapaxes(J, 1, 2)
-        cov = Mx @ P[POSE, POSE] @ np.swapaxes(Mx, 1, 2) + X + np.swapaxes(X, 1, 2) + J @ state.landmark_blocks() @ np.swapaxes(J, 1, 2)
-        return 0.5 * (cov + np.swapaxes(cov, 1, 2))
+        return self._point_covariances(state.m_world, state.anchors, P[POSE, POSE], P_xe, state.landmark_blocks())
 
     def landmark_chart_covariances(self, state: JointState) -> NDArray:
-        n_a = state.n_active
-        if n_a == 0:
+        if state.n_active == 0:
             return np.zeros((0, 3, 3))
-        Mj = self.chart.motion_jacobian(state.m_world, state.anchors)  # theta(m_true) = theta + e + Mj xi
         P = state.P
         P_xe = state.layout.landmarks.cross(P, state.layout.pose)  # (A, 6, 3)
+        return self._chart_covariances(state.m_world, state.anchors, P[POSE, POSE], P_xe, state.landmark_blocks())
+
+    def landmark_moments(self, world_T_imu, m_world, landmark_data, P_pose, P_cross, P_landmark):
+        anchors = landmark_data.get("anchors")
+        return (self.chart.points(m_world, anchors), self._point_covariances(m_world, anchors, P_pose, P_cross, P_landmark),
+                self._chart_covariances(m_world, anchors, P_pose, P_cross, P_landmark))
+
+    def _point_covariances(self, theta: NDArray, anchors: NDArray, P_pose: NDArray, P_xe: NDArray,
+                           P_landmark: NDArray) -> NDArray:
+        """(A, 3, 3) of the points from the blocks: P_pose (6, 6) shared or (A, 6, 6), P_xe (A, 6, 3), P_landmark (A, 3, 3)."""
+        m = self.chart.points(theta, anchors)
+        J = self.chart.point_jacobian(theta, anchors)  # (A, 3, 3)
+        Mx = np.zeros((theta.shape[0], 3, 6))
+        Mx[:, :, :3] = np.eye(3)
+        Mx[:, :, 3:] = -so3.hat(m)  # e_m = [I, -m^] xi + J e
+        X = Mx @ P_xe @ np.swapaxes(J, 1, 2)
+        cov = Mx @ P_pose @ np.swapaxes(Mx, 1, 2) + X + np.swapaxes(X, 1, 2) + J @ P_landmark @ np.swapaxes(J, 1, 2)
+        return 0.5 * (cov + np.swapaxes(cov, 1, 2))
+
+    def _chart_covariances(self, theta: NDArray, anchors: NDArray, P_pose: NDArray, P_xe: NDArray,
+                           P_landmark: NDArray) -> NDArray:
+        """(A, 3, 3) in the chart from the blocks (as :meth:`_point_covariances`)."""
+        Mj = self.chart.motion_jacobian(theta, anchors)  # theta(m_true) = theta + e + Mj xi
         X = Mj @ P_xe
-        cov = Mj @ P[POSE, POSE] @ np.swapaxes(Mj, 1, 2) + X + np.swapaxes(X, 1, 2) + state.landmark_blocks()
+        cov = Mj @ P_pose @ np.swapaxes(Mj, 1, 2) + X + np.swapaxes(X, 1, 2) + P_landmark
         return 0.5 * (cov + np.swapaxes(cov, 1, 2))
