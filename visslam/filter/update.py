@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+import scipy.linalg.lapack
 from numpy.typing import NDArray
 
 from visslam.core.stereo import ObservationJacobians, StereoCamera, camera_points, observation_jacobians
@@ -140,14 +141,11 @@ def kalman_update(
     """
     inn = innovation_covariance(P, pred) if innovation is None else innovation
     n, L, d = P.shape[0], pred.n_obs, pred.rows
-    try:  # S = L L'; S is ours to overwrite
-        L_S = scipy.linalg.cholesky(inn.S, lower=True, overwrite_a=True, check_finite=False)
-    except (np.linalg.LinAlgError, ValueError):  # numerically indefinite S: skip the update
+    L_S = _cholesky_lower(inn.S)  # S = L L'; S is ours to overwrite
+    if L_S is None or not np.isfinite(L_S).all():  # numerically indefinite S: skip the update
         return None
-    if not np.isfinite(L_S).all():
-        return None
-    B = scipy.linalg.solve_triangular(L_S, inn.C.T, lower=True, check_finite=False)  # B = L^-1 C' (dL, n)
-    dx = B.T @ scipy.linalg.solve_triangular(L_S, r.ravel(), lower=True, check_finite=False)  # K r = C S^-1 r
+    B = _solve_lower(L_S, inn.C.T)  # B = L^-1 C' (dL, n)
+    dx = B.T @ _solve_lower(L_S, r.ravel())  # K r = C S^-1 r
 
     if form == "symmetric":
         P_new = B.T @ B  # P = P - K S K' = P - (L^-1 C')' (L^-1 C'), subtracted in place (no second n x n array)
@@ -175,6 +173,27 @@ def kalman_update(
     if not _stays_positive_definite(P_new, pred):  # an indefinite update (round-off, absurd data): refuse it
         return None
     return dx, P_new
+
+
+# LAPACK's Cholesky and triangular solve called as scipy.linalg.cholesky and solve_triangular
+# call them (the same routines and arguments, so the same numbers), without their argument
+# handling, which costs more than a solve at the filter's sizes.
+def _cholesky_lower(S: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """Lower Cholesky factor of S (m, m), overwriting S where LAPACK can; None unless S is
+    numerically positive definite."""
+    L, info = scipy.linalg.lapack.dpotrf(S, lower=1, overwrite_a=1, clean=1)
+    return L if info == 0 else None
+
+
+def _solve_lower(L: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``L^-1 b`` for a lower triangular L (m, m) and b (m,) or (m, k), a new array."""
+    if L.flags.f_contiguous:
+        x, info = scipy.linalg.lapack.dtrtrs(L, b, lower=1)
+    else:  # the transposed system, as solve_triangular solves a C-ordered L
+        x, info = scipy.linalg.lapack.dtrtrs(L.T, b, lower=0, trans=1)
+    if info > 0:
+        raise np.linalg.LinAlgError(f"singular matrix: resolution failed at diagonal {info - 1}")
+    return x
 
 
 def gated_update(
