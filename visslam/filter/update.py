@@ -128,7 +128,7 @@ def kalman_update(
 
     Parameters
     ----------
-    P : (n, n) joint covariance
+    P : (n, n) joint covariance, exactly symmetric (the symmetric form keeps it so; Joseph averages)
     pred : MeasurementPrediction of L observations (d rows each, noise ``pred.R`` per observation)
     r : (L, d) innovations
     form : "symmetric" or "joseph"
@@ -150,6 +150,8 @@ def kalman_update(
     if form == "symmetric":
         P_new = B.T @ B  # P = P - K S K' = P - (L^-1 C')' (L^-1 C'), subtracted in place (no second n x n array)
         np.subtract(P, P_new, out=P_new)
+        # exactly symmetric: P is (every step of the filters builds it so; tests check it) and numpy
+        # forms B'B as one triangle, mirrored (syrk), so (P + P') / 2 would change nothing
     elif form == "joseph":
         K = scipy.linalg.solve_triangular(L_S, B, lower=True, trans="T", check_finite=False).T  # K = C S^-1
         KH = np.zeros((n, n))
@@ -163,10 +165,10 @@ def kalman_update(
         A[np.diag_indices(n)] += 1.0  # A = I - K H, in place
         K_w = K * np.sqrt(pred.noise_rows())  # K R^(1/2): K R K' = K_w K_w' (a symmetric product)
         P_new = (A @ P) @ A.T + K_w @ K_w.T  # P = (I-KH) P (I-KH)' + K R K' (Joseph)
+        P_new += P_new.T  # P = (P + P') / 2, in place (numpy buffers the overlapping transpose)
+        P_new *= 0.5
     else:
         raise ValueError(f"covariance_form must be one of {COVARIANCE_FORMS}, got {form!r}")
-    P_new += P_new.T  # P = (P + P') / 2, in place (numpy buffers the overlapping transpose)
-    P_new *= 0.5
 
     if not (np.isfinite(dx).all() and np.isfinite(P_new).all()):  # never let NaN/Inf in
         return None
