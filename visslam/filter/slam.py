@@ -140,8 +140,9 @@ class SlamFilter:
         if s.anchors is not None:
             self.landmark_anchors[cols] = s.anchors[rows]
         P, lm = s.P, s.layout.landmark_columns(rows)  # (r, 3) their state columns
-        self._snapshots.append((cols, s.world_T_imu, s.m_world[rows], {k: v[rows] for k, v in s.landmark_data.items()},
-                                P[POSE, POSE].copy(), P[POSE][:, lm].transpose(1, 0, 2), P[lm[:, :, None], lm[:, None, :]]))
+        data = {k: v[rows] for k, v in s.landmark_data.items()}
+        self._snapshots.append((cols, s.world_T_imu, s.m_world[rows], data, P[POSE, POSE].copy(),
+                                P[POSE][:, lm].transpose(1, 0, 2), P[lm[:, :, None], lm[:, None, :]]))
 
     def _convert_stored(self) -> None:
         """Convert the stored snapshots (the last of each column: a later one replaced an earlier
@@ -155,9 +156,10 @@ class SlamFilter:
         _, last_reversed = np.unique(cols[::-1], return_index=True)
         sel = cols.size - 1 - last_reversed  # each column's last snapshot
         per_call = np.repeat(np.arange(len(counts)), counts)[sel]  # the store call each comes from
-        m, C, C_chart = self.variant.landmark_moments(
-            np.stack(mu)[per_call], np.concatenate(theta)[sel], {k: np.concatenate([d[k] for d in data])[sel] for k in data[0]},
-            np.stack(P_pose)[per_call], np.concatenate(P_cross)[sel], np.concatenate(P_lm)[sel])
+        data = {k: np.concatenate([d[k] for d in data])[sel] for k in data[0]}
+        m, C, C_chart = self.variant.landmark_moments(np.stack(mu)[per_call], np.concatenate(theta)[sel], data,
+                                                      np.stack(P_pose)[per_call], np.concatenate(P_cross)[sel],
+                                                      np.concatenate(P_lm)[sel])
         cols = cols[sel]
         self.m_world[cols], self.landmark_covariance[cols], self.landmark_chart_covariance[cols] = m, C, C_chart
 
