@@ -15,11 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+import scipy.linalg.lapack
 from numpy.typing import NDArray
 
 from visslam.core.stereo import ObservationJacobians, StereoCamera, camera_points, observation_jacobians
 from visslam.filter.gate import IDENTITY_WEIGHTS, ChiSquareGate, Gate, RobustWeights, mahalanobis
 from visslam.filter.measurement import MeasurementPrediction
+from visslam.filter.submatrix import take_cols, take_rows_cols
 
 
 def usable(z: NDArray[np.float64], min_disparity_px: float) -> NDArray[np.bool_]:
@@ -68,7 +70,7 @@ class InnovationCovariance:
         if a.size * self.d == self.S.shape[0]:
             return self
         rows = (self.d * a[:, None] + np.arange(self.d)).ravel()
-        return InnovationCovariance(self.C[:, rows], self.S[np.ix_(rows, rows)], self.d)
+        return InnovationCovariance(take_cols(self.C, rows), take_rows_cols(self.S, rows), self.d)
 
 
 def innovation_covariance(P: NDArray[np.float64], pred: MeasurementPrediction) -> InnovationCovariance:
@@ -82,16 +84,28 @@ def innovation_covariance(P: NDArray[np.float64], pred: MeasurementPrediction) -
     n, L, d = P.shape[0], pred.n_obs, pred.rows
     k = pred.shared.stop - pred.shared.start
     Hs = pred.H_shared.reshape(d * L, k)
-    C = P[:, pred.shared] @ Hs.T  # C = P H' (n, dL): shared columns plus each observation's own
+    # A zero shared Jacobian (the invariant pose error's observations) adds exact zeros: skipped
+    shared = pred.H_own is None or bool(np.any(Hs))
     if pred.H_own is not None:
         q = pred.own_cols.shape[1]
         # the own columns' part H_i P[own_i, :] (L, d, n), from P's rows (contiguous; P is symmetric):
         # half the time of gathering its columns, the same numbers
-        C += np.matmul(pred.H_own, P[pred.own_cols]).reshape(d * L, n).T
-    S = Hs @ C[pred.shared]  # S = H P H' + R (dL, dL)
+        C_own = np.matmul(pred.H_own, P[pred.own_cols]).reshape(d * L, n).T
+    if shared:
+        C = P[:, pred.shared] @ Hs.T  # C = P H' (n, dL): shared columns plus each observation's own
+        if pred.H_own is not None:
+            C += C_own
+        S = Hs @ C[pred.shared]  # S = H P H' + R (dL, dL)
+    else:
+        C = np.ascontiguousarray(C_own)
+        S = None
     if pred.H_own is not None:
-        S += np.matmul(pred.H_own, C[pred.own_cols.ravel()].reshape(L, q, d * L)).reshape(d * L, d * L)
-    S[np.diag_indices(d * L)] += pred.noise_rows()
+        S_own = np.matmul(pred.H_own, C[pred.own_cols.ravel()].reshape(L, q, d * L)).reshape(d * L, d * L)
+        if S is None:
+            S = S_own
+        else:
+            S += S_own
+    np.einsum("ii->i", S)[...] += pred.noise_rows()  # the diagonal, a view: + R
     return InnovationCovariance(C, S, d)
 
 
@@ -114,7 +128,7 @@ def kalman_update(
 
     Parameters
     ----------
-    P : (n, n) joint covariance
+    P : (n, n) joint covariance, exactly symmetric (the symmetric form keeps it so; Joseph averages)
     pred : MeasurementPrediction of L observations (d rows each, noise ``pred.R`` per observation)
     r : (L, d) innovations
     form : "symmetric" or "joseph"
@@ -127,18 +141,17 @@ def kalman_update(
     """
     inn = innovation_covariance(P, pred) if innovation is None else innovation
     n, L, d = P.shape[0], pred.n_obs, pred.rows
-    try:  # S = L L'; S is ours to overwrite
-        L_S = scipy.linalg.cholesky(inn.S, lower=True, overwrite_a=True, check_finite=False)
-    except (np.linalg.LinAlgError, ValueError):  # numerically indefinite S: skip the update
+    L_S = _cholesky_lower(inn.S)  # S = L L'; S is ours to overwrite
+    if L_S is None or not np.isfinite(L_S).all():  # numerically indefinite S: skip the update
         return None
-    if not np.all(np.isfinite(L_S)):
-        return None
-    B = scipy.linalg.solve_triangular(L_S, inn.C.T, lower=True, check_finite=False)  # B = L^-1 C' (dL, n)
-    dx = B.T @ scipy.linalg.solve_triangular(L_S, r.ravel(), lower=True, check_finite=False)  # K r = C S^-1 r
+    B = _solve_lower(L_S, inn.C.T)  # B = L^-1 C' (dL, n)
+    dx = B.T @ _solve_lower(L_S, r.ravel())  # K r = C S^-1 r
 
     if form == "symmetric":
         P_new = B.T @ B  # P = P - K S K' = P - (L^-1 C')' (L^-1 C'), subtracted in place (no second n x n array)
         np.subtract(P, P_new, out=P_new)
+        # exactly symmetric: P is (every step of the filters builds it so; tests check it) and numpy
+        # forms B'B as one triangle, mirrored (syrk), so (P + P') / 2 would change nothing
     elif form == "joseph":
         K = scipy.linalg.solve_triangular(L_S, B, lower=True, trans="T", check_finite=False).T  # K = C S^-1
         KH = np.zeros((n, n))
@@ -152,16 +165,37 @@ def kalman_update(
         A[np.diag_indices(n)] += 1.0  # A = I - K H, in place
         K_w = K * np.sqrt(pred.noise_rows())  # K R^(1/2): K R K' = K_w K_w' (a symmetric product)
         P_new = (A @ P) @ A.T + K_w @ K_w.T  # P = (I-KH) P (I-KH)' + K R K' (Joseph)
+        P_new += P_new.T  # P = (P + P') / 2, in place (numpy buffers the overlapping transpose)
+        P_new *= 0.5
     else:
         raise ValueError(f"covariance_form must be one of {COVARIANCE_FORMS}, got {form!r}")
-    P_new += P_new.T  # P = (P + P') / 2, in place (numpy buffers the overlapping transpose)
-    P_new *= 0.5
 
-    if not (np.all(np.isfinite(dx)) and np.all(np.isfinite(P_new))):  # never let NaN/Inf in
+    if not (np.isfinite(dx).all() and np.isfinite(P_new).all()):  # never let NaN/Inf in
         return None
     if not _stays_positive_definite(P_new, pred):  # an indefinite update (round-off, absurd data): refuse it
         return None
     return dx, P_new
+
+
+# LAPACK's Cholesky and triangular solve called as scipy.linalg.cholesky and solve_triangular
+# call them (the same routines and arguments, so the same numbers), without their argument
+# handling, which costs more than a solve at the filter's sizes.
+def _cholesky_lower(S: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """Lower Cholesky factor of S (m, m), overwriting S where LAPACK can; None unless S is
+    numerically positive definite."""
+    L, info = scipy.linalg.lapack.dpotrf(S, lower=1, overwrite_a=1, clean=1)
+    return L if info == 0 else None
+
+
+def _solve_lower(L: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``L^-1 b`` for a lower triangular L (m, m) and b (m,) or (m, k), a new array."""
+    if L.flags.f_contiguous:
+        x, info = scipy.linalg.lapack.dtrtrs(L, b, lower=1)
+    else:  # the transposed system, as solve_triangular solves a C-ordered L
+        x, info = scipy.linalg.lapack.dtrtrs(L.T, b, lower=0, trans=1)
+    if info > 0:
+        raise np.linalg.LinAlgError(f"singular matrix: resolution failed at diagonal {info - 1}")
+    return x
 
 
 def gated_update(
@@ -206,7 +240,7 @@ def gated_update(
 def _stays_positive_definite(P: NDArray[np.float64], pred: MeasurementPrediction) -> bool:
     """Cheap necessary checks on an updated covariance: a positive diagonal, and positive
     definite shared block and own blocks of the observations just used."""
-    if not np.all(np.diagonal(P) > 0):
+    if not (np.diagonal(P) > 0).all():
         return False
     try:
         np.linalg.cholesky(P[pred.shared, pred.shared])
