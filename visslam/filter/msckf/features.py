@@ -19,6 +19,7 @@ Every function is batched over F features of the same track length n.
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg
 from numpy.typing import NDArray
 
 from visslam.core import se3, so3
@@ -204,6 +205,68 @@ def project_out(H_f: NDArray, H_x: NDArray, r: NDArray) -> tuple[NDArray, NDArra
     return H_x - Q1 @ (Q1t @ H_x), r - (Q1 @ (Q1t @ r[..., None]))[..., 0]
 
 
+def project_out_blocks(H_f: NDArray, H_x: NDArray, r: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """:func:`project_out` against each row's own clone only: the projected rows ``Pi H`` touch
+    the n clones of the track, so they are kept as (F, 3N, N, 6) column blocks, one per
+    observation (block j: the clone of observation j), not against the whole window.
+
+    Parameters
+    ----------
+    H_f : (F, 3N, 3), H_x : (F, 3N, 6) each row against its own clone (:func:`feature_jacobians`),
+    r : (F, 3N)
+
+    Returns
+    -------
+    H_o : (F, 3N, N, 6) ``Pi blockdiag(H_x)``, r_o : (F, 3N), Q1 : (F, 3N, 3) the column space of H_f
+    """
+    F, m = r.shape
+    N = m // 3
+    Q1 = np.linalg.qr(H_f, mode="reduced")[0]
+    Hx = H_x.reshape(F, N, 3, 6)
+    Q1_blocks = Q1.reshape(F, N, 3, 3)
+    QtH = np.swapaxes(Q1_blocks, 2, 3) @ Hx  # Q1' blockdiag(H_x): block j is Q1_j' H_x,j (F, N, 3, 6)
+    H_o = -(Q1 @ QtH.transpose(0, 2, 1, 3).reshape(F, 3, 6 * N)).reshape(F, N, 3, N, 6)
+    idx = np.arange(N)
+    H_o[:, idx, :, idx, :] += np.swapaxes(Hx, 0, 1)  # H - Q1 (Q1' H), H block diagonal
+    r_o = r - (Q1 @ (np.swapaxes(Q1, 1, 2) @ r[..., None]))[..., 0]
+    return H_o.reshape(F, m, N, 6), r_o, Q1
+
+
+def projected_covariance(H_x: NDArray, Q1: NDArray, P_blocks: NDArray) -> NDArray:
+    """``S = Pi H P H' Pi + I`` (F, 3N, 3N) of the projected rows, from the block-diagonal
+    ``H = blockdiag(H_x,j)`` (each observation against its own clone): ``G = H P H'`` block by
+    block (``G_ij = H_x,i P_ij H_x,j'``, 3 x 3), then ``Pi G Pi`` with ``Pi = I - Q1 Q1'``; the
+    same matrix as forming ``Pi H`` against the window and ``(Pi H) P (Pi H)'``, in far fewer flops.
+
+    Parameters
+    ----------
+    H_x : (F, 3N, 6), Q1 : (F, 3N, 3) (:func:`project_out_blocks`), P_blocks : (F, N, N, 6, 6)
+        the covariance blocks ``P[clone_i, clone_j]`` of the observations' clones
+    """
+    F, m = H_x.shape[:2]
+    N = m // 3
+    Hx = H_x.reshape(F, N, 3, 6)
+    HP = Hx @ P_blocks.transpose(0, 1, 3, 2, 4).reshape(F, N, 6, 6 * N)  # row block i: H_x,i P_i: (F, N, 3, 6N)
+    HP = HP.reshape(F, m, N, 6).transpose(0, 2, 1, 3)  # column block j: (F, N, 3N, 6)
+    G = (HP @ np.swapaxes(Hx, 2, 3)).transpose(0, 2, 1, 3).reshape(F, m, m)  # G_ij = H_x,i P_ij H_x,j'
+    A = G - Q1 @ (np.swapaxes(Q1, 1, 2) @ G)  # Pi G
+    S = A - (A @ Q1) @ np.swapaxes(Q1, 1, 2)  # Pi G Pi
+    S[:, np.arange(m), np.arange(m)] += 1.0
+    return S
+
+
+def window_rows(H_o: NDArray, pos: NDArray, mask: NDArray, n_clones: int) -> NDArray:
+    """(F, 3N, 6C) the rows of :func:`project_out_blocks` against the whole clone block: column
+    block j of ``H_o`` (F, 3N, N, 6) added at clone ``pos`` (F, N) where ``mask`` (F, N), by a
+    product with a 0/1 matrix (exact: every clone's column gets one block or zeros)."""
+    F, m, N, _ = H_o.shape
+    E = np.zeros((F, N, n_clones))
+    f, j = np.nonzero(mask)
+    E[f, j, pos[f, j]] = 1.0
+    H = np.swapaxes(H_o, 2, 3) @ E[:, None]  # (F, 3N, 6, C)
+    return np.swapaxes(H, 2, 3).reshape(F, m, 6 * n_clones)
+
+
 def compress(H: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:
     """Measurement compression: the update with ``(T, b)`` and noise ``I`` equals the one with
     ``(H, r)`` and noise ``I`` (the same information ``T'T = H'H`` and ``T'b = H'r``), in at most
@@ -212,5 +275,5 @@ def compress(H: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:
     m, k = H.shape
     if m <= k:
         return H, r
-    R = np.linalg.qr(np.column_stack([H, r]), mode="r")
+    R = scipy.linalg.qr(np.column_stack([H, r]), mode="r", overwrite_a=True, check_finite=False)[0]
     return R[:k, :k], R[:k, k]

@@ -129,7 +129,8 @@ class SlidingWindowFrame(FramePolicy):
         if not n_used:
             return s
         rows = np.repeat(mask[accept], 3, axis=1).ravel()  # padding rows are zero: left out
-        H_o, r_o = features.compress(H[accept].reshape(-1, H.shape[2])[rows], r[accept].ravel()[rows])
+        H = features.window_rows(H[accept], pos[accept], mask[accept], s.layout.n_clones)
+        H_o, r_o = features.compress(H.reshape(-1, H.shape[2])[rows], r[accept].ravel()[rows])
         d = r_o.shape[0]
         pred = MeasurementPrediction(np.zeros((1, d)), H_o[None], s.layout.clones.slice, None, None, np.ones(d))
         step = kalman_update(s.P, pred, r_o[None], cfg.covariance_update)
@@ -154,8 +155,8 @@ def feature_residuals(camera, cfg, s: JointState, pos: NDArray, z: NDArray,
     -------
     nis : (F,) ``r_o' (H_o P H_o' + I)^-1 r_o`` (inf for a rejected triangulation; equal to the
     NIS of the 3n - 3 null-space rows),
-    H_o : (F, 3N, 6C) against the clone block, r_o : (F, 3N) (``Pi H_x``, ``Pi r``: rank 3n - 3;
-    padding rows zero), dof : (F,) 3n - 3
+    H_o : (F, 3N, N, 6) against each observation's clone (:func:`.features.project_out_blocks`),
+    r_o : (F, 3N) (``Pi H_x``, ``Pi r``: rank 3n - 3; padding rows zero), dof : (F,) 3n - 3
     """
     V = np.asarray(cfg.noise.pixel_variance, float)
     F, N = mask.shape
@@ -166,15 +167,13 @@ def feature_residuals(camera, cfg, s: JointState, pos: NDArray, z: NDArray,
     # the triangulation's own test is the gate on nis below (3n - 3 dof, under the clones' covariance);
     # the cost alone (4n - 3 dof, exact poses) rejects good features of a window with pose uncertainty
     good = valid & np.all((depth > cfg.min_depth_m) | ~mask, axis=1)
-    clones = s.layout.clones
-    H = features.clone_jacobian(Hx, pos, s.layout.n_clones)
-    H, r = features.project_out(Hf, H, r)  # r_o = Q2' r = Q2' H_x x + Q2' n, as Pi r (features.project_out)
+    H_o, r, Q1 = features.project_out_blocks(Hf, Hx, r)  # r_o = Q2' r = Q2' H_x x + Q2' n, as Pi r
     dof = 3 * n - 3
-    P_cc = s.P[clones.slice, clones.slice]
-    S = H @ P_cc @ np.swapaxes(H, 1, 2)  # S = H P H' + I
-    S[:, np.arange(S.shape[1]), np.arange(S.shape[1])] += 1.0
+    C = s.layout.n_clones
+    P_cc = s.P[s.layout.clones.slice, s.layout.clones.slice].reshape(C, CLONE_DIM, C, CLONE_DIM)
+    S = features.projected_covariance(Hx, Q1, P_cc[pos[:, :, None], :, pos[:, None, :], :])  # H P H' + I
     nis = np.where(good, mahalanobis(r, S), np.inf)
-    return nis, H, r, dof
+    return nis, H_o, r, dof
 
 
 def correct(s: JointState, dx: NDArray, P: NDArray) -> JointState:
