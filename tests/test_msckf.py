@@ -309,3 +309,27 @@ def test_msckf_refuses_another_measurement_model():
 def test_example_config_file_loads():
     cfg = load_config(ROOT / "docs" / "msckf.toml", FilterConfig())
     assert cfg.variant == "msckf"
+
+
+@pytest.mark.slow
+def test_results_file_records_the_window_options(tmp_path):
+    """``info`` carries ``msckf_window`` and ``msckf_min_track``, through the results file, into
+    ``visslam eval``'s description and a study label; a file written without them reads as before."""
+    from dataclasses import replace
+
+    from simgen.generate import generate
+    from simgen.scenario import load_scenario, override
+    from visslam.cli.eval import _describe
+    from visslam.filter.msckf.options import label_suffix, options_info
+    from visslam.filter.run import run_filter
+    from visslam.io.results import load_result, save_result
+
+    ds = generate(override(load_scenario(ROOT / "scenarios" / "loop_small.toml"), trajectory__n_frames=12), seed=2)
+    r = run_filter(ds, "slam", FilterConfig(variant="msckf", msckf_window=5, msckf_min_track=4))
+    back = load_result(save_result(r, tmp_path / "msckf.npz"))
+    assert (back.info["msckf_window"], back.info["msckf_min_track"]) == ("5", "4")
+    assert ", window 5 clones, min track 4," in _describe(back, tmp_path) and label_suffix(back.info) == "(w5,t4)"
+    old = replace(r, info={k: v for k, v in r.info.items() if not k.startswith("msckf_")})
+    old_back = load_result(save_result(old, tmp_path / "old.npz"))
+    assert "window" not in _describe(old_back, tmp_path) and label_suffix(old_back.info) == ""
+    assert options_info(FilterConfig()) == {}  # the other variants record no msckf keys

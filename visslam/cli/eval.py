@@ -17,6 +17,7 @@ import numpy as np
 from visslam.cli import argtypes
 from visslam.errors import ConfigError, DatasetError
 from visslam.eval.association import DEFAULT_MAX_DT_S
+from visslam.filter.msckf import options as msckf_options
 
 # the library's metrics.ALIGNMENTS and external_truth.TRUTH_FRAMES, spelled out so that the
 # command line starts without importing scipy (tests/test_eval_truth.py checks they agree)
@@ -173,7 +174,7 @@ def _describe(result, results_path: Path) -> str:
         return (f"{results_path}: estimate of an external filter, {result.n_frames} poses, {cov}, "
                 f"{int(result.landmark_initialized.sum())} landmarks mapped")
     variant = (f", filter {result.info.get('filter', 'ekf')}, landmarks {result.info.get('landmark_chart', 'cartesian')}"
-               if result.mode == "slam" else "")
+               f"{msckf_options.describe(result.info)}" if result.mode == "slam" else "")
     return (f"{results_path}: mode {result.mode}{variant}, {result.n_frames} frames, "
             f"{int(result.landmark_initialized.sum())} landmarks mapped")
 

@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from visslam.eval.consistency import ConsistencyCheck, default_checkpoints
 from visslam.eval.montecarlo import MonteCarloResult, consistency_checks
 from visslam.eval.run_eval import POSE_DOF
+from visslam.filter.msckf import options as msckf_options
 
 TABLE_QUANTITIES = ("pose", "position", "rotation", "landmark", "nis")
 
@@ -29,7 +30,7 @@ def study_label(mc: MonteCarloResult) -> str:
     if mc.mode != "slam":
         return mc.mode
     chart = {"cartesian": "xyz", "inverse_depth": "idp"}.get(mc.info.get("landmark_chart", "cartesian"), "?")
-    return f"{mc.info.get('filter', 'ekf')}+{chart}"
+    return f"{mc.info.get('filter', 'ekf')}+{chart}{msckf_options.label_suffix(mc.info)}"
 
 
 def scenario_label(mc: MonteCarloResult) -> str:

@@ -38,6 +38,7 @@ from visslam.eval.external_filter import CommandFilter, PluginFilter, RunFailed,
 from visslam.eval.run_eval import (POSE_DOF, checks_table, clean_landmark_nees, gate_probability, landmark_chart_nees,
                                    pose_nees_blocks)
 from visslam.filter.config import FilterConfig
+from visslam.filter.msckf import options as msckf_options
 from visslam.filter.names import current_variant_info
 from visslam.filter.noise import NoiseConfig, from_dataset
 from visslam.filter.result import MODES
@@ -460,7 +461,8 @@ def run_montecarlo(scenario_path: str | os.PathLike[str], runs: int, mode: str,
             "redraw_map": str(redraw_map), "w_scale": f"{w_scale:g}", "v_scale": f"{v_scale:g}",
             "noise_overrides": repr(dict(overrides)), "poses": config.poses,
             "filter": config.variant, "covariance_update": config.covariance_update,
-            "landmark_chart": config.landmark_chart, "velocity_frame": config.velocity_frame}
+            "landmark_chart": config.landmark_chart, **msckf_options.options_info(config),
+            "velocity_frame": config.velocity_frame}
     if external is not None:
         info = {k: info[k] for k in ("workers", "executor", "redraw_map")}
         info.update(filter=external.label, landmark_chart="cartesian",
@@ -510,7 +512,7 @@ def format_summary(mc: MonteCarloResult, checks: list[C.ConsistencyCheck]) -> st
 
     n_frames = mc.timestamps_s.shape[0]
     variant = (f", filter {mc.info['filter']}, landmarks {mc.info.get('landmark_chart', 'cartesian')}"
-               if "filter" in mc.info else "")
+               f"{msckf_options.describe(mc.info)}" if "filter" in mc.info else "")
     if "velocity_frame" in mc.info:
         variant += f", velocity frame {mc.info['velocity_frame']}"
     if mc.mode == EXTERNAL_MODE:

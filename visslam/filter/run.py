@@ -13,6 +13,7 @@ from visslam.diagnostics.fixes import flip_extrinsic, invert_translation
 from visslam.errors import ConfigError, DatasetError, FilterError
 from visslam.filter.config import EXTRINSIC_FIXES, FilterConfig
 from visslam.filter.mapping import MappingFilter
+from visslam.filter.msckf import options as msckf_options
 from visslam.filter.predict import dead_reckoning, predict_covariances
 from visslam.filter.result import MODES, FilterResult
 from visslam.filter.slam import SlamFilter
@@ -119,7 +120,7 @@ def run_filter(dataset: Dataset, mode: str, config: FilterConfig, progress: Prog
             "gate_probability": f"{config.gate_probability:g}", "min_disparity_px": f"{config.min_disparity_px:g}",
             "initial_pose": "ground truth frame 0" if dataset.ground_truth is not None else "identity",
             "filter": config.variant, "covariance_update": config.covariance_update,
-            "landmark_chart": config.landmark_chart,
+            "landmark_chart": config.landmark_chart, **msckf_options.options_info(config),
             "fix_extrinsic_s": f"{t_frame - t_fix:.3f}",
             "velocity_frame": frame_info, "velocity_frame_used": frame,
             "velocity_frame_s": f"{t_start - t_frame:.3f}"}
