@@ -333,3 +333,25 @@ def test_results_file_records_the_window_options(tmp_path):
     old_back = load_result(save_result(old, tmp_path / "old.npz"))
     assert "window" not in _describe(old_back, tmp_path) and label_suffix(old_back.info) == ""
     assert options_info(FilterConfig()) == {}  # the other variants record no msckf keys
+
+
+def test_cartesian_inekf_handles_clones():
+    """``inekf`` with world points on a state with clones: the step's noise leaves the clone rows
+    alone (pose and landmark blocks as without clones), and the correction moves each clone by its
+    own right-invariant error, the pose and landmarks as without clones."""
+    from visslam.filter.variants.inekf import RightInvariantEKF
+
+    rng = np.random.default_rng(9)
+    var = RightInvariantEKF()
+    s = random_state(rng, 2, 3)
+    keep = np.r_[0:6, 24:30]  # pose and landmark columns
+    bare = JointState(s.world_T_imu, s.ids, s.m_world, s.P[np.ix_(keep, keep)])
+    u, tau, W = np.array([3.0, 0.2, 0.1, 0.05, 0.1, 0.2]), 0.1, np.diag([1e-3] * 3 + [1e-5] * 3)
+    p, p_bare = var.predict(s, u, tau, W), var.predict(bare, u, tau, W)
+    D = p.P - s.P
+    assert np.count_nonzero(D[6:24]) == 0 == np.count_nonzero(D[:, 6:24])
+    assert np.allclose(p.P[np.ix_(keep, keep)], p_bare.P, rtol=0, atol=1e-12)
+    dx = rng.normal(0, 0.1, s.P.shape[0])
+    c, c_bare = var.correct(p, dx, p.P), var.correct(p_bare, dx[keep], p_bare.P)
+    assert np.allclose(c.world_T_imu, c_bare.world_T_imu) and np.allclose(c.m_world, c_bare.m_world)
+    assert np.allclose(c.clones, se3.exp(dx[6:24].reshape(3, 6)) @ s.clones)

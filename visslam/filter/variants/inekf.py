@@ -32,10 +32,12 @@ Conversion to the harness's convention (first order, exact for the pose):
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from numpy.typing import NDArray
 
-from visslam.core import sek3, so3
+from visslam.core import se3, sek3, so3
 from visslam.core.stereo import ObservationJacobians, StereoCamera, observation_jacobians
 from visslam.errors import ConfigError
 from visslam.filter import update as _update
@@ -66,7 +68,9 @@ class RightInvariantEKF(SlamVariant):
     def predict(self, state: JointState, u: NDArray, tau: float, W: NDArray,
                 twist_jacobian: TwistJacobian | None = None) -> JointState:
         mu = predict_mean(state.world_T_imu, u, tau)
-        G = sek3.adjoint_pose_columns(mu, state.m_world)  # (n, 6)
+        G = sek3.adjoint_pose_columns(mu, state.m_world)  # (6 + 3A, 6)
+        if state.layout.n_clones:  # clones are past poses: the step's noise does not move them (zero rows)
+            G = np.insert(G, np.full(state.layout.clones.size, POSE.stop), 0.0, axis=0)  # (n, 6)
         if twist_jacobian is None:
             B = G @ sqrt_psd(W)  # G W^(1/2)
             P = B @ B.T  # P = F P F' + G W G' with F = I; B B' is a symmetric (syrk) product
@@ -86,6 +90,11 @@ class RightInvariantEKF(SlamVariant):
         return z_hat, H_pose, H_lm
 
     def correct(self, state: JointState, dx: NDArray, P: NDArray) -> JointState:
+        clones = state.layout.clones
+        if clones.count:  # the group element is pose and landmarks; each clone T_c = exp(dx_c^) T_c
+            E = se3.exp(dx[clones.slice].reshape(-1, 6))
+            state = replace(state, clones=E @ state.clones)
+            dx = np.delete(dx, np.arange(clones.start, clones.stop))
         mu, m = sek3.retract_left(state.world_T_imu, state.m_world, dx)  # X = exp((K r)^) X
         return state.with_mean(mu, m, P)
 
