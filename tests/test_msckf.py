@@ -205,14 +205,14 @@ def test_blockwise_projection_and_gate_covariance_match_the_dense_ones(n_pad):
     A = rng.normal(size=(6 * C, 6 * C))
     P = A @ A.T / C + np.eye(6 * C)
     H_o, r_o, Q1 = features.project_out_blocks(H_f, H_x, r)
-    P_blocks = P.reshape(C, 6, C, 6)[pos[:, :, None], :, pos[:, None, :], :]
-    S = features.projected_covariance(H_x, Q1, P_blocks)
+    P_obs = features.observation_covariance(P, pos)
+    S = features.projected_covariance(H_x, Q1, P_obs)
     S_dense = H_dense @ P @ np.swapaxes(H_dense, 1, 2) + np.eye(3 * N)
     scale = np.abs(S_dense).max()
     assert np.allclose(features.window_rows(H_o, pos, mask, C), H_dense, rtol=0, atol=1e-12 * np.abs(H_dense).max())
     assert np.allclose(r_o, r_dense, rtol=0, atol=1e-12 * np.abs(r).max())
     assert np.allclose(S, S_dense, rtol=0, atol=1e-11 * scale)
-    broken = features.projected_covariance(H_x, Q1, P_blocks.transpose(0, 2, 1, 3, 4))  # clone blocks mismatched
+    broken = features.projected_covariance(H_x, Q1, features.observation_covariance(P, pos[:, ::-1]))  # wrong clones
     assert not np.allclose(broken, S_dense, rtol=0, atol=1e-3 * scale)
 
 

@@ -109,6 +109,8 @@ def triangulate_track(camera: StereoCamera, world_T_imu: NDArray, z: NDArray, ma
     x = np.stack([p[:, 0] / p[:, 2], p[:, 1] / p[:, 2], 1.0 / p[:, 2]], axis=1)  # [alpha, beta, rho]
     w = mask[..., None] / np.asarray(sigma_px, dtype=np.float64)  # (F, N, 4); 0 on padding
     fb_row = np.array([0.0, 0.0, fb, 0.0])
+    dh_dx = np.stack([R[..., 0], R[..., 1], t], axis=-1)  # dh/dx = [R0, R1, t] (F, N, 3, 3): constant
+    Jh = np.zeros(z.shape[:-1] + (4, 3))  # dz/dh (F, N, 4, 3); its zero entries stay zero
 
     def residual(x: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         h = R[..., 0] * x[:, None, 0:1] + R[..., 1] * x[:, None, 1:2] + R[..., 2] + t * x[:, None, 2:3]
@@ -120,14 +122,12 @@ def triangulate_track(camera: StereoCamera, world_T_imu: NDArray, z: NDArray, ma
 
     r, h, inv = residual(x)
     for _ in range(iterations):
-        # dz/dh (F, N, 4, 3) and dh/dx = [R0, R1, t] (F, N, 3, 3)
-        Jh = np.zeros(h.shape[:-1] + (4, 3))
         Jh[..., 0, 0] = Jh[..., 2, 0] = fsu * inv
         Jh[..., 1, 1] = Jh[..., 3, 1] = fsv * inv
         Jh[..., 0, 2] = -fsu * h[..., 0] * inv**2
         Jh[..., 1, 2] = Jh[..., 3, 2] = -fsv * h[..., 1] * inv**2
         Jh[..., 2, 2] = -(fsu * h[..., 0] - fb * x[:, None, 2]) * inv**2
-        J = Jh @ np.stack([R[..., 0], R[..., 1], t], axis=-1)
+        J = Jh @ dh_dx
         J[..., 2] -= fb_row * inv[..., None]  # uR's own dependence on rho
         J = (J * w[..., None]).reshape(F, 4 * N, 3)
         g = (r.reshape(F, 1, 4 * N) @ J)[:, 0, :, None]
@@ -232,7 +232,7 @@ def project_out_blocks(H_f: NDArray, H_x: NDArray, r: NDArray) -> tuple[NDArray,
     return H_o.reshape(F, m, N, 6), r_o, Q1
 
 
-def projected_covariance(H_x: NDArray, Q1: NDArray, P_blocks: NDArray) -> NDArray:
+def projected_covariance(H_x: NDArray, Q1: NDArray, P_obs: NDArray) -> NDArray:
     """``S = Pi H P H' Pi + I`` (F, 3N, 3N) of the projected rows, from the block-diagonal
     ``H = blockdiag(H_x,j)`` (each observation against its own clone): ``G = H P H'`` block by
     block (``G_ij = H_x,i P_ij H_x,j'``, 3 x 3), then ``Pi G Pi`` with ``Pi = I - Q1 Q1'``; the
@@ -240,19 +240,27 @@ def projected_covariance(H_x: NDArray, Q1: NDArray, P_blocks: NDArray) -> NDArra
 
     Parameters
     ----------
-    H_x : (F, 3N, 6), Q1 : (F, 3N, 3) (:func:`project_out_blocks`), P_blocks : (F, N, N, 6, 6)
-        the covariance blocks ``P[clone_i, clone_j]`` of the observations' clones
+    H_x : (F, 3N, 6), Q1 : (F, 3N, 3) (:func:`project_out_blocks`), P_obs : (F, 6N, 6N) the
+        covariance of the observations' clones (block i, j: ``P[clone_i, clone_j]``)
     """
     F, m = H_x.shape[:2]
     N = m // 3
     Hx = H_x.reshape(F, N, 3, 6)
-    HP = Hx @ P_blocks.transpose(0, 1, 3, 2, 4).reshape(F, N, 6, 6 * N)  # row block i: H_x,i P_i: (F, N, 3, 6N)
+    HP = Hx @ P_obs.reshape(F, N, 6, 6 * N)  # row block i: H_x,i P_i: (F, N, 3, 6N)
     HP = HP.reshape(F, m, N, 6).transpose(0, 2, 1, 3)  # column block j: (F, N, 3N, 6)
     G = (HP @ np.swapaxes(Hx, 2, 3)).transpose(0, 2, 1, 3).reshape(F, m, m)  # G_ij = H_x,i P_ij H_x,j'
     A = G - Q1 @ (np.swapaxes(Q1, 1, 2) @ G)  # Pi G
     S = A - (A @ Q1) @ np.swapaxes(Q1, 1, 2)  # Pi G Pi
     S[:, np.arange(m), np.arange(m)] += 1.0
     return S
+
+
+def observation_covariance(P_cc: NDArray, pos: NDArray) -> NDArray:
+    """(F, 6N, 6N) the covariance of the clones ``pos`` (F, N) from the clone block's ``P_cc``
+    (6C, 6C), for :func:`projected_covariance`."""
+    F, N = pos.shape
+    cols = (6 * pos[:, :, None] + np.arange(6)).reshape(F, 6 * N)
+    return P_cc[cols[:, :, None], cols[:, None, :]]
 
 
 def window_rows(H_o: NDArray, pos: NDArray, mask: NDArray, n_clones: int) -> NDArray:

@@ -169,9 +169,8 @@ def feature_residuals(camera, cfg, s: JointState, pos: NDArray, z: NDArray,
     good = valid & np.all((depth > cfg.min_depth_m) | ~mask, axis=1)
     H_o, r, Q1 = features.project_out_blocks(Hf, Hx, r)  # r_o = Q2' r = Q2' H_x x + Q2' n, as Pi r
     dof = 3 * n - 3
-    C = s.layout.n_clones
-    P_cc = s.P[s.layout.clones.slice, s.layout.clones.slice].reshape(C, CLONE_DIM, C, CLONE_DIM)
-    S = features.projected_covariance(Hx, Q1, P_cc[pos[:, :, None], :, pos[:, None, :], :])  # H P H' + I
+    P_obs = features.observation_covariance(s.P[s.layout.clones.slice, s.layout.clones.slice], pos)
+    S = features.projected_covariance(Hx, Q1, P_obs)  # S = H P H' + I
     nis = np.where(good, mahalanobis(r, S), np.inf)
     return nis, H_o, r, dof
 
