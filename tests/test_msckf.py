@@ -187,10 +187,10 @@ def test_padding_rows_stay_zero_through_the_projection():
 
 
 @pytest.mark.parametrize("n_pad", [0, 2])
-def test_blockwise_projection_and_gate_covariance_match_the_dense_ones(n_pad):
-    """The filter's per-clone-block path (:func:`features.project_out_blocks`,
-    :func:`features.projected_covariance`, :func:`features.window_rows`) against the dense rows
-    over a window of more clones than the track, in shuffled order, with a dense ``P``."""
+def test_gate_covariance_matches_the_dense_product(n_pad):
+    """:func:`features.projected_covariance` (rows of ``P`` per observation, no projected rows
+    formed) against ``(Pi H) P (Pi H)' + I`` over a window of more clones than the track, in
+    shuffled order, with a dense ``P``."""
     rng = np.random.default_rng(6)
     cam, T, m_true, z = feature_window(5, sigma_px=1.0)
     F, N = z.shape[:2]
@@ -201,18 +201,16 @@ def test_blockwise_projection_and_gate_covariance_match_the_dense_ones(n_pad):
     pos = np.stack([rng.permutation(C)[:N] for _ in range(F)])
     m, _, _ = features.triangulate_track(cam, T, z, mask, np.ones(4), 1.0)
     r, H_x, H_f, _ = features.feature_jacobians(cam, T, m, z, mask, np.ones(4))
-    H_dense, r_dense = features.project_out(H_f, features.clone_jacobian(H_x, pos, C), r)
+    H = features.clone_jacobian(H_x, pos, C)
+    H_o, _ = features.project_out(H_f, H, r)
     A = rng.normal(size=(6 * C, 6 * C))
     P = A @ A.T / C + np.eye(6 * C)
-    H_o, r_o, Q1 = features.project_out_blocks(H_f, H_x, r)
-    P_obs = features.observation_covariance(P, pos)
-    S = features.projected_covariance(H_x, Q1, P_obs)
-    S_dense = H_dense @ P @ np.swapaxes(H_dense, 1, 2) + np.eye(3 * N)
+    Q1 = features.column_space(H_f)
+    S = features.projected_covariance(H_x, H, Q1, P, pos)
+    S_dense = H_o @ P @ np.swapaxes(H_o, 1, 2) + np.eye(3 * N)
     scale = np.abs(S_dense).max()
-    assert np.allclose(features.window_rows(H_o, pos, mask, C), H_dense, rtol=0, atol=1e-12 * np.abs(H_dense).max())
-    assert np.allclose(r_o, r_dense, rtol=0, atol=1e-12 * np.abs(r).max())
     assert np.allclose(S, S_dense, rtol=0, atol=1e-11 * scale)
-    broken = features.projected_covariance(H_x, Q1, features.observation_covariance(P, pos[:, ::-1]))  # wrong clones
+    broken = features.projected_covariance(H_x, H, Q1, P, pos[:, ::-1])  # the rows of the wrong clones
     assert not np.allclose(broken, S_dense, rtol=0, atol=1e-3 * scale)
 
 

@@ -182,7 +182,7 @@ def clone_jacobian(H_x: NDArray, pos: NDArray, n_clones: int) -> NDArray:
     return H.reshape(F, 3 * N, 6 * n_clones)
 
 
-def project_out(H_f: NDArray, H_x: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:
+def project_out(H_f: NDArray, H_x: NDArray, r: NDArray, Q1: NDArray | None = None) -> tuple[NDArray, NDArray]:
     """Remove the feature error: the rows projected onto the left null space of ``H_f``.
 
     With ``H_f = [Q1 Q2] [T; 0]`` (QR; F, m, 3) the null-space rows are ``Q2' H_x`` and ``Q2' r``
@@ -194,85 +194,46 @@ def project_out(H_f: NDArray, H_x: NDArray, r: NDArray) -> tuple[NDArray, NDArra
 
     Parameters
     ----------
-    H_f : (F, m, 3), H_x : (F, m, k), r : (F, m)
+    H_f : (F, m, 3), H_x : (F, m, k), r : (F, m), Q1 : :func:`column_space` of ``H_f`` if known
 
     Returns
     -------
     H_o : (F, m, k), r_o : (F, m), both with ``H_f' H_o = 0`` and ``H_f' r_o = 0``
     """
-    Q1 = np.linalg.qr(H_f, mode="reduced")[0]  # (F, m, 3): the column space of H_f
+    Q1 = column_space(H_f) if Q1 is None else Q1
     Q1t = np.swapaxes(Q1, 1, 2)
     return H_x - Q1 @ (Q1t @ H_x), r - (Q1 @ (Q1t @ r[..., None]))[..., 0]
 
 
-def project_out_blocks(H_f: NDArray, H_x: NDArray, r: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-    """:func:`project_out` against each row's own clone only: the projected rows ``Pi H`` touch
-    the n clones of the track, so they are kept as (F, 3N, N, 6) column blocks, one per
-    observation (block j: the clone of observation j), not against the whole window.
+def column_space(H_f: NDArray) -> NDArray:
+    """(F, m, 3) ``Q1``, an orthonormal basis of the column space of ``H_f`` (F, m, 3) (thin QR)."""
+    return np.linalg.qr(H_f, mode="reduced")[0]
+
+
+def projected_covariance(H_x: NDArray, H: NDArray, Q1: NDArray, P_cc: NDArray, pos: NDArray) -> NDArray:
+    """``S = Pi H P H' Pi + I`` (F, 3N, 3N), the covariance of the projected rows ``Pi H``
+    (:func:`project_out`, ``Pi = I - Q1 Q1'``), without forming ``Pi H`` or ``H P`` against the
+    whole window: ``H`` is block diagonal (each observation's rows against its own clone), so
+    ``H P`` is ``H_x,i P[clone_i, :]`` per observation (a row gather of ``P``), ``G = (H P) H'``,
+    then ``Pi G Pi``. The same matrix as ``(Pi H) P (Pi H)' + I`` in exact arithmetic.
 
     Parameters
     ----------
-    H_f : (F, 3N, 3), H_x : (F, 3N, 6) each row against its own clone (:func:`feature_jacobians`),
-    r : (F, 3N)
-
-    Returns
-    -------
-    H_o : (F, 3N, N, 6) ``Pi blockdiag(H_x)``, r_o : (F, 3N), Q1 : (F, 3N, 3) the column space of H_f
-    """
-    F, m = r.shape
-    N = m // 3
-    Q1 = np.linalg.qr(H_f, mode="reduced")[0]
-    Hx = H_x.reshape(F, N, 3, 6)
-    Q1_blocks = Q1.reshape(F, N, 3, 3)
-    QtH = np.swapaxes(Q1_blocks, 2, 3) @ Hx  # Q1' blockdiag(H_x): block j is Q1_j' H_x,j (F, N, 3, 6)
-    H_o = -(Q1 @ QtH.transpose(0, 2, 1, 3).reshape(F, 3, 6 * N)).reshape(F, N, 3, N, 6)
-    idx = np.arange(N)
-    H_o[:, idx, :, idx, :] += np.swapaxes(Hx, 0, 1)  # H - Q1 (Q1' H), H block diagonal
-    r_o = r - (Q1 @ (np.swapaxes(Q1, 1, 2) @ r[..., None]))[..., 0]
-    return H_o.reshape(F, m, N, 6), r_o, Q1
-
-
-def projected_covariance(H_x: NDArray, Q1: NDArray, P_obs: NDArray) -> NDArray:
-    """``S = Pi H P H' Pi + I`` (F, 3N, 3N) of the projected rows, from the block-diagonal
-    ``H = blockdiag(H_x,j)`` (each observation against its own clone): ``G = H P H'`` block by
-    block (``G_ij = H_x,i P_ij H_x,j'``, 3 x 3), then ``Pi G Pi`` with ``Pi = I - Q1 Q1'``; the
-    same matrix as forming ``Pi H`` against the window and ``(Pi H) P (Pi H)'``, in far fewer flops.
-
-    Parameters
-    ----------
-    H_x : (F, 3N, 6), Q1 : (F, 3N, 3) (:func:`project_out_blocks`), P_obs : (F, 6N, 6N) the
-        covariance of the observations' clones (block i, j: ``P[clone_i, clone_j]``)
+    H_x : (F, 3N, 6) each row against its own clone (:func:`feature_jacobians`), H : (F, 3N, 6C)
+        the same rows against the clone block (:func:`clone_jacobian`), Q1 : (F, 3N, 3) the
+        column space of ``H_f``, P_cc : (6C, 6C) the clone block's covariance, pos : (F, N)
+        each observation's clone
     """
     F, m = H_x.shape[:2]
-    N = m // 3
-    Hx = H_x.reshape(F, N, 3, 6)
-    HP = Hx @ P_obs.reshape(F, N, 6, 6 * N)  # row block i: H_x,i P_i: (F, N, 3, 6N)
-    HP = HP.reshape(F, m, N, 6).transpose(0, 2, 1, 3)  # column block j: (F, N, 3N, 6)
-    G = (HP @ np.swapaxes(Hx, 2, 3)).transpose(0, 2, 1, 3).reshape(F, m, m)  # G_ij = H_x,i P_ij H_x,j'
-    A = G - Q1 @ (np.swapaxes(Q1, 1, 2) @ G)  # Pi G
-    S = A - (A @ Q1) @ np.swapaxes(Q1, 1, 2)  # Pi G Pi
+    N, k = m // 3, P_cc.shape[0]
+    P_rows = P_cc.reshape(k // 6, 6, k)[pos]  # (F, N, 6, 6C): each observation's clone rows
+    HP = (H_x.reshape(F, N, 3, 6) @ P_rows).reshape(F, m, k)  # H P
+    G = HP @ np.swapaxes(H, 1, 2)  # H P H'
+    Q1t = np.swapaxes(Q1, 1, 2)
+    A = G - Q1 @ (Q1t @ G)  # Pi G
+    S = A - (A @ Q1) @ Q1t  # Pi G Pi
     S[:, np.arange(m), np.arange(m)] += 1.0
     return S
-
-
-def observation_covariance(P_cc: NDArray, pos: NDArray) -> NDArray:
-    """(F, 6N, 6N) the covariance of the clones ``pos`` (F, N) from the clone block's ``P_cc``
-    (6C, 6C), for :func:`projected_covariance`."""
-    F, N = pos.shape
-    cols = (6 * pos[:, :, None] + np.arange(6)).reshape(F, 6 * N)
-    return P_cc[cols[:, :, None], cols[:, None, :]]
-
-
-def window_rows(H_o: NDArray, pos: NDArray, mask: NDArray, n_clones: int) -> NDArray:
-    """(F, 3N, 6C) the rows of :func:`project_out_blocks` against the whole clone block: column
-    block j of ``H_o`` (F, 3N, N, 6) added at clone ``pos`` (F, N) where ``mask`` (F, N), by a
-    product with a 0/1 matrix (exact: every clone's column gets one block or zeros)."""
-    F, m, N, _ = H_o.shape
-    E = np.zeros((F, N, n_clones))
-    f, j = np.nonzero(mask)
-    E[f, j, pos[f, j]] = 1.0
-    H = np.swapaxes(H_o, 2, 3) @ E[:, None]  # (F, 3N, 6, C)
-    return np.swapaxes(H, 2, 3).reshape(F, m, 6 * n_clones)
 
 
 def compress(H: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:

@@ -122,14 +122,15 @@ class SlidingWindowFrame(FramePolicy):
         idx = starts[:, None] + np.minimum(np.arange(N), length[:, None] - 1)  # (F, N)
         mask = np.arange(N) < length[:, None]
         pos = np.searchsorted(self.frames, frame[idx])  # each observation's clone
-        nis, H, r, dof = feature_residuals(flt.ds.camera, cfg, s, pos, z[idx], mask)
+        nis, (H, Q1), r, dof = feature_residuals(flt.ds.camera, cfg, s, pos, z[idx], mask)
         accept = nis <= chi2_quantile(cfg.gate_probability, dof)
         n_used = int(length[accept].sum())
         counts.n_updates[k], counts.n_rejected[k] = n_used, int(length[~accept].sum())
         if not n_used:
             return s
         rows = np.repeat(mask[accept], 3, axis=1).ravel()  # padding rows are zero: left out
-        H = features.window_rows(H[accept], pos[accept], mask[accept], s.layout.n_clones)
+        H, Q1 = H[accept], Q1[accept]
+        H = H - Q1 @ (np.swapaxes(Q1, 1, 2) @ H)  # H_o = Pi H (features.project_out), accepted features only
         H_o, r_o = features.compress(H.reshape(-1, H.shape[2])[rows], r[accept].ravel()[rows])
         d = r_o.shape[0]
         pred = MeasurementPrediction(np.zeros((1, d)), H_o[None], s.layout.clones.slice, None, None, np.ones(d))
@@ -155,8 +156,9 @@ def feature_residuals(camera, cfg, s: JointState, pos: NDArray, z: NDArray,
     -------
     nis : (F,) ``r_o' (H_o P H_o' + I)^-1 r_o`` (inf for a rejected triangulation; equal to the
     NIS of the 3n - 3 null-space rows),
-    H_o : (F, 3N, N, 6) against each observation's clone (:func:`.features.project_out_blocks`),
-    r_o : (F, 3N) (``Pi H_x``, ``Pi r``: rank 3n - 3; padding rows zero), dof : (F,) 3n - 3
+    (H, Q1) : (F, 3N, 6C) the rows against the clone block before the projection and (F, 3N, 3)
+    the column space of H_f (the projected rows are ``features.project_out(H_f, H, r, Q1)``),
+    r_o : (F, 3N) (``Pi r``: rank 3n - 3; padding rows zero), dof : (F,) 3n - 3
     """
     V = np.asarray(cfg.noise.pixel_variance, float)
     F, N = mask.shape
@@ -167,12 +169,14 @@ def feature_residuals(camera, cfg, s: JointState, pos: NDArray, z: NDArray,
     # the triangulation's own test is the gate on nis below (3n - 3 dof, under the clones' covariance);
     # the cost alone (4n - 3 dof, exact poses) rejects good features of a window with pose uncertainty
     good = valid & np.all((depth > cfg.min_depth_m) | ~mask, axis=1)
-    H_o, r, Q1 = features.project_out_blocks(Hf, Hx, r)  # r_o = Q2' r = Q2' H_x x + Q2' n, as Pi r
+    clones = s.layout.clones
+    H = features.clone_jacobian(Hx, pos, clones.count)
+    Q1 = features.column_space(Hf)
+    S = features.projected_covariance(Hx, H, Q1, s.P[clones.slice, clones.slice], pos)  # S = H_o P H_o' + I
+    r = r - (Q1 @ (np.swapaxes(Q1, 1, 2) @ r[..., None]))[..., 0]  # r_o = Q2' r = Q2' H_x x + Q2' n, as Pi r
     dof = 3 * n - 3
-    P_obs = features.observation_covariance(s.P[s.layout.clones.slice, s.layout.clones.slice], pos)
-    S = features.projected_covariance(Hx, Q1, P_obs)  # S = H P H' + I
     nis = np.where(good, mahalanobis(r, S), np.inf)
-    return nis, H_o, r, dof
+    return nis, (H, Q1), r, dof
 
 
 def correct(s: JointState, dx: NDArray, P: NDArray) -> JointState:
