@@ -186,6 +186,34 @@ def test_padding_rows_stay_zero_through_the_projection():
     assert np.count_nonzero(H_o[pad]) == 0 and np.count_nonzero(r_o[pad]) == 0
 
 
+@pytest.mark.parametrize("n_pad", [0, 2])
+def test_gate_covariance_matches_the_dense_product(n_pad):
+    """:func:`features.projected_covariance` (rows of ``P`` per observation, no projected rows
+    formed) against ``(Pi H) P (Pi H)' + I`` over a window of more clones than the track, in
+    shuffled order, with a dense ``P``."""
+    rng = np.random.default_rng(6)
+    cam, T, m_true, z = feature_window(5, sigma_px=1.0)
+    F, N = z.shape[:2]
+    C = N + 3
+    mask = np.ones((F, N), bool)
+    if n_pad:
+        mask[:, -n_pad:] = False
+    pos = np.stack([rng.permutation(C)[:N] for _ in range(F)])
+    m, _, _ = features.triangulate_track(cam, T, z, mask, np.ones(4), 1.0)
+    r, H_x, H_f, _ = features.feature_jacobians(cam, T, m, z, mask, np.ones(4))
+    H = features.clone_jacobian(H_x, pos, C)
+    H_o, _ = features.project_out(H_f, H, r)
+    A = rng.normal(size=(6 * C, 6 * C))
+    P = A @ A.T / C + np.eye(6 * C)
+    Q1 = features.column_space(H_f)
+    S = features.projected_covariance(H_x, H, Q1, P, pos)
+    S_dense = H_o @ P @ np.swapaxes(H_o, 1, 2) + np.eye(3 * N)
+    scale = np.abs(S_dense).max()
+    assert np.allclose(S, S_dense, rtol=0, atol=1e-11 * scale)
+    broken = features.projected_covariance(H_x, H, Q1, P, pos[:, ::-1])  # the rows of the wrong clones
+    assert not np.allclose(broken, S_dense, rtol=0, atol=1e-3 * scale)
+
+
 def test_feature_jacobians_match_finite_differences():
     """``H_x`` (right-invariant clone error ``T = exp(xi^) T_hat``) and ``H_f`` by central differences."""
     cam, T, m_true, z = feature_window(5, n_landmarks=1)
@@ -279,3 +307,49 @@ def test_msckf_refuses_another_measurement_model():
 def test_example_config_file_loads():
     cfg = load_config(ROOT / "docs" / "msckf.toml", FilterConfig())
     assert cfg.variant == "msckf"
+
+
+@pytest.mark.slow
+def test_results_file_records_the_window_options(tmp_path):
+    """``info`` carries ``msckf_window`` and ``msckf_min_track``, through the results file, into
+    ``visslam eval``'s description and a study label; a file written without them reads as before."""
+    from dataclasses import replace
+
+    from simgen.generate import generate
+    from simgen.scenario import load_scenario, override
+    from visslam.cli.eval import _describe
+    from visslam.filter.msckf.options import label_suffix, options_info
+    from visslam.filter.run import run_filter
+    from visslam.io.results import load_result, save_result
+
+    ds = generate(override(load_scenario(ROOT / "scenarios" / "loop_small.toml"), trajectory__n_frames=12), seed=2)
+    r = run_filter(ds, "slam", FilterConfig(variant="msckf", msckf_window=5, msckf_min_track=4))
+    back = load_result(save_result(r, tmp_path / "msckf.npz"))
+    assert (back.info["msckf_window"], back.info["msckf_min_track"]) == ("5", "4")
+    assert ", window 5 clones, min track 4," in _describe(back, tmp_path) and label_suffix(back.info) == "(w5,t4)"
+    old = replace(r, info={k: v for k, v in r.info.items() if not k.startswith("msckf_")})
+    old_back = load_result(save_result(old, tmp_path / "old.npz"))
+    assert "window" not in _describe(old_back, tmp_path) and label_suffix(old_back.info) == ""
+    assert options_info(FilterConfig()) == {}  # the other variants record no msckf keys
+
+
+def test_cartesian_inekf_handles_clones():
+    """``inekf`` with world points on a state with clones: the step's noise leaves the clone rows
+    alone (pose and landmark blocks as without clones), and the correction moves each clone by its
+    own right-invariant error, the pose and landmarks as without clones."""
+    from visslam.filter.variants.inekf import RightInvariantEKF
+
+    rng = np.random.default_rng(9)
+    var = RightInvariantEKF()
+    s = random_state(rng, 2, 3)
+    keep = np.r_[0:6, 24:30]  # pose and landmark columns
+    bare = JointState(s.world_T_imu, s.ids, s.m_world, s.P[np.ix_(keep, keep)])
+    u, tau, W = np.array([3.0, 0.2, 0.1, 0.05, 0.1, 0.2]), 0.1, np.diag([1e-3] * 3 + [1e-5] * 3)
+    p, p_bare = var.predict(s, u, tau, W), var.predict(bare, u, tau, W)
+    D = p.P - s.P
+    assert np.count_nonzero(D[6:24]) == 0 == np.count_nonzero(D[:, 6:24])
+    assert np.allclose(p.P[np.ix_(keep, keep)], p_bare.P, rtol=0, atol=1e-12)
+    dx = rng.normal(0, 0.1, s.P.shape[0])
+    c, c_bare = var.correct(p, dx, p.P), var.correct(p_bare, dx[keep], p_bare.P)
+    assert np.allclose(c.world_T_imu, c_bare.world_T_imu) and np.allclose(c.m_world, c_bare.m_world)
+    assert np.allclose(c.clones, se3.exp(dx[6:24].reshape(3, 6)) @ s.clones)

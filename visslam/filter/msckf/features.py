@@ -19,6 +19,7 @@ Every function is batched over F features of the same track length n.
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg
 from numpy.typing import NDArray
 
 from visslam.core import se3, so3
@@ -108,6 +109,8 @@ def triangulate_track(camera: StereoCamera, world_T_imu: NDArray, z: NDArray, ma
     x = np.stack([p[:, 0] / p[:, 2], p[:, 1] / p[:, 2], 1.0 / p[:, 2]], axis=1)  # [alpha, beta, rho]
     w = mask[..., None] / np.asarray(sigma_px, dtype=np.float64)  # (F, N, 4); 0 on padding
     fb_row = np.array([0.0, 0.0, fb, 0.0])
+    dh_dx = np.stack([R[..., 0], R[..., 1], t], axis=-1)  # dh/dx = [R0, R1, t] (F, N, 3, 3): constant
+    Jh = np.zeros(z.shape[:-1] + (4, 3))  # dz/dh (F, N, 4, 3); its zero entries stay zero
 
     def residual(x: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         h = R[..., 0] * x[:, None, 0:1] + R[..., 1] * x[:, None, 1:2] + R[..., 2] + t * x[:, None, 2:3]
@@ -119,14 +122,12 @@ def triangulate_track(camera: StereoCamera, world_T_imu: NDArray, z: NDArray, ma
 
     r, h, inv = residual(x)
     for _ in range(iterations):
-        # dz/dh (F, N, 4, 3) and dh/dx = [R0, R1, t] (F, N, 3, 3)
-        Jh = np.zeros(h.shape[:-1] + (4, 3))
         Jh[..., 0, 0] = Jh[..., 2, 0] = fsu * inv
         Jh[..., 1, 1] = Jh[..., 3, 1] = fsv * inv
         Jh[..., 0, 2] = -fsu * h[..., 0] * inv**2
         Jh[..., 1, 2] = Jh[..., 3, 2] = -fsv * h[..., 1] * inv**2
         Jh[..., 2, 2] = -(fsu * h[..., 0] - fb * x[:, None, 2]) * inv**2
-        J = Jh @ np.stack([R[..., 0], R[..., 1], t], axis=-1)
+        J = Jh @ dh_dx
         J[..., 2] -= fb_row * inv[..., None]  # uR's own dependence on rho
         J = (J * w[..., None]).reshape(F, 4 * N, 3)
         g = (r.reshape(F, 1, 4 * N) @ J)[:, 0, :, None]
@@ -181,7 +182,7 @@ def clone_jacobian(H_x: NDArray, pos: NDArray, n_clones: int) -> NDArray:
     return H.reshape(F, 3 * N, 6 * n_clones)
 
 
-def project_out(H_f: NDArray, H_x: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:
+def project_out(H_f: NDArray, H_x: NDArray, r: NDArray, Q1: NDArray | None = None) -> tuple[NDArray, NDArray]:
     """Remove the feature error: the rows projected onto the left null space of ``H_f``.
 
     With ``H_f = [Q1 Q2] [T; 0]`` (QR; F, m, 3) the null-space rows are ``Q2' H_x`` and ``Q2' r``
@@ -193,15 +194,46 @@ def project_out(H_f: NDArray, H_x: NDArray, r: NDArray) -> tuple[NDArray, NDArra
 
     Parameters
     ----------
-    H_f : (F, m, 3), H_x : (F, m, k), r : (F, m)
+    H_f : (F, m, 3), H_x : (F, m, k), r : (F, m), Q1 : :func:`column_space` of ``H_f`` if known
 
     Returns
     -------
     H_o : (F, m, k), r_o : (F, m), both with ``H_f' H_o = 0`` and ``H_f' r_o = 0``
     """
-    Q1 = np.linalg.qr(H_f, mode="reduced")[0]  # (F, m, 3): the column space of H_f
+    Q1 = column_space(H_f) if Q1 is None else Q1
     Q1t = np.swapaxes(Q1, 1, 2)
     return H_x - Q1 @ (Q1t @ H_x), r - (Q1 @ (Q1t @ r[..., None]))[..., 0]
+
+
+def column_space(H_f: NDArray) -> NDArray:
+    """(F, m, 3) ``Q1``, an orthonormal basis of the column space of ``H_f`` (F, m, 3) (thin QR)."""
+    return np.linalg.qr(H_f, mode="reduced")[0]
+
+
+def projected_covariance(H_x: NDArray, H: NDArray, Q1: NDArray, P_cc: NDArray, pos: NDArray) -> NDArray:
+    """``S = Pi H P H' Pi + I`` (F, 3N, 3N), the covariance of the projected rows ``Pi H``
+    (:func:`project_out`, ``Pi = I - Q1 Q1'``), without forming ``Pi H`` or ``H P`` against the
+    whole window: ``H`` is block diagonal (each observation's rows against its own clone), so
+    ``H P`` is ``H_x,i P[clone_i, :]`` per observation (a row gather of ``P``), ``G = (H P) H'``,
+    then ``Pi G Pi``. The same matrix as ``(Pi H) P (Pi H)' + I`` in exact arithmetic.
+
+    Parameters
+    ----------
+    H_x : (F, 3N, 6) each row against its own clone (:func:`feature_jacobians`), H : (F, 3N, 6C)
+        the same rows against the clone block (:func:`clone_jacobian`), Q1 : (F, 3N, 3) the
+        column space of ``H_f``, P_cc : (6C, 6C) the clone block's covariance, pos : (F, N)
+        each observation's clone
+    """
+    F, m = H_x.shape[:2]
+    N, k = m // 3, P_cc.shape[0]
+    P_rows = P_cc.reshape(k // 6, 6, k)[pos]  # (F, N, 6, 6C): each observation's clone rows
+    HP = (H_x.reshape(F, N, 3, 6) @ P_rows).reshape(F, m, k)  # H P
+    G = HP @ np.swapaxes(H, 1, 2)  # H P H'
+    Q1t = np.swapaxes(Q1, 1, 2)
+    A = G - Q1 @ (Q1t @ G)  # Pi G
+    S = A - (A @ Q1) @ Q1t  # Pi G Pi
+    S[:, np.arange(m), np.arange(m)] += 1.0
+    return S
 
 
 def compress(H: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:
@@ -212,5 +244,5 @@ def compress(H: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:
     m, k = H.shape
     if m <= k:
         return H, r
-    R = np.linalg.qr(np.column_stack([H, r]), mode="r")
+    R = scipy.linalg.qr(np.column_stack([H, r]), mode="r", overwrite_a=True, check_finite=False)[0]
     return R[:k, :k], R[:k, k]
