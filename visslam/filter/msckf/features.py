@@ -201,8 +201,13 @@ def project_out(H_f: NDArray, H_x: NDArray, r: NDArray, Q1: NDArray | None = Non
     H_o : (F, m, k), r_o : (F, m), both with ``H_f' H_o = 0`` and ``H_f' r_o = 0``
     """
     Q1 = column_space(H_f) if Q1 is None else Q1
-    Q1t = np.swapaxes(Q1, 1, 2)
-    return H_x - Q1 @ (Q1t @ H_x), r - (Q1 @ (Q1t @ r[..., None]))[..., 0]
+    return remove_column_space(Q1, H_x), remove_column_space(Q1, r[..., None])[..., 0]
+
+
+def remove_column_space(Q1: NDArray, A: NDArray) -> NDArray:
+    """(F, m, k) ``Pi A = A - Q1 (Q1' A)``: the rows ``A`` (F, m, k) with the feature's column
+    space ``Q1`` (F, m, 3) taken out (:func:`project_out`)."""
+    return A - Q1 @ (np.swapaxes(Q1, 1, 2) @ A)
 
 
 def column_space(H_f: NDArray) -> NDArray:

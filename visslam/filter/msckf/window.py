@@ -130,7 +130,7 @@ class SlidingWindowFrame(FramePolicy):
             return s
         rows = np.repeat(mask[accept], 3, axis=1).ravel()  # padding rows are zero: left out
         H, Q1 = H[accept], Q1[accept]
-        H = H - Q1 @ (np.swapaxes(Q1, 1, 2) @ H)  # H_o = Pi H (features.project_out), accepted features only
+        H = features.remove_column_space(Q1, H)  # H_o = Pi H, accepted features only (r is projected already)
         H_o, r_o = features.compress(H.reshape(-1, H.shape[2])[rows], r[accept].ravel()[rows])
         d = r_o.shape[0]
         pred = MeasurementPrediction(np.zeros((1, d)), H_o[None], s.layout.clones.slice, None, None, np.ones(d))
