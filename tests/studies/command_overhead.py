@@ -18,6 +18,7 @@ the test suite (tens of seconds).
 from __future__ import annotations
 
 import argparse
+import inspect
 import os
 import resource
 import shutil
@@ -59,44 +60,24 @@ def one_second_filter(dataset: Dataset) -> Estimate:
     return Estimate(t, T, P)
 
 
-# The command: the same filter as a plain numpy script (the user's side of the interface).
-SCRIPT = '''
-import sys, time
-import numpy as np
-t0 = time.perf_counter()  # reading the input is the filter's work too (not numpy's import)
-d = np.load(sys.argv[1])
-t, v, w = d["time_stamps"].ravel(), d["linear_velocity"], d["angular_velocity"]
-T = np.tile(np.eye(4)[:, :, None], (1, 1, t.size))
-for k in range(t.size - 1):
-    tau, (a, b, c) = t[k + 1] - t[k], w[:, k]
-    step = np.eye(4) + tau * np.array([[0, -c, b, v[0, k]], [c, 0, -a, v[1, k]], [-b, a, 0, v[2, k]], [0, 0, 0, 0]])
-    T[:, :, k + 1] = T[:, :, k] @ step
-    U, _, Vt = np.linalg.svd(T[:3, :3, k + 1])
-    T[:3, :3, k + 1] = U @ Vt
-P = np.arange(1, t.size + 1) * 1e-3 * np.eye(6)[:, :, None]
-time.sleep(max(0.0, FILTER_S - (time.perf_counter() - t0)))
-np.savez(sys.argv[2], time_stamps=t, world_T_imu=T, pose_covariance=P)
-'''
+# The command: the same filter as a plain numpy script (the user's side of the interface): the
+# plugin's dead_reckoning (its source, one copy) and the run from an input to an output npz.
+FILTER = "import sys, time\nimport numpy as np\n\n" + inspect.getsource(dead_reckoning) + '''
 
-# The same as a --serve program: started once, one run per stdin line.
-SERVER = '''
-import sys, time
-import numpy as np
-for line in sys.stdin:
-    inp, out = line.split("\\t")[:2]
-    t0 = time.perf_counter()
+def run(inp, out):
+    t0 = time.perf_counter()  # reading the input is the filter's work too (not numpy's import)
     d = np.load(inp)
-    t, v, w = d["time_stamps"].ravel(), d["linear_velocity"], d["angular_velocity"]
-    T = np.tile(np.eye(4)[:, :, None], (1, 1, t.size))
-    for k in range(t.size - 1):
-        tau, (a, b, c) = t[k + 1] - t[k], w[:, k]
-        step = np.eye(4) + tau * np.array([[0, -c, b, v[0, k]], [c, 0, -a, v[1, k]], [-b, a, 0, v[2, k]], [0, 0, 0, 0]])
-        T[:, :, k + 1] = T[:, :, k] @ step
-        U, _, Vt = np.linalg.svd(T[:3, :3, k + 1])
-        T[:3, :3, k + 1] = U @ Vt
+    t = d["time_stamps"].ravel()
+    T = dead_reckoning(t, d["linear_velocity"], d["angular_velocity"])
     P = np.arange(1, t.size + 1) * 1e-3 * np.eye(6)[:, :, None]
     time.sleep(max(0.0, FILTER_S - (time.perf_counter() - t0)))
     np.savez(out, time_stamps=t, world_T_imu=T, pose_covariance=P)
+'''
+SCRIPT = FILTER + "\nrun(sys.argv[1], sys.argv[2])\n"
+# The same as a --serve program: started once, one run per stdin line.
+SERVER = FILTER + '''
+for line in sys.stdin:
+    run(*line.split("\\t")[:2])
     print("ok", flush=True)
 '''
 

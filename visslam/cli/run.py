@@ -29,7 +29,7 @@ def add_noise_options(p: argparse.ArgumentParser) -> None:
                         "(1 or 3/4 values); [filter] variant, landmark_chart, covariance_update, "
                         "gate_probability, min_disparity_px, min_depth_m, fix_extrinsic, velocity_frame, "
                         "initial_pose_sigma, track_policy, split_after, landmark_init, robust, huber_k, student_nu, "
-                        "observation_noise, age_step_px. "
+                        "observation_noise, age_step_px, msckf_window, msckf_min_track. "
                         f"Files without noise parameters (the real ones) default to {_defaults()}")
     p.add_argument("--sigma-v", type=argtypes.floats, default=None, metavar="S[,S,S]",
                    help="linear velocity noise std per sample (m/s), 1 or 3 values")
@@ -103,8 +103,10 @@ def add_observation_options(p: argparse.ArgumentParser) -> None:
     from visslam.filter.observation_noise import OBSERVATION_NOISES
 
     p.add_argument("--landmark-init", choices=LANDMARK_INITS, default=None,
-                   help="when a new landmark enters the state: immediate (its first observation) or two-view "
-                        f"(held until a second observation agrees); default {DEFAULT_LANDMARK_INIT}")
+                   help="when a new landmark enters the state: immediate (its first observation), two-view "
+                        "(initialized from its first observation, mapped only once its first update passes the "
+                        "gate) or delayed (the first observation held until a second one agrees); "
+                        f"default {DEFAULT_LANDMARK_INIT}")
     p.add_argument("--robust", choices=ROBUST_WEIGHTS, default=None,
                    help="robust weights of the accepted observations: none (Gaussian; default), huber, student-t")
     p.add_argument("--huber-k", type=argtypes.positive_float, default=None, metavar="K",

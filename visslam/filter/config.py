@@ -57,8 +57,9 @@ class FilterConfig:
     msckf_window : clones the ``msckf`` filter keeps (its sliding window), an integer in [2, 100]
     msckf_min_track : observations a feature track needs to be used by ``msckf``, in [2, 100]
     landmark_init : when a new landmark enters the state, "immediate" (its first usable
-        observation) or "two-view" (held until a second observation agrees with it;
-        :mod:`visslam.filter.landmark_init`)
+        observation), "two-view" (initialized from it, mapped only once its first update passes
+        the gate) or "delayed" (the first observation held until a second one agrees with it);
+        :mod:`visslam.filter.landmark_init`
     robust : robust weights of the accepted observations (:mod:`visslam.filter.gate`), "none"
         (the Gaussian model), "huber" (``huber_k``, in standard deviations of the whitened
         innovation, > 0) or "student-t" (``student_nu`` degrees of freedom, > 0)
